@@ -1,0 +1,249 @@
+//! The validated configuration: typed values in SI units, every reference resolved to an index.
+
+use crate::map::Map;
+use formation_control::automaton::FormationSpec;
+use formation_control::kinematics::Pose;
+use formation_control::params::{AutomatonKind, Params};
+use formation_control::vec2::Vec2;
+use std::path::PathBuf;
+
+/// A robot's role in the fleet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// Navigates the mission's sub-goals.
+    Leader,
+    /// Keeps a formation slot relative to one or two leaders.
+    Follower,
+}
+
+impl Role {
+    /// Lower-case name as in the configuration.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Leader => "leader",
+            Role::Follower => "follower",
+        }
+    }
+}
+
+/// A follower's formation: which robots it follows and its slot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FormationConfig {
+    /// Indices (into [`Config::robots`]) of leader 1 and, for l-l, leader 2.
+    pub leaders: [Option<usize>; 2],
+    /// The slot.
+    pub spec: FormationSpec,
+}
+
+/// Which MAVLink message carries velocity set-points to the autopilot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandMessage {
+    /// SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_BODY_NED, forward velocity and yaw rate (mask 0x5C7).
+    PositionTarget,
+    /// SET_ATTITUDE_TARGET with yaw rate and throttle.
+    AttitudeTarget,
+}
+
+/// The MAVLink link of one robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MavlinkHalConfig {
+    /// Connection URL (`udpin:`, `udpout:`, `tcpout:`, `tcpin:`, `serial:PORT:BAUD`).
+    pub url: String,
+    /// The autopilot's system id.
+    pub system_id: u8,
+    /// The autopilot's component id (1 for the autopilot).
+    pub component_id: u8,
+    /// Arm the vehicle once its EKF is ready.
+    pub arm: bool,
+    /// Switch the vehicle to GUIDED once its EKF is ready.
+    pub set_guided: bool,
+    /// Set-point message.
+    pub command: CommandMessage,
+    /// Send HOLD on stop, besides zero velocity.
+    pub hold_on_stop: bool,
+}
+
+/// The hardware behind a robot.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HalConfig {
+    /// The built-in simulated rover.
+    Sim,
+    /// An ArduPilot-Rover-style autopilot over MAVLink.
+    Mavlink(MavlinkHalConfig),
+}
+
+/// One robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotConfig {
+    /// Unique id.
+    pub id: String,
+    /// Leader or follower.
+    pub role: Role,
+    /// Starting pose (the simulator's initial state).
+    pub start: Pose,
+    /// Body, limits, gains and thresholds of this robot.
+    pub params: Params,
+    /// The formation of a follower; `None` for leaders.
+    pub formation: Option<FormationConfig>,
+    /// Its backend.
+    pub hal: HalConfig,
+}
+
+/// Real-time options of the control loop.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RealtimeConfig {
+    /// SCHED_FIFO priority (1 to 99), or `None` for the default scheduler.
+    pub fifo_priority: Option<u8>,
+    /// `mlockall` the process.
+    pub lock_memory: bool,
+    /// Pin the loop to this CPU.
+    pub cpu: Option<usize>,
+}
+
+/// Loop-wide control settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlConfig {
+    /// Control rate, Hz (1 to 2000).
+    pub rate_hz: f64,
+    /// Sliding or naive automaton.
+    pub automaton: AutomatonKind,
+    /// Range of the obstacle sensor, m.
+    pub sensing_range: f64,
+    /// The HAL stops a robot that got no command for this long, s.
+    pub command_timeout: f64,
+    /// Real-time options.
+    pub realtime: RealtimeConfig,
+}
+
+impl ControlConfig {
+    /// Control period, s.
+    pub fn period(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+}
+
+/// The mission: goals for the leader(s).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MissionConfig {
+    /// Goals (sub-goals if `plan` is false), m.
+    pub goals: Vec<Vec2>,
+    /// Plan sub-goals with the roadmap planner from the leader's start to each goal.
+    pub plan: bool,
+}
+
+/// The MAVLink goal server.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GoalServerConfig {
+    /// Endpoint URL.
+    pub url: String,
+    /// Our system id.
+    pub system_id: u8,
+    /// MAVLink 2 signing key file (32 bytes, or 64 hex digits), if signing is on.
+    pub signing_key_file: Option<PathBuf>,
+    /// Geodetic origin of the map (lat deg, lon deg, alt m) for GLOBAL_POSITION_INT.
+    pub origin: Option<[f64; 3]>,
+}
+
+/// Settings of the simulated backend.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimConfig {
+    /// Integration step, s (no coarser than the control period).
+    pub step: f64,
+    /// Seed of every random draw.
+    pub seed: u64,
+    /// Standard deviation of position noise, m.
+    pub pose_noise: f64,
+    /// Standard deviation of heading noise, rad.
+    pub heading_noise: f64,
+    /// Delay of the state measurements, s.
+    pub state_delay: f64,
+    /// Probability that a state update is dropped.
+    pub drop_probability: f64,
+}
+
+/// Settings of a scenario run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioConfig {
+    /// Name for reports.
+    pub name: String,
+    /// The run stops here if the goal was not reached, s.
+    pub time_limit: f64,
+}
+
+/// A validated configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    /// Where it came from.
+    pub source: String,
+    /// Fleet name (part of the channel names).
+    pub fleet_name: String,
+    /// Robots; indices are used everywhere else.
+    pub robots: Vec<RobotConfig>,
+    /// Loop settings.
+    pub control: ControlConfig,
+    /// The site.
+    pub map: Map,
+    /// The mission.
+    pub mission: MissionConfig,
+    /// The goal server.
+    pub goal_server: GoalServerConfig,
+    /// The simulated backend.
+    pub sim: SimConfig,
+    /// The scenario run.
+    pub scenario: ScenarioConfig,
+}
+
+impl Config {
+    /// Robot indices with every leader before its followers.
+    pub fn control_order(&self) -> Vec<usize> {
+        let n = self.robots.len();
+        let mut done = vec![false; n];
+        let mut order = Vec::with_capacity(n);
+        while order.len() < n {
+            let before = order.len();
+            for (i, r) in self.robots.iter().enumerate() {
+                let ready = r.formation.is_none_or(|f| f.leaders.iter().flatten().all(|&l| done[l]));
+                if !done[i] && ready {
+                    done[i] = true;
+                    order.push(i);
+                }
+            }
+            // Validation rejects cycles, so this never stalls; guard anyway.
+            if order.len() == before {
+                order.extend((0..n).filter(|&i| !done[i]));
+                break;
+            }
+        }
+        order
+    }
+
+    /// Index of the robot with `id`.
+    pub fn robot_index(&self, id: &str) -> Option<usize> {
+        self.robots.iter().position(|r| r.id == id)
+    }
+
+    /// Index of the first leader.
+    pub fn first_leader(&self) -> Option<usize> {
+        self.robots.iter().position(|r| r.role == Role::Leader)
+    }
+}
+
+impl Config {
+    /// The control crate's view of every robot (params and role), in robot order.
+    pub fn robot_setups(&self) -> Vec<formation_control::fleet::RobotSetup> {
+        use formation_control::fleet::{RobotRole, RobotSetup};
+        self.robots
+            .iter()
+            .map(|r| RobotSetup {
+                params: r.params,
+                role: match r.formation {
+                    None => RobotRole::Leader,
+                    Some(f) => RobotRole::Follower {
+                        spec: f.spec,
+                        leaders: f.leaders,
+                    },
+                },
+            })
+            .collect()
+    }
+}

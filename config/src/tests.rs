@@ -1,0 +1,301 @@
+//! Validation tests: every shipped file validates, every kind of bad input fails with its own
+//! message naming the file, the line and column, and the field path.
+
+use crate::{ConfigErrorKind, EMBEDDED_DEFAULT, load_file, load_map_str, load_str};
+use std::collections::HashSet;
+use std::path::Path;
+
+/// The embedded default with `from` replaced by `to` (which must occur).
+fn patched(from: &str, to: &str) -> String {
+    assert!(EMBEDDED_DEFAULT.contains(from), "fixture text `{from}` not in the demo");
+    EMBEDDED_DEFAULT.replacen(from, to, 1)
+}
+
+fn err(text: &str) -> crate::ConfigError {
+    load_str(text, "bad.toml", None).expect_err("config should be rejected")
+}
+
+#[test]
+fn every_shipped_config_validates() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut n = 0;
+    for dir in ["examples", "scenarios"] {
+        let Ok(entries) = std::fs::read_dir(root.join(dir)) else {
+            continue;
+        };
+        for e in entries {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                load_file(&p).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+    }
+    for e in std::fs::read_dir(root.join("maps")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            crate::load_map_file(&p).unwrap_or_else(|e| panic!("{e}"));
+            n += 1;
+        }
+    }
+    assert!(n >= 1);
+}
+
+#[test]
+fn embedded_default_is_the_demo_fleet() {
+    let cfg = crate::embedded_default().unwrap();
+    assert_eq!(cfg.robots.len(), 4);
+    assert_eq!(cfg.robots.iter().filter(|r| r.role == crate::Role::Leader).count(), 1);
+    assert!(cfg.map.obstacles.len() >= 3);
+    assert!(!cfg.mission.goals.is_empty());
+    assert_eq!(cfg.control.rate_hz, 100.0);
+    // d_safe defaults to 2R.
+    assert!((cfg.robots[0].params.obstacle.d_safe - 0.4).abs() < 1e-12);
+    assert_eq!(cfg.control_order()[0], 0);
+}
+
+/// Each case: (name, config text, expected fragment of the message, expected path).
+fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
+    vec![
+        (
+            "unknown key",
+            patched("[fleet]\nname = \"demo\"", "[fleet]\nname = \"demo\"\ncolour = 1"),
+            "unknown field `colour`",
+            "fleet.colour",
+        ),
+        (
+            "wrong type",
+            patched("rate_hz = 100.0", "rate_hz = \"fast\""),
+            "invalid type",
+            "control.rate_hz",
+        ),
+        (
+            "missing field",
+            patched("id = \"tail\"\nrole = \"follower\"", "role = \"follower\""),
+            "missing field `id`",
+            "robots[3]",
+        ),
+        (
+            "non-finite size",
+            patched("radius = 0.20 ", "radius = nan "),
+            "finite",
+            "body.radius",
+        ),
+        (
+            "non-positive gain",
+            patched("[control]\n", "[control]\nnav = { c1 = -1.0 }\n"),
+            "must be positive",
+            "control.nav.c1",
+        ),
+        (
+            "rate too high",
+            patched("rate_hz = 100.0", "rate_hz = 5000.0"),
+            "between 1 and 2000 Hz",
+            "control.rate_hz",
+        ),
+        (
+            "rate too low",
+            patched("rate_hz = 100.0", "rate_hz = 0.5"),
+            "between 1 and 2000 Hz",
+            "control.rate_hz",
+        ),
+        (
+            "unknown leader",
+            patched(
+                "leaders = [\"leader\"]\nslot = { l_d = 1.6",
+                "leaders = [\"boss\"]\nslot = { l_d = 1.6",
+            ),
+            "unknown leader id `boss`",
+            "robots[3].leaders[0]",
+        ),
+        (
+            "leader cycle",
+            patched(
+                "id = \"left\"\nrole = \"follower\"\nleaders = [\"leader\"]",
+                "id = \"left\"\nrole = \"follower\"\nleaders = [\"tail\"]",
+            )
+            .replacen(
+                "id = \"tail\"\nrole = \"follower\"\nleaders = [\"leader\"]",
+                "id = \"tail\"\nrole = \"follower\"\nleaders = [\"left\"]",
+                1,
+            ),
+            "leader cycle",
+            "robots[1].leaders",
+        ),
+        (
+            "follower without leader",
+            patched("leaders = [\"leader\"]\nslot = { l_d = 1.6", "slot = { l_d = 1.6"),
+            "has no leader",
+            "robots[3]",
+        ),
+        (
+            "duplicate id",
+            patched("id = \"tail\"", "id = \"left\""),
+            "duplicate robot id `left`",
+            "robots[3].id",
+        ),
+        (
+            "self-intersecting polygon",
+            patched(
+                "[[13.5, 3.5], [16.0, 3.5], [16.0, 6.2], [13.5, 6.2]]",
+                "[[13.5, 3.5], [16.0, 6.2], [16.0, 3.5], [13.5, 6.2]]",
+            ),
+            "self-intersects",
+            "map.obstacles[1].polygon",
+        ),
+        (
+            "polygon under 3 points",
+            patched(
+                "[[23.0, 11.0], [26.0, 12.5], [24.0, 14.0]]",
+                "[[23.0, 11.0], [26.0, 12.5]]",
+            ),
+            "at least 3 points",
+            "map.obstacles[3].polygon",
+        ),
+        (
+            "obstacle outside bounds",
+            patched(
+                "center = [25.5, 4.5], radius = 0.8",
+                "center = [29.5, 4.5], radius = 0.8",
+            ),
+            "outside the map bounds",
+            "map.obstacles[4]",
+        ),
+        (
+            "robot inside obstacle",
+            patched("start = [3.0, 8.0, 0.0]", "start = [20.0, 8.4, 0.0]"),
+            "starts inside an obstacle",
+            "robots[0].start",
+        ),
+        (
+            "robot outside bounds",
+            patched("start = [3.0, 8.0, 0.0]", "start = [-3.0, 8.0, 0.0]"),
+            "outside the map bounds",
+            "robots[0].start",
+        ),
+        (
+            "offset not below radius",
+            patched("offset = 0.10 ", "offset = 0.30 "),
+            "must be smaller than the body radius",
+            "robots[0].body.offset",
+        ),
+        (
+            "l-l slot with one leader",
+            patched(
+                "slot = { l_d = 1.6, psi_d = 3.141592653589793 }",
+                "slot = { l13_d = 1.2, l23_d = 1.2 }",
+            ),
+            "needs exactly `l_d` and `psi_d`",
+            "robots[3].slot",
+        ),
+        (
+            "unknown automaton",
+            patched("automaton = \"sliding\"", "automaton = \"smooth\""),
+            "unknown automaton `smooth`",
+            "control.automaton",
+        ),
+        (
+            "goal in obstacle",
+            patched("goals = [[27.0, 8.0]]", "goals = [[20.0, 8.4]]"),
+            "inside an obstacle",
+            "mission.goals[0]",
+        ),
+        (
+            "bad mavlink url",
+            patched("url = \"udpin:127.0.0.1:14550\"", "url = \"udp:127.0.0.1\""),
+            "unknown MAVLink scheme",
+            "goal_server.url",
+        ),
+        (
+            "stale timeout below period",
+            patched("stale_after = 0.25", "stale_after = 0.005"),
+            "must exceed the control period",
+            "control.failsafe.stale_after",
+        ),
+        ("syntax error", patched("[fleet]", "[fleet"), "", ""),
+    ]
+}
+
+#[test]
+fn bad_configs_each_fail_with_their_own_message() {
+    let mut messages = HashSet::new();
+    let cases = bad_cases();
+    assert!(cases.len() >= 15);
+    let mut failures = Vec::new();
+    for (name, text, fragment, path) in cases {
+        let e = err(&text);
+        let shown = e.to_string();
+        let ok = shown.starts_with("bad.toml:")
+            && e.location.is_some()
+            && shown.contains(fragment)
+            && e.path == path
+            && messages.insert(e.kind.to_string());
+        if !ok {
+            failures.push(format!(
+                "{name}: got `{shown}` (path `{}`), want `{fragment}` at `{path}`",
+                e.path
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn location_points_at_the_offending_line() {
+    let text = patched("rate_hz = 100.0", "rate_hz = 5000.0");
+    let e = err(&text);
+    let line = text.lines().position(|l| l.starts_with("rate_hz")).unwrap() + 1;
+    assert_eq!(e.location.unwrap().0, line, "{e}");
+}
+
+#[test]
+fn garbage_never_panics() {
+    let inputs = [
+        "",
+        "\u{0}",
+        "[[[",
+        "robots = 3",
+        "[map]\nfile = \"/nonexistent/map.toml\"",
+        "x = 1e999",
+        "[[robots]]\nid=\"\"\nrole=\"leader\"\nstart=[0,0,0]",
+    ];
+    for t in inputs {
+        assert!(load_str(t, "g.toml", None).is_err(), "{t:?} accepted");
+    }
+    // Random byte soup made into strings.
+    let mut x: u64 = 0x9E3779B97F4A7C15;
+    for _ in 0..2000 {
+        let mut s = String::new();
+        for _ in 0..(x % 200) {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let alphabet = b"[]{}=\"., \n0123456789abcdefgrobtsmaplxyz_-#";
+            s.push(alphabet[(x % alphabet.len() as u64) as usize] as char);
+        }
+        let _ = load_str(&s, "soup.toml", None);
+        let _ = load_str(&format!("{EMBEDDED_DEFAULT}\n{s}"), "soup.toml", None);
+    }
+}
+
+#[test]
+fn missing_map_file_is_an_io_error_naming_the_file() {
+    let text =
+        EMBEDDED_DEFAULT.split("[map.bounds]").next().unwrap().to_string() + "[map]\nfile = \"no-such-map.toml\"\n";
+    let e = err(&text);
+    assert!(matches!(e.kind, ConfigErrorKind::Io(_)), "{e}");
+    assert!(e.file.contains("no-such-map.toml"), "{e}");
+}
+
+#[test]
+fn map_file_errors() {
+    let e = load_map_str("[bounds]\nmin = [0.0, 0.0]\nmax = [-1.0, 5.0]\n", "m.toml").unwrap_err();
+    assert_eq!(e.path, "bounds");
+    assert!(e.to_string().contains("must exceed min"), "{e}");
+    let e = load_map_str(
+        "[bounds]\nmin = [0.0, 0.0]\nmax = [10.0, 10.0]\n[[obstacles]]\nsquare = 1\n",
+        "m.toml",
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("unknown variant `square`"), "{e}");
+}

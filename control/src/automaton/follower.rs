@@ -1,0 +1,267 @@
+//! The follower automaton: FORMATION, AVOID, SLIDE, FAILSAFE (spec §7.3).
+
+use super::guard_table::{AvoidMemory, ObstacleView, Phase, next_phase};
+use super::{Mode, StepOutput, transition};
+use crate::error::ControlError;
+use crate::kinematics::{Pose, integrate};
+use crate::laws::ll::{LlSlot, ll_control};
+use crate::laws::lpsi::{LPsiMemory, LPsiSlot, lpsi_control};
+use crate::laws::obstacle::{AvoidReference, ObstacleObs, avoid};
+use crate::laws::slide::{follower_slide_speed, slide};
+use crate::laws::{LawOutput, LeaderState};
+use crate::params::Params;
+
+/// The geometric formation a follower keeps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FormationSpec {
+    /// Distance and bearing to one leader.
+    LPsi(LPsiSlot),
+    /// Distances to two leaders.
+    Ll(LlSlot),
+}
+
+impl FormationSpec {
+    /// Number of leaders the formation needs.
+    pub fn leader_count(&self) -> usize {
+        match self {
+            FormationSpec::LPsi(_) => 1,
+            FormationSpec::Ll(_) => 2,
+        }
+    }
+
+    /// Distance to keep from the first leader's origin (used by AVOID and SLIDE).
+    pub fn first_distance(&self) -> f64 {
+        match self {
+            FormationSpec::LPsi(s) => s.l_d,
+            FormationSpec::Ll(s) => s.l13_d,
+        }
+    }
+}
+
+/// The last message of one leader as the follower holds it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaderView {
+    /// Pose and applied velocity at the message time.
+    pub state: LeaderState,
+    /// Age of the message now, s. The follower dead-reckons the pose over it.
+    pub age: f64,
+    /// The message arrived since the previous tick.
+    pub is_new: bool,
+}
+
+impl LeaderView {
+    /// The leader state dead-reckoned with its last (v, omega) to now.
+    pub fn now(&self) -> LeaderState {
+        LeaderState {
+            pose: integrate(&self.state.pose, self.state.twist, self.age),
+            twist: self.state.twist,
+        }
+    }
+}
+
+/// What the follower automaton sees in one tick.
+#[derive(Debug, Clone, Copy)]
+pub struct FollowerInput {
+    /// Own pose.
+    pub pose: Pose,
+    /// Age of the own pose and obstacle data, s.
+    pub data_age: f64,
+    /// Nearest obstacle within sensing range, if any.
+    pub obstacle: Option<ObstacleObs>,
+    /// Leader 1 and (for l-l) leader 2; `None` when no message was ever received.
+    pub leaders: [Option<LeaderView>; 2],
+}
+
+/// State of one follower's automaton.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowerAutomaton {
+    spec: FormationSpec,
+    mode: Mode,
+    fresh_ticks: u32,
+    memory: AvoidMemory,
+    lpsi: LPsiMemory,
+}
+
+impl FollowerAutomaton {
+    /// A follower that starts in FAILSAFE until its leaders' messages are fresh.
+    pub fn new(spec: FormationSpec) -> Self {
+        Self {
+            spec,
+            mode: Mode::Failsafe,
+            fresh_ticks: 0,
+            memory: AvoidMemory::default(),
+            lpsi: LPsiMemory::default(),
+        }
+    }
+
+    /// A follower that starts directly in FORMATION (data assumed fresh).
+    pub fn in_formation(spec: FormationSpec) -> Self {
+        Self {
+            mode: Mode::Formation,
+            ..Self::new(spec)
+        }
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// The formation this follower keeps.
+    pub fn spec(&self) -> FormationSpec {
+        self.spec
+    }
+
+    /// Changes the slot at run time (the automaton's mode is kept).
+    pub fn set_spec(&mut self, spec: FormationSpec) {
+        self.spec = spec;
+    }
+
+    fn phase(&self) -> Phase {
+        match self.mode {
+            Mode::Avoid => Phase::Avoid,
+            Mode::Slide => Phase::Slide,
+            _ => Phase::Nominal,
+        }
+    }
+
+    /// One tick: F0/F1 failsafe guards, then rows L3 to L7 with FORMATION for NAV.
+    pub fn step(&mut self, input: &FollowerInput, params: &Params) -> StepOutput {
+        let from = self.mode;
+        let need = self.spec.leader_count();
+        let fault = validate(input, need);
+        let stale_after = params.failsafe.stale_after;
+        let leaders_fresh = input.leaders[..need]
+            .iter()
+            .all(|l| l.is_some_and(|l| l.age <= stale_after));
+        // F0: any leader message (or own data) stale, or invalid input.
+        if fault.is_some() || !(input.data_age <= stale_after) || !leaders_fresh {
+            self.fresh_ticks = 0;
+            self.mode = Mode::Failsafe;
+            return StepOutput::stopped(Mode::Failsafe, transition(from, Mode::Failsafe), 0, fault);
+        }
+        let leaders = [input.leaders[0].map(|l| l.now()), input.leaders[1].map(|l| l.now())];
+        // F1: recovery after N consecutive fresh ticks that brought new messages.
+        if self.mode == Mode::Failsafe {
+            if input.leaders[..need].iter().all(|l| l.is_some_and(|l| l.is_new)) {
+                self.fresh_ticks += 1;
+            }
+            if self.fresh_ticks < params.failsafe.fresh_ticks {
+                return StepOutput::stopped(Mode::Failsafe, None, 0, None);
+            }
+            self.mode = Mode::Formation;
+            self.memory = AvoidMemory::default();
+            let out = self.nominal(input, &leaders, params);
+            return self.finish(from, out);
+        }
+        let nominal = self.nominal(input, &leaders, params);
+        let u_nom = match nominal {
+            Ok(o) => o.q,
+            Err(e) => return self.finish(from, Err(e)),
+        };
+        let p = input.pose.offset_point(params.robot.a);
+        let view = input.obstacle.map(|o| ObstacleView::new(o, p, input.pose.theta));
+        let phase = next_phase(
+            self.phase(),
+            &mut self.memory,
+            view.as_ref(),
+            p,
+            u_nom,
+            f64::INFINITY,
+            &params.obstacle,
+            params.automaton,
+        );
+        self.mode = match phase {
+            Phase::Nominal => Mode::Formation,
+            Phase::Avoid => Mode::Avoid,
+            Phase::Slide => Mode::Slide,
+        };
+        let out = match (self.mode, input.obstacle, leaders[0]) {
+            (Mode::Avoid, Some(ob), Some(l1)) => avoid(
+                &input.pose,
+                &ob,
+                &AvoidReference::Leader {
+                    leader: l1,
+                    l_d: self.spec.first_distance(),
+                },
+                self.memory.side,
+                &params.robot,
+                &params.obstacle,
+                &params.formation,
+                params.slide.speed,
+            ),
+            (Mode::Slide, Some(ob), Some(l1)) => {
+                let l = (p - l1.pose.origin()).norm();
+                let speed = follower_slide_speed(
+                    l1.twist.v,
+                    l,
+                    self.spec.first_distance(),
+                    params.formation.k_l,
+                    params.slide.min_follower_speed,
+                    params.robot.max_point_speed,
+                );
+                slide(
+                    &input.pose,
+                    &ob,
+                    self.memory.side,
+                    speed,
+                    params.slide.k_s,
+                    params.robot.a,
+                )
+            }
+            _ => nominal,
+        };
+        self.finish(from, out)
+    }
+
+    fn nominal(
+        &mut self,
+        input: &FollowerInput,
+        leaders: &[Option<LeaderState>; 2],
+        params: &Params,
+    ) -> Result<LawOutput, ControlError> {
+        match (self.spec, leaders) {
+            (FormationSpec::LPsi(slot), [Some(l1), _]) => {
+                lpsi_control(&input.pose, l1, &slot, &params.robot, &params.formation, &mut self.lpsi)
+            }
+            (FormationSpec::Ll(slot), [Some(l1), Some(l2)]) => {
+                ll_control(&input.pose, l1, l2, &slot, &params.robot, &params.formation)
+            }
+            _ => Err(ControlError::Degenerate("missing leader state")),
+        }
+    }
+
+    fn finish(&mut self, from: Mode, out: Result<LawOutput, ControlError>) -> StepOutput {
+        match out {
+            Ok(o) => StepOutput {
+                mode: self.mode,
+                twist: o.twist,
+                transition: transition(from, self.mode),
+                guarded: o.guarded,
+                subgoal: 0,
+                subgoal_advanced: false,
+                fault: None,
+            },
+            Err(e) => {
+                self.mode = Mode::Failsafe;
+                self.fresh_ticks = 0;
+                StepOutput::stopped(Mode::Failsafe, transition(from, Mode::Failsafe), 0, Some(e))
+            }
+        }
+    }
+}
+
+fn validate(input: &FollowerInput, need: usize) -> Option<ControlError> {
+    if !input.pose.is_finite() {
+        return Some(ControlError::NonFinite("pose"));
+    }
+    if input.obstacle.is_some_and(|o| !o.is_finite()) {
+        return Some(ControlError::NonFinite("obstacle"));
+    }
+    for l in input.leaders[..need].iter().flatten() {
+        if !l.state.is_finite() || l.age.is_nan() {
+            return Some(ControlError::NonFinite("leader state"));
+        }
+    }
+    None
+}

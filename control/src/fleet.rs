@@ -1,0 +1,240 @@
+//! One control tick for a whole fleet: every robot's automaton, law and drive limits.
+//!
+//! The controller is built once (all allocation happens in [`FleetController::new`]); a tick
+//! reads observations, writes commands into caller-provided slots and allocates nothing.
+
+use crate::automaton::{
+    FollowerAutomaton, FollowerInput, FormationSpec, LeaderAutomaton, LeaderInput, LeaderView, Mode, StepOutput,
+};
+use crate::drive::{DriveCommand, DriveLimiter};
+use crate::kinematics::{Pose, Twist};
+use crate::laws::LeaderState;
+use crate::laws::obstacle::ObstacleObs;
+use crate::params::Params;
+use crate::vec2::Vec2;
+
+/// How one robot is controlled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RobotRole {
+    /// Navigates the mission's sub-goals.
+    Leader,
+    /// Keeps `spec` relative to the robots at these indices (leader 2 only for l-l).
+    Follower {
+        /// The slot.
+        spec: FormationSpec,
+        /// Indices of leader 1 and leader 2.
+        leaders: [Option<usize>; 2],
+    },
+}
+
+/// Configuration of one robot's controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotSetup {
+    /// Gains, limits and thresholds.
+    pub params: Params,
+    /// Leader or follower.
+    pub role: RobotRole,
+}
+
+/// The newest state of one robot, as the loop holds it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Observation {
+    /// False until a first state arrived.
+    pub valid: bool,
+    /// Time the state refers to, s (same clock as `now` of [`FleetController::tick`]).
+    pub stamp: f64,
+    /// Measured pose.
+    pub pose: Pose,
+    /// Applied velocity.
+    pub twist: Twist,
+    /// Nearest obstacle in the map frame, if one is within range.
+    pub obstacle: Option<ObstacleObs>,
+    /// The state arrived since the previous tick.
+    pub is_new: bool,
+    /// The source reports itself unhealthy (link loss, EKF not ready): treat as stale.
+    pub unhealthy: bool,
+}
+
+/// What the tick decided for one robot.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RobotCommand {
+    /// Limited wheel speeds and the (v, omega) they give.
+    pub drive: DriveCommand,
+    /// The automaton's output (mode, raw command, events).
+    pub step: Option<StepOutput>,
+}
+
+impl RobotCommand {
+    /// Mode after the tick (IDLE before the first tick).
+    pub fn mode(&self) -> Mode {
+        self.step.map_or(Mode::Idle, |s| s.mode)
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Automaton {
+    Leader(LeaderAutomaton),
+    Follower {
+        automaton: FollowerAutomaton,
+        leaders: [Option<usize>; 2],
+    },
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    params: Params,
+    automaton: Automaton,
+    limiter: DriveLimiter,
+}
+
+/// The fleet's automata and limiters, stepped in leader-before-follower order.
+#[derive(Debug, Clone)]
+pub struct FleetController {
+    slots: Vec<Slot>,
+    order: Vec<usize>,
+}
+
+impl FleetController {
+    /// Builds a controller; `order` lists robot indices with every leader before its followers.
+    /// Followers start in FORMATION and fall back to FAILSAFE if their leaders are stale.
+    pub fn new(setups: &[RobotSetup], order: &[usize]) -> Self {
+        let slots = setups
+            .iter()
+            .map(|s| Slot {
+                params: s.params,
+                automaton: match s.role {
+                    RobotRole::Leader => Automaton::Leader(LeaderAutomaton::new()),
+                    RobotRole::Follower { spec, leaders } => Automaton::Follower {
+                        automaton: FollowerAutomaton::in_formation(spec),
+                        leaders,
+                    },
+                },
+                limiter: DriveLimiter::new(),
+            })
+            .collect();
+        Self {
+            slots,
+            order: order.to_vec(),
+        }
+    }
+
+    /// Number of robots.
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// True without robots.
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    /// Restarts every leader's mission from its first sub-goal.
+    pub fn start_mission(&mut self) {
+        for s in &mut self.slots {
+            if let Automaton::Leader(l) = &mut s.automaton {
+                l.start_mission();
+            }
+        }
+    }
+
+    /// Current mode of robot `i`.
+    pub fn mode(&self, i: usize) -> Mode {
+        match &self.slots[i].automaton {
+            Automaton::Leader(l) => l.mode(),
+            Automaton::Follower { automaton, .. } => automaton.mode(),
+        }
+    }
+
+    /// Parameters of robot `i`.
+    pub fn params(&self, i: usize) -> &Params {
+        &self.slots[i].params
+    }
+
+    /// Replaces the parameters of robot `i` (validated by the caller).
+    pub fn set_params(&mut self, i: usize, params: Params) {
+        self.slots[i].params = params;
+    }
+
+    /// Replaces the formation slot of follower `i`; leaders are ignored.
+    pub fn set_formation(&mut self, i: usize, spec: FormationSpec) {
+        if let Automaton::Follower { automaton, .. } = &mut self.slots[i].automaton {
+            automaton.set_spec(spec);
+        }
+    }
+
+    /// The formation slot of follower `i`.
+    pub fn formation(&self, i: usize) -> Option<FormationSpec> {
+        match &self.slots[i].automaton {
+            Automaton::Follower { automaton, .. } => Some(automaton.spec()),
+            Automaton::Leader(_) => None,
+        }
+    }
+
+    /// One control tick at time `now` (s) with period `dt`. `goals[i]` are robot `i`'s
+    /// sub-goals (used by leaders). Writes one command per robot into `out`.
+    ///
+    /// Allocation-free. Panics only if the slices are shorter than the fleet.
+    pub fn tick(
+        &mut self,
+        now: f64,
+        dt: f64,
+        observations: &[Observation],
+        goals: &[&[Vec2]],
+        out: &mut [RobotCommand],
+    ) {
+        for k in 0..self.order.len() {
+            let i = self.order[k];
+            let ob = &observations[i];
+            let slot = &mut self.slots[i];
+            let age = if ob.valid && !ob.unhealthy {
+                now - ob.stamp
+            } else {
+                f64::INFINITY
+            };
+            let step = match &mut slot.automaton {
+                Automaton::Leader(l) => {
+                    let input = LeaderInput {
+                        pose: ob.pose,
+                        data_age: age,
+                        obstacle: ob.obstacle,
+                        goals: goals[i],
+                    };
+                    l.step(&input, &slot.params)
+                }
+                Automaton::Follower { automaton, leaders } => {
+                    let view = |j: Option<usize>| {
+                        let lo = &observations[j?];
+                        if !lo.valid {
+                            return None;
+                        }
+                        let age = if lo.unhealthy {
+                            f64::INFINITY
+                        } else {
+                            (now - lo.stamp).max(0.0)
+                        };
+                        Some(LeaderView {
+                            state: LeaderState {
+                                pose: lo.pose,
+                                twist: lo.twist,
+                            },
+                            age,
+                            is_new: lo.is_new,
+                        })
+                    };
+                    let input = FollowerInput {
+                        pose: ob.pose,
+                        data_age: age,
+                        obstacle: ob.obstacle,
+                        leaders: [view(leaders[0]), view(leaders[1])],
+                    };
+                    automaton.step(&input, &slot.params)
+                }
+            };
+            let drive = slot.limiter.apply(step.twist, &slot.params.robot, dt);
+            out[i] = RobotCommand {
+                drive,
+                step: Some(step),
+            };
+        }
+    }
+}

@@ -1,0 +1,143 @@
+//! Unicycle and offset-point kinematics (spec §2).
+//!
+//! `P = (x + a cos theta, y + a sin theta)` is the offset point; `Pdot = M(theta) [v; omega]`
+//! with `M = [[cos, -a sin], [sin, a cos]]` and `det M = a`.
+
+use crate::angle::wrap;
+use crate::vec2::{Vec2, e, e_perp};
+
+/// Robot pose: axle centre ("origin") in the map frame and heading from +x, counter-clockwise.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Pose {
+    /// East coordinate of the axle centre, m.
+    pub x: f64,
+    /// North coordinate of the axle centre, m.
+    pub y: f64,
+    /// Heading, rad, in (-pi, pi].
+    pub theta: f64,
+}
+
+impl Pose {
+    /// A pose with its heading wrapped.
+    pub fn new(x: f64, y: f64, theta: f64) -> Self {
+        Self {
+            x,
+            y,
+            theta: wrap(theta),
+        }
+    }
+
+    /// The axle centre as a vector.
+    #[inline]
+    pub fn origin(&self) -> Vec2 {
+        Vec2::new(self.x, self.y)
+    }
+
+    /// The offset point `P` at distance `a` ahead of the axle centre.
+    #[inline]
+    pub fn offset_point(&self, a: f64) -> Vec2 {
+        self.origin() + a * e(self.theta)
+    }
+
+    /// True when every coordinate is finite.
+    #[inline]
+    pub fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite() && self.theta.is_finite()
+    }
+}
+
+/// Unicycle input: forward speed `v` (m/s) and yaw rate `omega` (rad/s).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Twist {
+    /// Forward speed, m/s.
+    pub v: f64,
+    /// Yaw rate, rad/s, counter-clockwise positive.
+    pub omega: f64,
+}
+
+impl Twist {
+    /// A twist from its parts.
+    pub const fn new(v: f64, omega: f64) -> Self {
+        Self { v, omega }
+    }
+
+    /// Standing still.
+    pub const ZERO: Twist = Twist { v: 0.0, omega: 0.0 };
+
+    /// True when both parts are finite.
+    #[inline]
+    pub fn is_finite(&self) -> bool {
+        self.v.is_finite() && self.omega.is_finite()
+    }
+}
+
+/// Velocity of the offset point: `Pdot = M(theta) u`.
+#[inline]
+pub fn offset_point_velocity(theta: f64, a: f64, u: Twist) -> Vec2 {
+    u.v * e(theta) + a * u.omega * e_perp(theta)
+}
+
+/// Inverse of [`offset_point_velocity`]: the unicycle input that moves `P` with velocity `q`.
+///
+/// `M^-1 = [[cos, sin], [-sin/a, cos/a]]`; `a > 0` is a configuration invariant.
+#[inline]
+pub fn twist_for_offset_velocity(theta: f64, a: f64, q: Vec2) -> Twist {
+    Twist {
+        v: e(theta).dot(&q),
+        omega: e_perp(theta).dot(&q) / a,
+    }
+}
+
+/// Exact integration of the unicycle over `dt` with the input held constant (zero-order hold).
+pub fn integrate(pose: &Pose, u: Twist, dt: f64) -> Pose {
+    let th = pose.theta;
+    let dth = u.omega * dt;
+    let (dx, dy) = if dth.abs() < 1e-9 {
+        // Second-order series of the arc for tiny turns; exact to rounding.
+        let mid = th + 0.5 * dth;
+        (u.v * dt * mid.cos(), u.v * dt * mid.sin())
+    } else {
+        let r = u.v / u.omega;
+        (r * ((th + dth).sin() - th.sin()), -r * ((th + dth).cos() - th.cos()))
+    };
+    Pose {
+        x: pose.x + dx,
+        y: pose.y + dy,
+        theta: wrap(th + dth),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_support::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        /// [A1] `Pdot = M u` against central differences of the geometry; closed-form inverse.
+        #[test]
+        fn a1_offset_point_velocity(pose in pose_strategy(), u in twist_strategy(), a in 0.05f64..0.19) {
+            let h = 1e-6;
+            let fwd = integrate(&pose, u, h).offset_point(a);
+            let back = integrate(&pose, Twist::new(-u.v, -u.omega), h).offset_point(a);
+            let fd = (fwd - back) / (2.0 * h);
+            let an = offset_point_velocity(pose.theta, a, u);
+            prop_assert!((fd - an).norm() < 1e-6, "fd {fd:?} an {an:?}");
+            let back_u = twist_for_offset_velocity(pose.theta, a, an);
+            prop_assert!((back_u.v - u.v).abs() < 1e-9 && (back_u.omega - u.omega).abs() < 1e-9);
+            let m = nalgebra::Matrix2::new(pose.theta.cos(), -a * pose.theta.sin(), pose.theta.sin(), a * pose.theta.cos());
+            prop_assert!((m.determinant() - a).abs() < 1e-12);
+        }
+
+        /// The exact integrator matches a fine RK4 integration.
+        #[test]
+        fn integrate_matches_rk4(pose in pose_strategy(), u in twist_strategy()) {
+            let dt = 0.05;
+            let exact = integrate(&pose, u, dt);
+            let rk = rk4_unicycle(&pose, u, dt, 100);
+            prop_assert!((exact.x - rk.x).abs() < 1e-9 && (exact.y - rk.y).abs() < 1e-9);
+            prop_assert!(wrap(exact.theta - rk.theta).abs() < 1e-9);
+        }
+    }
+}

@@ -1,0 +1,88 @@
+//! `formationd check-config`: validate a configuration and print a short summary.
+
+use formation_config::{Config, HalConfig, Role, map::Obstacle};
+use formation_control::automaton::FormationSpec;
+use std::fmt::Write;
+
+/// A short human-readable summary of a validated configuration.
+pub fn summary(cfg: &Config) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{}: fleet `{}`, {} robots, {} Hz, {:?} automaton",
+        cfg.source,
+        cfg.fleet_name,
+        cfg.robots.len(),
+        cfg.control.rate_hz,
+        cfg.control.automaton
+    );
+    for r in &cfg.robots {
+        let hal = match &r.hal {
+            HalConfig::Sim => "sim".to_string(),
+            HalConfig::Mavlink(m) => format!("mavlink {} sysid {}", m.url, m.system_id),
+        };
+        let role = match (r.role, r.formation) {
+            (Role::Leader, _) => "leader".to_string(),
+            (Role::Follower, Some(f)) => {
+                let names: Vec<&str> = f.leaders.iter().flatten().map(|&i| cfg.robots[i].id.as_str()).collect();
+                match f.spec {
+                    FormationSpec::LPsi(s) => format!(
+                        "follows {} at l={:.2} m, psi={:.3} rad",
+                        names.join(","),
+                        s.l_d,
+                        s.psi_d
+                    ),
+                    FormationSpec::Ll(s) => format!(
+                        "follows {} at l13={:.2} m, l23={:.2} m",
+                        names.join(","),
+                        s.l13_d,
+                        s.l23_d
+                    ),
+                }
+            }
+            (Role::Follower, None) => "follower".to_string(),
+        };
+        let _ = writeln!(
+            s,
+            "  {:<10} {:<42} start ({:.2}, {:.2}, {:.3}) R={:.2} m a={:.2} m  [{hal}]",
+            r.id, role, r.start.x, r.start.y, r.start.theta, r.params.robot.radius, r.params.robot.a
+        );
+    }
+    let circles = cfg
+        .map
+        .obstacles
+        .iter()
+        .filter(|o| matches!(o, Obstacle::Circle { .. }))
+        .count();
+    let b = cfg.map.bounds;
+    let _ = writeln!(
+        s,
+        "map: [{:.1}, {:.1}] x [{:.1}, {:.1}] m, {} obstacles ({} circles, {} polygons)",
+        b.min.x,
+        b.max.x,
+        b.min.y,
+        b.max.y,
+        cfg.map.obstacles.len(),
+        circles,
+        cfg.map.obstacles.len() - circles
+    );
+    let goals: Vec<String> = cfg
+        .mission
+        .goals
+        .iter()
+        .map(|g| format!("({:.1}, {:.1})", g.x, g.y))
+        .collect();
+    let _ = writeln!(
+        s,
+        "mission: {} goal(s) {}{}",
+        goals.len(),
+        goals.join(" "),
+        if cfg.mission.plan { ", planned" } else { "" }
+    );
+    let _ = write!(
+        s,
+        "goal server: {} (system id {})",
+        cfg.goal_server.url, cfg.goal_server.system_id
+    );
+    s
+}

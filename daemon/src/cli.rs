@@ -1,0 +1,94 @@
+//! Command-line interface of `formationd`.
+
+use crate::check_config;
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use formation_config::{Config, ConfigError};
+use formation_control::params::AutomatonKind;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Exit code for bad input (configuration, map, arguments).
+pub const EXIT_BAD_INPUT: u8 = 2;
+/// Exit code for other failures.
+pub const EXIT_FAILURE: u8 = 1;
+
+/// Formation: real-time formation control for teams of differential-drive rovers.
+#[derive(Debug, Parser)]
+#[command(name = "formationd", version, about)]
+pub struct Cli {
+    /// More log output (-v debug, -vv trace); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Sub-commands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Validate a configuration (default: the embedded demo) and print a summary.
+    CheckConfig {
+        /// Configuration file; omit for the embedded default.
+        file: Option<PathBuf>,
+    },
+    /// Run a scenario on the simulated backend in lock-step time; write metrics.json,
+    /// trace.csv and plot.svg.
+    Simulate {
+        /// Scenario (configuration) file; omit for the embedded demo.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Automaton: `sliding` (the paper's) or `naive` (the chattering baseline).
+        #[arg(long, value_parser = parse_automaton_arg)]
+        automaton: Option<AutomatonKind>,
+        /// Seed of the simulator's noise and drops.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
+}
+
+fn parse_automaton_arg(s: &str) -> Result<AutomatonKind, String> {
+    formation_config::parse_automaton(s).ok_or_else(|| format!("unknown automaton `{s}`: use `sliding` or `naive`"))
+}
+
+/// Loads `file`, or the embedded default when `None`.
+pub fn load_config(file: Option<&Path>) -> Result<Config, ConfigError> {
+    match file {
+        Some(f) => formation_config::load_file(f),
+        None => formation_config::embedded_default(),
+    }
+}
+
+/// Runs one command and returns the process exit code.
+pub fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::CheckConfig { file } => match load_config(file.as_deref()) {
+            Ok(cfg) => {
+                println!("{}", check_config::summary(&cfg));
+                Ok(ExitCode::SUCCESS)
+            }
+            Err(e) => bad_config(&e),
+        },
+        Command::Simulate {
+            scenario,
+            automaton,
+            seed,
+            out,
+        } => {
+            let cfg = match load_config(scenario.as_deref()) {
+                Ok(c) => c,
+                Err(e) => return bad_config(&e),
+            };
+            crate::simulate_cmd::run(&cfg, automaton, seed, &out)
+        }
+    }
+}
+
+fn bad_config(e: &ConfigError) -> Result<ExitCode> {
+    eprintln!("formationd: invalid configuration: {e}");
+    Ok(ExitCode::from(EXIT_BAD_INPUT))
+}

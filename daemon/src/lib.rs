@@ -1,0 +1,12 @@
+//! # formationd
+//!
+//! The daemon and tools of Formation: `check-config`, `simulate` (the scenario runner),
+//! `plan`, and (with the real-time loop) `run`, `hal` and `jitter`. The library part holds
+//! everything the binary does, so the end-to-end tests can drive it in-process.
+
+pub mod check_config;
+pub mod cli;
+pub mod logging;
+pub mod planning;
+pub mod simulate;
+pub mod simulate_cmd;

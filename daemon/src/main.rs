@@ -1,0 +1,17 @@
+//! `formationd`: Formation's daemon and tools. See `formationd --help`.
+
+use clap::Parser;
+use formationd::cli::{Cli, run};
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    formationd::logging::init(cli.verbose);
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("formationd: error: {e:#}");
+            ExitCode::from(formationd::cli::EXIT_FAILURE)
+        }
+    }
+}

@@ -1,0 +1,77 @@
+//! `metrics.json`: what a scenario run measured, in SI units.
+
+use formation_config::Config;
+use formation_control::automaton::FormationSpec;
+use formation_control::vec2::e;
+use formation_sim::SimWorld;
+use serde::Serialize;
+
+/// Per-robot results.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RobotMetrics {
+    /// Robot id.
+    pub id: String,
+    /// `leader` or `follower`.
+    pub role: String,
+    /// Formation error at the end of the run (0 for leaders), m.
+    pub formation_error_final_m: f64,
+    /// RMS of the formation error over the run, m.
+    pub formation_error_rms_m: f64,
+    /// Smallest clearance between the body outline and any obstacle or the bounds, m (< 0: collision).
+    pub min_obstacle_clearance_m: f64,
+    /// Smallest clearance between this body outline and another robot's, m.
+    pub min_robot_clearance_m: f64,
+    /// Number of contacts.
+    pub collisions: usize,
+    /// Number of mode transitions.
+    pub mode_transitions: usize,
+    /// Zeno bursts (5 transitions within 1 s, spec §7.5).
+    pub zeno_bursts: usize,
+    /// Largest number of transitions within any 1 s window.
+    pub max_transitions_per_s: usize,
+    /// Distance travelled by the axle centre, m.
+    pub path_length_m: f64,
+}
+
+/// The whole run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metrics {
+    /// Scenario name.
+    pub scenario: String,
+    /// Every leader reached its last goal.
+    pub goal_reached: bool,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Wall-clock time of the run, s.
+    pub wall_time_s: f64,
+    /// `sliding` or `naive`.
+    pub automaton: String,
+    /// Simulator seed.
+    pub seed: u64,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// When every leader had arrived, s.
+    pub arrival_time_s: Option<f64>,
+    /// Per-robot results, in configuration order.
+    pub robots: Vec<RobotMetrics>,
+}
+
+/// Formation error of robot `i` from true poses: for l-psi the distance between its offset point
+/// and its slot point `p_L + l_d e(theta_L + psi_d)`; for l-l the norm of the two distance errors.
+pub fn formation_error(cfg: &Config, world: &SimWorld, i: usize) -> f64 {
+    let Some(f) = cfg.robots[i].formation else { return 0.0 };
+    let a = cfg.robots[i].params.robot.a;
+    let p = world.true_pose(i).offset_point(a);
+    match (f.spec, f.leaders) {
+        (FormationSpec::LPsi(s), [Some(l), _]) => {
+            let lp = world.true_pose(l);
+            (lp.origin() + s.l_d * e(lp.theta + s.psi_d) - p).norm()
+        }
+        (FormationSpec::Ll(s), [Some(l1), Some(l2)]) => {
+            let e1 = (p - world.true_pose(l1).origin()).norm() - s.l13_d;
+            let e2 = (p - world.true_pose(l2).origin()).norm() - s.l23_d;
+            (e1 * e1 + e2 * e2).sqrt()
+        }
+        _ => 0.0,
+    }
+}

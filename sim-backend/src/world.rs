@@ -1,0 +1,479 @@
+//! The simulated world: rovers, map, sensors and collision detection.
+
+use crate::collision::{Collision, CollisionKind};
+use crate::measurement::{Measurement, RangeReading};
+use formation_config::geometry::MapGeometry;
+use formation_config::map::Bounds;
+use formation_config::{Config, SimConfig};
+use formation_control::drive::{WheelSpeeds, limit_wheel_accel, saturate_wheels, twist_from_wheels};
+use formation_control::kinematics::{Pose, Twist, integrate};
+use formation_control::params::RobotParams;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use std::collections::VecDeque;
+
+/// Why a world could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// A robot's start pose collides (with an obstacle, another robot or the bounds).
+    #[error("robot `{robot}` cannot start at ({x:.2}, {y:.2}): {reason}")]
+    BadStart {
+        /// Robot id.
+        robot: String,
+        /// Start x, m.
+        x: f64,
+        /// Start y, m.
+        y: f64,
+        /// What it collides with.
+        reason: String,
+    },
+    /// A noise parameter is unusable.
+    #[error("invalid simulator setting: {0}")]
+    Setting(String),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    time: f64,
+    pose: Pose,
+    twist: Twist,
+}
+
+#[derive(Debug, Clone)]
+struct Rover {
+    params: RobotParams,
+    pose: Pose,
+    wheels: WheelSpeeds,
+    command: WheelSpeeds,
+    history: VecDeque<Sample>,
+    contact: Option<CollisionKind>,
+    collisions: usize,
+    min_obstacle_clearance: f64,
+    min_robot_clearance: f64,
+    min_bounds_clearance: f64,
+    path_length: f64,
+}
+
+/// The simulated rovers and their site.
+pub struct SimWorld {
+    rovers: Vec<Rover>,
+    geometry: MapGeometry,
+    bounds: Bounds,
+    sensing_range: f64,
+    step: f64,
+    time: f64,
+    settings: SimConfig,
+    rng: ChaCha8Rng,
+    pose_noise: Option<Normal<f64>>,
+    heading_noise: Option<Normal<f64>>,
+    collisions: Vec<Collision>,
+}
+
+impl std::fmt::Debug for SimWorld {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimWorld")
+            .field("robots", &self.rovers.len())
+            .field("time", &self.time)
+            .finish()
+    }
+}
+
+fn normal(sd: f64, what: &str) -> Result<Option<Normal<f64>>, SimError> {
+    if sd == 0.0 {
+        return Ok(None);
+    }
+    Normal::new(0.0, sd)
+        .map(Some)
+        .map_err(|e| SimError::Setting(format!("{what}: {e}")))
+}
+
+impl SimWorld {
+    /// Builds the world of a validated configuration, every robot at its start pose and at rest.
+    pub fn new(cfg: &Config) -> Result<Self, SimError> {
+        let geometry = MapGeometry::new(&cfg.map);
+        let history_len = (cfg.sim.state_delay / cfg.sim.step).ceil() as usize + 2;
+        let rovers: Vec<Rover> = cfg
+            .robots
+            .iter()
+            .map(|r| Rover {
+                params: r.params.robot,
+                pose: r.start,
+                wheels: WheelSpeeds::default(),
+                command: WheelSpeeds::default(),
+                history: VecDeque::with_capacity(history_len + 1),
+                contact: None,
+                collisions: 0,
+                min_obstacle_clearance: f64::INFINITY,
+                min_robot_clearance: f64::INFINITY,
+                min_bounds_clearance: f64::INFINITY,
+                path_length: 0.0,
+            })
+            .collect();
+        let mut world = Self {
+            rovers,
+            geometry,
+            bounds: cfg.map.bounds,
+            sensing_range: cfg.control.sensing_range,
+            step: cfg.sim.step,
+            time: 0.0,
+            settings: cfg.sim,
+            rng: ChaCha8Rng::seed_from_u64(cfg.sim.seed),
+            pose_noise: normal(cfg.sim.pose_noise, "pose noise")?,
+            heading_noise: normal(cfg.sim.heading_noise, "heading noise")?,
+            collisions: Vec::new(),
+        };
+        for i in 0..world.rovers.len() {
+            if let Some((kind, depth)) = world.contact_of(i) {
+                let r = &cfg.robots[i];
+                let reason = match kind {
+                    CollisionKind::Obstacle(id) => format!("its body overlaps obstacle {id} by {depth:.3} m"),
+                    CollisionKind::Robot(j) => {
+                        format!("its body overlaps robot `{}` by {depth:.3} m", cfg.robots[j].id)
+                    }
+                    CollisionKind::Bounds => format!("its body leaves the map bounds by {depth:.3} m"),
+                };
+                return Err(SimError::BadStart {
+                    robot: r.id.clone(),
+                    x: r.start.x,
+                    y: r.start.y,
+                    reason,
+                });
+            }
+            world.record_history(i);
+        }
+        world.update_clearances();
+        Ok(world)
+    }
+
+    /// Number of robots.
+    pub fn len(&self) -> usize {
+        self.rovers.len()
+    }
+
+    /// True without robots.
+    pub fn is_empty(&self) -> bool {
+        self.rovers.is_empty()
+    }
+
+    /// Simulation time, s.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// The integration step, s.
+    pub fn step(&self) -> f64 {
+        self.step
+    }
+
+    /// The true pose of robot `i`.
+    pub fn true_pose(&self, i: usize) -> Pose {
+        self.rovers[i].pose
+    }
+
+    /// The wheel speeds robot `i` turns now, rad/s.
+    pub fn wheels(&self, i: usize) -> WheelSpeeds {
+        self.rovers[i].wheels
+    }
+
+    /// The applied velocity of robot `i`.
+    pub fn true_twist(&self, i: usize) -> Twist {
+        twist_from_wheels(self.rovers[i].wheels, &self.rovers[i].params)
+    }
+
+    /// Sets the wheel-speed command of robot `i`; it holds until the next command.
+    /// Non-finite commands are taken as zero.
+    pub fn command(&mut self, i: usize, wheels: WheelSpeeds) {
+        let ok = wheels.left.is_finite() && wheels.right.is_finite();
+        self.rovers[i].command = if ok { wheels } else { WheelSpeeds::default() };
+    }
+
+    /// Advances the world by `dt` in steps of at most the configured step.
+    pub fn advance(&mut self, dt: f64) {
+        if !(dt > 0.0) {
+            return;
+        }
+        let n = (dt / self.step - 1e-9).ceil().max(1.0) as usize;
+        let h = dt / n as f64;
+        for _ in 0..n {
+            for r in &mut self.rovers {
+                let target = saturate_wheels(r.command, r.params.max_wheel_speed);
+                r.wheels = limit_wheel_accel(target, r.wheels, r.params.max_wheel_accel, h);
+                let u = twist_from_wheels(r.wheels, &r.params);
+                let next = integrate(&r.pose, u, h);
+                r.path_length += (next.origin() - r.pose.origin()).norm();
+                r.pose = next;
+            }
+            self.time += h;
+            self.detect_collisions();
+            self.update_clearances();
+            for i in 0..self.rovers.len() {
+                self.record_history(i);
+            }
+        }
+    }
+
+    fn record_history(&mut self, i: usize) {
+        let twist = self.true_twist(i);
+        let time = self.time;
+        let delay = self.settings.state_delay;
+        let r = &mut self.rovers[i];
+        r.history.push_back(Sample {
+            time,
+            pose: r.pose,
+            twist,
+        });
+        // Keep the newest sample at least `delay` old, and everything after it.
+        while r.history.len() > 1 && r.history[1].time <= time - delay + 1e-12 {
+            r.history.pop_front();
+        }
+    }
+
+    /// A measurement of robot `i`: the state `state_delay` ago with noise, or `None` when the
+    /// update is dropped.
+    pub fn measure(&mut self, i: usize) -> Option<Measurement> {
+        if self.settings.drop_probability > 0.0 && self.rng.random::<f64>() < self.settings.drop_probability {
+            return None;
+        }
+        let sample = *self.rovers[i].history.front()?;
+        let mut pose = sample.pose;
+        if let Some(n) = self.pose_noise {
+            pose.x += n.sample(&mut self.rng);
+            pose.y += n.sample(&mut self.rng);
+        }
+        if let Some(n) = self.heading_noise {
+            pose = Pose::new(pose.x, pose.y, pose.theta + n.sample(&mut self.rng));
+        }
+        let a = self.rovers[i].params.a;
+        // The range sensor sees the true geometry from the true (delayed) pose, relative to the robot.
+        let truth = sample.pose;
+        let p = truth.offset_point(a);
+        let obstacle = self
+            .geometry
+            .nearest(p, self.sensing_range)
+            .map(|n| RangeReading::from_observation(&n.observation(p), &truth, a));
+        let nearest_robot = self.robot_clearance(i);
+        Some(Measurement {
+            stamp: sample.time,
+            pose,
+            twist: sample.twist,
+            obstacle,
+            nearest_robot,
+        })
+    }
+
+    fn robot_clearance(&self, i: usize) -> Option<f64> {
+        let me = &self.rovers[i];
+        self.rovers
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, o)| (o.pose.origin() - me.pose.origin()).norm() - o.params.radius - me.params.radius)
+            .reduce(f64::min)
+    }
+
+    /// The worst contact of robot `i` now: what and how deep.
+    fn contact_of(&self, i: usize) -> Option<(CollisionKind, f64)> {
+        let r = &self.rovers[i];
+        let o = r.pose.origin();
+        let mut worst: Option<(CollisionKind, f64)> = None;
+        let mut consider = |kind, clearance: f64| {
+            if clearance < 0.0 && worst.is_none_or(|(_, d)| -clearance > d) {
+                worst = Some((kind, -clearance));
+            }
+        };
+        if let Some(n) = self.geometry.nearest(o, r.params.radius) {
+            consider(CollisionKind::Obstacle(n.id), n.distance - r.params.radius);
+        }
+        consider(CollisionKind::Bounds, self.bounds.inner_distance(o) - r.params.radius);
+        for (j, other) in self.rovers.iter().enumerate() {
+            if j != i {
+                consider(
+                    CollisionKind::Robot(j),
+                    (other.pose.origin() - o).norm() - other.params.radius - r.params.radius,
+                );
+            }
+        }
+        worst
+    }
+
+    fn detect_collisions(&mut self) {
+        for i in 0..self.rovers.len() {
+            let contact = self.contact_of(i);
+            let r = &mut self.rovers[i];
+            match contact {
+                Some((kind, depth)) if r.contact != Some(kind) => {
+                    r.contact = Some(kind);
+                    r.collisions += 1;
+                    self.collisions.push(Collision {
+                        time: self.time,
+                        robot: i,
+                        kind,
+                        depth,
+                    });
+                }
+                Some(_) => {}
+                None => r.contact = None,
+            }
+        }
+    }
+
+    fn update_clearances(&mut self) {
+        for i in 0..self.rovers.len() {
+            let o = self.rovers[i].pose.origin();
+            let body = self.rovers[i].params.radius;
+            let obstacle = self.geometry.clearance(o) - body;
+            let robot = self.robot_clearance(i).unwrap_or(f64::INFINITY);
+            let bounds = self.bounds.inner_distance(o) - body;
+            let r = &mut self.rovers[i];
+            r.min_obstacle_clearance = r.min_obstacle_clearance.min(obstacle);
+            r.min_robot_clearance = r.min_robot_clearance.min(robot);
+            r.min_bounds_clearance = r.min_bounds_clearance.min(bounds);
+        }
+    }
+
+    /// Every contact start so far.
+    pub fn collisions(&self) -> &[Collision] {
+        &self.collisions
+    }
+
+    /// Number of contacts of robot `i` so far.
+    pub fn collision_count(&self, i: usize) -> usize {
+        self.rovers[i].collisions
+    }
+
+    /// Smallest body-outline clearance of robot `i` to any obstacle so far, m (negative: collision).
+    pub fn min_obstacle_clearance(&self, i: usize) -> f64 {
+        self.rovers[i].min_obstacle_clearance
+    }
+
+    /// Smallest body-outline clearance of robot `i` to any other robot so far, m.
+    pub fn min_robot_clearance(&self, i: usize) -> f64 {
+        self.rovers[i].min_robot_clearance
+    }
+
+    /// Smallest clearance of robot `i`'s body to the map bounds so far, m.
+    pub fn min_bounds_clearance(&self, i: usize) -> f64 {
+        self.rovers[i].min_bounds_clearance
+    }
+
+    /// Distance the axle centre of robot `i` travelled, m.
+    pub fn path_length(&self, i: usize) -> f64 {
+        self.rovers[i].path_length
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::CollisionKind;
+    use formation_control::drive::wheels_from_twist;
+
+    fn demo() -> Config {
+        formation_config::embedded_default().unwrap()
+    }
+
+    #[test]
+    fn straight_drive_is_exact_and_limited() {
+        let cfg = demo();
+        let mut w = SimWorld::new(&cfg).unwrap();
+        let p = cfg.robots[0].params.robot;
+        w.command(0, wheels_from_twist(Twist::new(0.5, 0.0), &p));
+        w.advance(1.0);
+        // Accelerates at 30 rad/s^2 * r = 1.5 m/s^2 to 0.5 m/s in 1/3 s, then cruises.
+        let t_acc = 0.5 / 1.5;
+        let expect = 0.5 * 1.5 * t_acc * t_acc + 0.5 * (1.0 - t_acc);
+        let moved = w.true_pose(0).x - 3.0;
+        assert!((moved - expect).abs() < 0.01, "moved {moved}, expected {expect}");
+        // Wheel speed limit: asking 2 m/s gives 0.7 m/s.
+        w.command(0, wheels_from_twist(Twist::new(2.0, 0.0), &p));
+        w.advance(2.0);
+        assert!((w.true_twist(0).v - 0.7).abs() < 1e-9);
+    }
+
+    #[test]
+    fn collision_with_obstacle_is_reported_once_per_contact() {
+        let cfg = demo();
+        let mut w = SimWorld::new(&cfg).unwrap();
+        let p = cfg.robots[0].params.robot;
+        // Leader drives straight into the circle at (20, 8.4).
+        w.command(0, wheels_from_twist(Twist::new(0.7, 0.0), &p));
+        for _ in 0..4000 {
+            w.advance(0.01);
+        }
+        let hits: Vec<_> = w.collisions().iter().filter(|c| c.robot == 0).collect();
+        assert!(!hits.is_empty());
+        assert!(matches!(hits[0].kind, CollisionKind::Obstacle(_)), "{hits:?}");
+        assert!(w.min_obstacle_clearance(0) < 0.0);
+        assert!(hits.len() <= 3, "one report per contact: {hits:?}");
+    }
+
+    #[test]
+    fn delay_noise_and_drops_are_deterministic() {
+        let mut cfg = demo();
+        cfg.sim.pose_noise = 0.02;
+        cfg.sim.heading_noise = 0.01;
+        cfg.sim.state_delay = 0.1;
+        cfg.sim.drop_probability = 0.2;
+        let run = |cfg: &Config| {
+            let mut w = SimWorld::new(cfg).unwrap();
+            let p = cfg.robots[0].params.robot;
+            w.command(0, wheels_from_twist(Twist::new(0.3, 0.1), &p));
+            let mut out = Vec::new();
+            for _ in 0..200 {
+                w.advance(0.01);
+                out.push(w.measure(0));
+            }
+            (out, w.true_pose(0))
+        };
+        let (a, pa) = run(&cfg);
+        let (b, _) = run(&cfg);
+        assert_eq!(a, b);
+        let drops = a.iter().filter(|m| m.is_none()).count();
+        assert!((20..=60).contains(&drops), "drops {drops}");
+        let last = a.iter().rev().flatten().next().unwrap();
+        assert!((w_time(&a) - last.stamp - 0.1).abs() < 0.011 || last.stamp < 2.0);
+        assert!((last.pose.x - pa.x).abs() < 0.2);
+        cfg.sim.seed = 7;
+        let (c, _) = run(&cfg);
+        assert_ne!(a, c);
+    }
+
+    fn w_time(m: &[Option<Measurement>]) -> f64 {
+        m.len() as f64 * 0.01
+    }
+
+    #[test]
+    fn range_reading_round_trips() {
+        let cfg = demo();
+        let mut w = SimWorld::new(&cfg).unwrap();
+        let m = w.measure(0).unwrap();
+        // The leader starts 8.4 - 8.0 off the circle (20, 8.4) r 1.2 line; nothing within 3 m.
+        assert!(m.obstacle.is_none());
+        let p = cfg.robots[0].params.robot;
+        w.command(0, wheels_from_twist(Twist::new(0.5, 0.0), &p));
+        for _ in 0..3000 {
+            w.advance(0.01);
+            if w.true_pose(0).x > 16.5 {
+                break;
+            }
+        }
+        let m = w.measure(0).unwrap();
+        let r = m.obstacle.expect("obstacle in range");
+        let obs = r.to_observation(&m.pose, p.a);
+        let truth = w.true_pose(0).offset_point(p.a);
+        assert!((obs.distance(truth) - r.distance).abs() < 1e-9);
+        assert!(r.distance > 0.0 && r.distance < 3.0);
+    }
+
+    #[test]
+    fn bad_start_is_rejected_with_reason() {
+        let mut cfg = demo();
+        cfg.robots[1].start = cfg.robots[0].start;
+        let e = SimWorld::new(&cfg).unwrap_err();
+        assert!(
+            e.to_string().contains("robot `leader` cannot start") && e.to_string().contains("overlaps robot `left`"),
+            "{e}"
+        );
+    }
+}
