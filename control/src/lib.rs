@@ -38,4 +38,7 @@ pub mod vec2;
 #[cfg(test)]
 mod test_support;
 
+#[cfg(test)]
+mod scenario_tests;
+
 pub use error::ControlError;
