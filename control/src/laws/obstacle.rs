@@ -134,8 +134,17 @@ pub fn avoid(
     );
     let mut q = s.q;
     if s.damped {
-        let weight = 1.0 - s.det.abs() / formation.eps_sing;
-        q += weight * tie_speed * e(alpha + side * core::f64::consts::FRAC_PI_2);
+        // Near-parallel rows: the goal is behind the obstacle. Blend, with weight
+        // w = 1 - |det|/eps_sing (0 at the threshold, so the command stays continuous), from the
+        // damped solution to "hold the distance row exactly and go around on `side`". The spec's
+        // additive tie-break (§5.2) deadlocks at flat boundaries: there the damped solution
+        // trades the distance row against the clamped l row (settling at d = 2R - r1_max) and
+        // pulls P back onto the reference-obstacle line, cancelling the tie-break; so the part
+        // of the damped solution that opposes `side` is dropped as well.
+        let w = 1.0 - s.det.abs() / formation.eps_sing;
+        let around = e(alpha + side * core::f64::consts::FRAC_PI_2);
+        let against = q.dot(&around).min(0.0);
+        q = (1.0 - w) * (q - against * around) + w * (-row2 * n + tie_speed * around);
     }
     Ok(LawOutput::from_point_velocity(pose, robot.a, q, s.damped))
 }

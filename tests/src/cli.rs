@@ -1,0 +1,137 @@
+//! The `formationd` binary: exit codes, messages and output files.
+
+use crate::{formationd, scenario, workspace};
+use std::process::Command;
+
+fn run(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(formationd())
+        .args(args)
+        .output()
+        .expect("running formationd");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn check_config_embedded_default() {
+    let (code, out, _) = run(&["check-config"]);
+    assert_eq!(code, 0);
+    assert!(out.contains("fleet `demo`, 4 robots") && out.contains("map:"), "{out}");
+}
+
+#[test]
+fn check_config_every_shipped_file() {
+    for dir in ["config/examples", "config/scenarios"] {
+        for e in std::fs::read_dir(workspace().join(dir)).unwrap() {
+            let p = e.unwrap().path();
+            let (code, out, err) = run(&["check-config", p.to_str().unwrap()]);
+            assert_eq!(code, 0, "{}: {out}{err}", p.display());
+        }
+    }
+}
+
+#[test]
+fn check_config_bad_files_exit_2_with_location() {
+    let dir = std::env::temp_dir().join(format!("formation-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cases = [
+        ("garbage.toml", "\u{1}\u{2}[[[", "garbage.toml:1:"),
+        ("binary.toml", "\u{0}\u{0}\u{ff}", "binary.toml:1:"),
+        ("unknown.toml", "[fleet]\nnmae = \"x\"\n", "unknown field `nmae`"),
+    ];
+    for (name, text, expect) in cases {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        let (code, _, err) = run(&["check-config", p.to_str().unwrap()]);
+        assert_eq!(code, 2, "{name}: {err}");
+        assert!(err.contains(expect), "{name}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    let (code, _, err) = run(&["check-config", "/nonexistent/formation.toml"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("cannot read the file"), "{err}");
+}
+
+#[test]
+fn simulate_writes_metrics_trace_and_plot() {
+    let dir = std::env::temp_dir().join(format!("formation-sim-{}", std::process::id()));
+    let (code, out, err) = run(&[
+        "simulate",
+        "--scenario",
+        scenario("corridor").to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+    for key in ["goal_reached", "sim_time_s", "wall_time_s", "automaton", "robots"] {
+        assert!(metrics.get(key).is_some(), "metrics.json lacks {key}");
+    }
+    let robot = &metrics["robots"][0];
+    for key in [
+        "id",
+        "role",
+        "formation_error_final_m",
+        "formation_error_rms_m",
+        "min_obstacle_clearance_m",
+        "min_robot_clearance_m",
+        "collisions",
+        "mode_transitions",
+        "zeno_bursts",
+        "path_length_m",
+    ] {
+        assert!(robot.get(key).is_some(), "robot metrics lack {key}");
+    }
+    assert_eq!(metrics["goal_reached"], serde_json::Value::Bool(true));
+    let trace = std::fs::read_to_string(dir.join("trace.csv")).unwrap();
+    assert!(trace.starts_with("time_s,robot,x_m,y_m,theta_rad,v_mps,w_radps,mode"));
+    assert!(trace.lines().count() > 100);
+    let svg = std::fs::read_to_string(dir.join("plot.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("x east [m]") && svg.contains("leader (leader)"));
+}
+
+#[test]
+fn simulate_rejects_a_scenario_that_cannot_start() {
+    let dir = std::env::temp_dir().join(format!("formation-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(scenario("corridor"))
+        .unwrap()
+        .replace("start = [0.7, 6.0, 0.0]", "start = [1.9, 6.1, 0.0]");
+    let p = dir.join("overlap.toml");
+    std::fs::write(&p, text).unwrap();
+    let (code, _, err) = run(&[
+        "simulate",
+        "--scenario",
+        p.to_str().unwrap(),
+        "--out",
+        dir.join("o").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("cannot start") && err.contains("overlaps robot `tail`"),
+        "{err}"
+    );
+    let inside = std::fs::read_to_string(scenario("corridor"))
+        .unwrap()
+        .replace("start = [2.0, 6.0, 0.0]", "start = [10.0, 3.0, 0.0]");
+    std::fs::write(&p, inside).unwrap();
+    let (code, _, err) = run(&[
+        "simulate",
+        "--scenario",
+        p.to_str().unwrap(),
+        "--out",
+        dir.join("o").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("robots[0].start") && err.contains("starts inside an obstacle"),
+        "{err}"
+    );
+    let (code, _, err) = run(&["simulate", "--automaton", "fuzzy"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("unknown automaton `fuzzy`"), "{err}");
+}

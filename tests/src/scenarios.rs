@@ -1,0 +1,160 @@
+//! The shipped scenarios through the whole stack (config -> planner -> automata -> simulator).
+
+use crate::scenario;
+use formation_control::params::AutomatonKind;
+use formationd::simulate::{RunOptions, RunResult, output, run_scenario};
+
+fn run(name: &str, automaton: Option<AutomatonKind>) -> (formation_config::Config, RunResult) {
+    let cfg = formation_config::load_file(&scenario(name)).unwrap_or_else(|e| panic!("{e}"));
+    let opts = RunOptions {
+        automaton,
+        ..RunOptions::default()
+    };
+    let r = run_scenario(&cfg, &opts, |_, _| {}).unwrap_or_else(|e| panic!("{name}: {e}"));
+    (cfg, r)
+}
+
+fn assert_no_collision(name: &str, r: &RunResult) {
+    assert!(r.collisions.is_empty(), "{name}: collisions {:?}", r.collisions);
+    for m in &r.metrics.robots {
+        assert_eq!(m.collisions, 0, "{name}: {}", m.id);
+        assert!(
+            m.min_obstacle_clearance_m > 0.0 && m.min_robot_clearance_m > 0.0,
+            "{name}: {m:?}"
+        );
+    }
+}
+
+#[test]
+fn fig2_reaches_the_goal_in_formation_without_collision() {
+    let (cfg, r) = run("fig2", None);
+    assert!(r.metrics.goal_reached, "fig2 did not arrive");
+    assert_no_collision("fig2", &r);
+    for (i, m) in r.metrics.robots.iter().enumerate() {
+        let p = cfg.robots[i].params.robot;
+        // Spec: d_obs >= 2R keeps the body at least R - a from obstacles.
+        assert!(
+            m.min_obstacle_clearance_m >= p.radius - p.a,
+            "{}: clearance {}",
+            m.id,
+            m.min_obstacle_clearance_m
+        );
+        if cfg.robots[i].formation.is_some() {
+            assert!(
+                m.formation_error_final_m < 0.05,
+                "{}: final error {}",
+                m.id,
+                m.formation_error_final_m
+            );
+        }
+    }
+    // On straight stretches (leader yaw rate ~0 for at least 8 s) every follower is within 5 cm
+    // at the end of the stretch.
+    let leader = cfg.first_leader().unwrap();
+    let mut start = None;
+    let mut checked = 0;
+    let rows: Vec<_> = r.trace.iter().filter(|t| t.robot == leader).collect();
+    for (k, row) in rows.iter().enumerate() {
+        let straight = row.omega.abs() < 1e-3 && row.v > 0.1;
+        match (straight, start) {
+            (true, None) => start = Some(row.time),
+            (false, Some(s)) => {
+                if row.time - s >= 8.0 {
+                    let t_end = rows[k - 1].time;
+                    for f in r
+                        .trace
+                        .iter()
+                        .filter(|t| (t.time - t_end).abs() < 1e-9 && t.robot != leader)
+                    {
+                        assert!(
+                            f.formation_error < 0.05,
+                            "follower {} error {} at t = {t_end}",
+                            f.robot,
+                            f.formation_error
+                        );
+                        checked += 1;
+                    }
+                }
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    assert!(
+        checked >= 3,
+        "no straight stretch long enough was found ({checked} checks)"
+    );
+}
+
+#[test]
+fn chatter_sliding_removes_zeno_bursts() {
+    let (_, s) = run("chatter", Some(AutomatonKind::Sliding));
+    let (_, n) = run("chatter", Some(AutomatonKind::Naive));
+    assert!(s.metrics.goal_reached);
+    let (sl, nl) = (&s.metrics.robots[0], &n.metrics.robots[0]);
+    assert_eq!(sl.zeno_bursts, 0, "sliding bursts");
+    assert!(sl.mode_transitions <= 6, "sliding transitions {}", sl.mode_transitions);
+    assert!(nl.zeno_bursts >= 1, "naive shows no burst: {nl:?}");
+    assert!(
+        nl.mode_transitions >= 5 * sl.mode_transitions,
+        "naive {} vs sliding {}",
+        nl.mode_transitions,
+        sl.mode_transitions
+    );
+    assert_no_collision("chatter", &s);
+}
+
+#[test]
+fn two_leader_corridor_and_wall_arrive_without_collision() {
+    for name in ["two-leader", "corridor", "wall"] {
+        let (cfg, r) = run(name, None);
+        assert!(r.metrics.goal_reached, "{name} did not arrive");
+        assert_no_collision(name, &r);
+        for (i, m) in r.metrics.robots.iter().enumerate() {
+            let p = cfg.robots[i].params.robot;
+            assert!(
+                m.min_obstacle_clearance_m >= p.radius - p.a,
+                "{name}/{}: clearance {}",
+                m.id,
+                m.min_obstacle_clearance_m
+            );
+            if cfg.robots[i].formation.is_some() {
+                assert!(
+                    m.formation_error_final_m < 0.05,
+                    "{name}/{}: final error {}",
+                    m.id,
+                    m.formation_error_final_m
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn noisy_has_no_collision() {
+    let (_, r) = run("noisy", None);
+    assert_no_collision("noisy", &r);
+    assert!(r.metrics.goal_reached);
+}
+
+fn without_wall_time(json: &str) -> String {
+    json.lines()
+        .filter(|l| !l.contains("\"wall_time_s\""))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn same_seed_gives_identical_metrics() {
+    let cfg = formation_config::load_file(&scenario("noisy")).unwrap();
+    let go = |seed| {
+        let opts = RunOptions {
+            seed: Some(seed),
+            ..RunOptions::default()
+        };
+        without_wall_time(&output::metrics_json(&run_scenario(&cfg, &opts, |_, _| {}).unwrap()))
+    };
+    let a = go(5);
+    assert_eq!(a, go(5));
+    assert_ne!(a, go(6), "a different seed should change the noisy run");
+}
