@@ -1,1 +1,53 @@
-fn main() {}
+//! One evaluation of each control law and of the drive pipeline (issue target: <= 100 ns each).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use formation_control::automaton::{FollowerAutomaton, FollowerInput, FormationSpec, LeaderAutomaton, LeaderInput, LeaderView};
+use formation_control::drive::DriveLimiter;
+use formation_control::kinematics::{Pose, Twist};
+use formation_control::laws::LeaderState;
+use formation_control::laws::ll::{LlSlot, ll_control};
+use formation_control::laws::lpsi::{LPsiMemory, LPsiSlot, lpsi_control};
+use formation_control::laws::nav::navigate;
+use formation_control::laws::obstacle::{AvoidReference, ObstacleObs, avoid};
+use formation_control::laws::slide::slide;
+use formation_control::params::Params;
+use formation_control::vec2::Vec2;
+use std::hint::black_box;
+
+fn laws(c: &mut Criterion) {
+    let p = Params::default();
+    let pose = Pose::new(1.0, 2.0, 0.3);
+    let leader = LeaderState { pose: Pose::new(2.0, 2.5, 0.1), twist: Twist::new(0.3, 0.1) };
+    let leader2 = LeaderState { pose: Pose::new(2.0, 1.3, 0.1), twist: Twist::new(0.3, 0.1) };
+    let ob = ObstacleObs { id: 0, center: Vec2::new(2.0, 3.0), radius: 0.5 };
+    let goal = Vec2::new(8.0, 2.0);
+    c.bench_function("nav", |b| b.iter(|| navigate(black_box(&pose), black_box(goal), &p.robot, &p.nav)));
+    let slot = LPsiSlot { l_d: 1.0, psi_d: 2.5 };
+    c.bench_function("lpsi", |b| {
+        let mut m = LPsiMemory::default();
+        b.iter(|| lpsi_control(black_box(&pose), black_box(&leader), &slot, &p.robot, &p.formation, &mut m))
+    });
+    let ll = LlSlot { l13_d: 1.2, l23_d: 1.2 };
+    c.bench_function("ll", |b| b.iter(|| ll_control(black_box(&pose), black_box(&leader), &leader2, &ll, &p.robot, &p.formation)));
+    c.bench_function("avoid", |b| {
+        b.iter(|| avoid(black_box(&pose), black_box(&ob), &AvoidReference::Goal(goal), 1.0, &p.robot, &p.obstacle, &p.formation, 0.25))
+    });
+    c.bench_function("slide", |b| b.iter(|| slide(black_box(&pose), black_box(&ob), 1.0, 0.25, 2.0, 0.1)));
+    c.bench_function("drive_pipeline", |b| {
+        let mut lim = DriveLimiter::new();
+        b.iter(|| lim.apply(black_box(Twist::new(0.5, 1.0)), &p.robot, 0.01))
+    });
+    let goals = [goal];
+    c.bench_function("leader_automaton_step", |b| {
+        let mut a = LeaderAutomaton::new();
+        b.iter(|| a.step(black_box(&LeaderInput { pose, data_age: 0.0, obstacle: Some(ob), goals: &goals }), &p))
+    });
+    c.bench_function("follower_automaton_step", |b| {
+        let mut a = FollowerAutomaton::in_formation(FormationSpec::LPsi(slot));
+        let view = LeaderView { state: leader, age: 0.01, is_new: true };
+        b.iter(|| a.step(black_box(&FollowerInput { pose, data_age: 0.0, obstacle: Some(ob), leaders: [Some(view), None] }), &p))
+    });
+}
+
+criterion_group!(benches, laws);
+criterion_main!(benches);
