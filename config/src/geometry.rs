@@ -38,11 +38,7 @@ impl Nearest {
             let d = p - self.point;
             let n = d.norm().max(1e-12);
             let center = self.point + d * (self.radius / n);
-            return ObstacleObs {
-                id: self.id,
-                center,
-                radius: self.radius,
-            };
+            return ObstacleObs { id: self.id, center, radius: self.radius };
         }
         ObstacleObs::from_nearest_point(self.id, p, self.point, self.radius)
     }
@@ -55,9 +51,7 @@ pub struct MapGeometry {
 
 impl std::fmt::Debug for MapGeometry {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("MapGeometry")
-            .field("obstacles", &self.shapes.len())
-            .finish()
+        f.debug_struct("MapGeometry").field("obstacles", &self.shapes.len()).finish()
     }
 }
 
@@ -72,11 +66,9 @@ impl MapGeometry {
             .obstacles
             .iter()
             .map(|o| match o {
-                Obstacle::Circle { center, radius } => Shape::Circle {
-                    center: *center,
-                    radius: *radius,
-                    ball: Ball::new(*radius),
-                },
+                Obstacle::Circle { center, radius } => {
+                    Shape::Circle { center: *center, radius: *radius, ball: Ball::new(*radius) }
+                }
                 Obstacle::Polygon { vertices } => {
                     let mut vs = vertices.clone();
                     if signed_area2(&vs) < 0.0 {
@@ -109,12 +101,7 @@ impl MapGeometry {
                 let w = p - center;
                 let n = w.norm();
                 let dir = if n > 0.0 { w / n } else { Vec2::new(1.0, 0.0) };
-                Nearest {
-                    id: id as u32,
-                    point: center + dir * *radius,
-                    distance: n - radius,
-                    radius: *radius,
-                }
+                Nearest { id: id as u32, point: center + dir * *radius, distance: n - radius, radius: *radius }
             }
             Shape::Polygon { vertices, line } => {
                 let (proj, feature) = line.project_local_point_and_get_feature(&pt(p));
@@ -124,12 +111,7 @@ impl MapGeometry {
                 let at_vertex =
                     matches!(feature, FeatureId::Vertex(_)) || vertices.iter().any(|v| (v - q).norm() < VERTEX_EPS);
                 let radius = if at_vertex && !inside { 0.0 } else { FLAT_RADIUS };
-                Nearest {
-                    id: id as u32,
-                    point: q,
-                    distance: if inside { -dist } else { dist },
-                    radius,
-                }
+                Nearest { id: id as u32, point: q, distance: if inside { -dist } else { dist }, radius }
             }
         }
     }
@@ -187,22 +169,11 @@ mod tests {
 
     fn map() -> Map {
         Map {
-            bounds: Bounds {
-                min: Vec2::new(0.0, 0.0),
-                max: Vec2::new(10.0, 10.0),
-            },
+            bounds: Bounds { min: Vec2::new(0.0, 0.0), max: Vec2::new(10.0, 10.0) },
             obstacles: vec![
-                Obstacle::Circle {
-                    center: Vec2::new(2.0, 2.0),
-                    radius: 1.0,
-                },
+                Obstacle::Circle { center: Vec2::new(2.0, 2.0), radius: 1.0 },
                 Obstacle::Polygon {
-                    vertices: vec![
-                        Vec2::new(6.0, 6.0),
-                        Vec2::new(6.0, 8.0),
-                        Vec2::new(8.0, 8.0),
-                        Vec2::new(8.0, 6.0),
-                    ],
+                    vertices: vec![Vec2::new(6.0, 6.0), Vec2::new(6.0, 8.0), Vec2::new(8.0, 8.0), Vec2::new(8.0, 6.0)],
                 },
             ],
         }

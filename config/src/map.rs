@@ -19,10 +19,7 @@ impl Bounds {
 
     /// Distance from `p` (inside) to the nearest side; negative outside.
     pub fn inner_distance(&self, p: Vec2) -> f64 {
-        (p.x - self.min.x)
-            .min(self.max.x - p.x)
-            .min(p.y - self.min.y)
-            .min(self.max.y - p.y)
+        (p.x - self.min.x).min(self.max.x - p.x).min(p.y - self.min.y).min(self.max.y - p.y)
     }
 
     /// Width and height, m.
@@ -153,12 +150,7 @@ mod tests {
     use super::*;
 
     fn square() -> Vec<Vec2> {
-        vec![
-            Vec2::new(0.0, 0.0),
-            Vec2::new(2.0, 0.0),
-            Vec2::new(2.0, 2.0),
-            Vec2::new(0.0, 2.0),
-        ]
+        vec![Vec2::new(0.0, 0.0), Vec2::new(2.0, 0.0), Vec2::new(2.0, 2.0), Vec2::new(0.0, 2.0)]
     }
 
     #[test]
@@ -169,12 +161,7 @@ mod tests {
 
     #[test]
     fn bowtie_self_intersects() {
-        let bowtie = vec![
-            Vec2::new(0.0, 0.0),
-            Vec2::new(2.0, 2.0),
-            Vec2::new(2.0, 0.0),
-            Vec2::new(0.0, 2.0),
-        ];
+        let bowtie = vec![Vec2::new(0.0, 0.0), Vec2::new(2.0, 2.0), Vec2::new(2.0, 0.0), Vec2::new(0.0, 2.0)];
         assert!(self_intersection(&bowtie).is_some());
         assert!(self_intersection(&square()).is_none());
     }

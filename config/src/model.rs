@@ -238,10 +238,7 @@ impl Config {
                 params: r.params,
                 role: match r.formation {
                     None => RobotRole::Leader,
-                    Some(f) => RobotRole::Follower {
-                        spec: f.spec,
-                        leaders: f.leaders,
-                    },
+                    Some(f) => RobotRole::Follower { spec: f.spec, leaders: f.leaders },
                 },
             })
             .collect()

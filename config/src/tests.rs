@@ -63,48 +63,25 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "unknown field `colour`",
             "fleet.colour",
         ),
-        (
-            "wrong type",
-            patched("rate_hz = 100.0", "rate_hz = \"fast\""),
-            "invalid type",
-            "control.rate_hz",
-        ),
+        ("wrong type", patched("rate_hz = 100.0", "rate_hz = \"fast\""), "invalid type", "control.rate_hz"),
         (
             "missing field",
             patched("id = \"tail\"\nrole = \"follower\"", "role = \"follower\""),
             "missing field `id`",
             "robots[3]",
         ),
-        (
-            "non-finite size",
-            patched("radius = 0.20 ", "radius = nan "),
-            "finite",
-            "body.radius",
-        ),
+        ("non-finite size", patched("radius = 0.20 ", "radius = nan "), "finite", "body.radius"),
         (
             "non-positive gain",
             patched("[control]\n", "[control]\nnav = { c1 = -1.0 }\n"),
             "must be positive",
             "control.nav.c1",
         ),
-        (
-            "rate too high",
-            patched("rate_hz = 100.0", "rate_hz = 5000.0"),
-            "between 1 and 2000 Hz",
-            "control.rate_hz",
-        ),
-        (
-            "rate too low",
-            patched("rate_hz = 100.0", "rate_hz = 0.5"),
-            "between 1 and 2000 Hz",
-            "control.rate_hz",
-        ),
+        ("rate too high", patched("rate_hz = 100.0", "rate_hz = 5000.0"), "between 1 and 2000 Hz", "control.rate_hz"),
+        ("rate too low", patched("rate_hz = 100.0", "rate_hz = 0.5"), "between 1 and 2000 Hz", "control.rate_hz"),
         (
             "unknown leader",
-            patched(
-                "leaders = [\"leader\"]\nslot = { l_d = 1.6",
-                "leaders = [\"boss\"]\nslot = { l_d = 1.6",
-            ),
+            patched("leaders = [\"leader\"]\nslot = { l_d = 1.6", "leaders = [\"boss\"]\nslot = { l_d = 1.6"),
             "unknown leader id `boss`",
             "robots[3].leaders[0]",
         ),
@@ -128,12 +105,7 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "has no leader",
             "robots[3]",
         ),
-        (
-            "duplicate id",
-            patched("id = \"tail\"", "id = \"left\""),
-            "duplicate robot id `left`",
-            "robots[3].id",
-        ),
+        ("duplicate id", patched("id = \"tail\"", "id = \"left\""), "duplicate robot id `left`", "robots[3].id"),
         (
             "self-intersecting polygon",
             patched(
@@ -145,19 +117,13 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
         ),
         (
             "polygon under 3 points",
-            patched(
-                "[[23.0, 11.0], [26.0, 12.5], [24.0, 14.0]]",
-                "[[23.0, 11.0], [26.0, 12.5]]",
-            ),
+            patched("[[23.0, 11.0], [26.0, 12.5], [24.0, 14.0]]", "[[23.0, 11.0], [26.0, 12.5]]"),
             "at least 3 points",
             "map.obstacles[3].polygon",
         ),
         (
             "obstacle outside bounds",
-            patched(
-                "center = [25.5, 4.5], radius = 0.8",
-                "center = [29.5, 4.5], radius = 0.8",
-            ),
+            patched("center = [25.5, 4.5], radius = 0.8", "center = [29.5, 4.5], radius = 0.8"),
             "outside the map bounds",
             "map.obstacles[4]",
         ),
@@ -181,10 +147,7 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
         ),
         (
             "l-l slot with one leader",
-            patched(
-                "slot = { l_d = 1.6, psi_d = 3.141592653589793 }",
-                "slot = { l13_d = 1.2, l23_d = 1.2 }",
-            ),
+            patched("slot = { l_d = 1.6, psi_d = 3.141592653589793 }", "slot = { l13_d = 1.2, l23_d = 1.2 }"),
             "needs exactly `l_d` and `psi_d`",
             "robots[3].slot",
         ),
@@ -231,10 +194,7 @@ fn bad_configs_each_fail_with_their_own_message() {
             && e.path == path
             && messages.insert(e.kind.to_string());
         if !ok {
-            failures.push(format!(
-                "{name}: got `{shown}` (path `{}`), want `{fragment}` at `{path}`",
-                e.path
-            ));
+            failures.push(format!("{name}: got `{shown}` (path `{}`), want `{fragment}` at `{path}`", e.path));
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
@@ -292,10 +252,7 @@ fn map_file_errors() {
     let e = load_map_str("[bounds]\nmin = [0.0, 0.0]\nmax = [-1.0, 5.0]\n", "m.toml").unwrap_err();
     assert_eq!(e.path, "bounds");
     assert!(e.to_string().contains("must exceed min"), "{e}");
-    let e = load_map_str(
-        "[bounds]\nmin = [0.0, 0.0]\nmax = [10.0, 10.0]\n[[obstacles]]\nsquare = 1\n",
-        "m.toml",
-    )
-    .unwrap_err();
+    let e = load_map_str("[bounds]\nmin = [0.0, 0.0]\nmax = [10.0, 10.0]\n[[obstacles]]\nsquare = 1\n", "m.toml")
+        .unwrap_err();
     assert!(e.to_string().contains("unknown variant `square`"), "{e}");
 }

@@ -23,12 +23,7 @@ pub(crate) struct Source<'a> {
 impl Source<'_> {
     pub fn error(&self, path: &[Seg], kind: ConfigErrorKind) -> ConfigError {
         let location = find(self.text, path).map(|off| line_col(self.text, off));
-        ConfigError {
-            file: self.file.to_string(),
-            location,
-            path: render(path),
-            kind,
-        }
+        ConfigError { file: self.file.to_string(), location, path: render(path), kind }
     }
 
     fn invalid(&self, path: &[Seg], msg: impl Into<String>) -> ConfigError {
@@ -72,11 +67,7 @@ fn positive(src: &Source<'_>, path: &[Seg], v: f64) -> Result<f64, ConfigError> 
 }
 
 fn finite(src: &Source<'_>, path: &[Seg], v: f64) -> Result<f64, ConfigError> {
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err(src.invalid(path, format!("must be a finite number, got {v}")))
-    }
+    if v.is_finite() { Ok(v) } else { Err(src.invalid(path, format!("must be a finite number, got {v}"))) }
 }
 
 fn non_negative(src: &Source<'_>, path: &[Seg], v: f64) -> Result<f64, ConfigError> {
@@ -135,13 +126,7 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
     let (mut leader_speed, mut follower_speed) = (0.40, 0.60);
     let mut d_safe_set = false;
     let Some(raw) = raw else {
-        return Ok(Gains {
-            params,
-            leader_speed,
-            follower_speed,
-            d_safe_set,
-            control,
-        });
+        return Ok(Gains { params, leader_speed, follower_speed, d_safe_set, control });
     };
     let c = |k: &'static str, j: &'static str| vec![Seg::Key("control"), Seg::Key(k), Seg::Key(j)];
     if let Some(rate) = raw.rate_hz {
@@ -162,30 +147,13 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
     if let Some(n) = &raw.nav {
         params.nav.c1 = opt_pos(src, &c("nav", "c1"), n.c1, params.nav.c1)?;
         params.nav.c2 = opt_pos(src, &c("nav", "c2"), n.c2, params.nav.c2)?;
-        params.nav.subgoal_distance = opt_pos(
-            src,
-            &c("nav", "subgoal_distance"),
-            n.subgoal_distance,
-            params.nav.subgoal_distance,
-        )?;
-        params.nav.arrive_tolerance = opt_pos(
-            src,
-            &c("nav", "arrive_tolerance"),
-            n.arrive_tolerance,
-            params.nav.arrive_tolerance,
-        )?;
-        leader_speed = opt_pos(
-            src,
-            &c("nav", "leader_max_point_speed"),
-            n.leader_max_point_speed,
-            leader_speed,
-        )?;
-        follower_speed = opt_pos(
-            src,
-            &c("nav", "follower_max_point_speed"),
-            n.follower_max_point_speed,
-            follower_speed,
-        )?;
+        params.nav.subgoal_distance =
+            opt_pos(src, &c("nav", "subgoal_distance"), n.subgoal_distance, params.nav.subgoal_distance)?;
+        params.nav.arrive_tolerance =
+            opt_pos(src, &c("nav", "arrive_tolerance"), n.arrive_tolerance, params.nav.arrive_tolerance)?;
+        leader_speed = opt_pos(src, &c("nav", "leader_max_point_speed"), n.leader_max_point_speed, leader_speed)?;
+        follower_speed =
+            opt_pos(src, &c("nav", "follower_max_point_speed"), n.follower_max_point_speed, follower_speed)?;
     }
     if let Some(f) = &raw.formation {
         let g = &mut params.formation;
@@ -197,10 +165,7 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
         g.eps_sing = opt_pos(src, &c("formation", "eps_sing"), f.eps_sing, g.eps_sing)?;
         g.lambda0 = opt_pos(src, &c("formation", "lambda0"), f.lambda0, g.lambda0)?;
         if g.eps_sing >= 1.0 {
-            return Err(src.invalid(
-                &c("formation", "eps_sing"),
-                "must be below 1 (|det| of unit rows is at most 1)",
-            ));
+            return Err(src.invalid(&c("formation", "eps_sing"), "must be below 1 (|det| of unit rows is at most 1)"));
         }
     }
     if let Some(o) = &raw.obstacle {
@@ -218,58 +183,39 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
         g.h_p = opt_pos(src, &c("obstacle", "h_p"), o.h_p, g.h_p)?;
         g.eps_sigma = opt_pos(src, &c("obstacle", "eps_sigma"), o.eps_sigma, g.eps_sigma)?;
         g.h_close = opt_pos(src, &c("obstacle", "h_close"), o.h_close, g.h_close)?;
-        control.sensing_range = opt_pos(
-            src,
-            &c("obstacle", "sensing_range"),
-            o.sensing_range,
-            control.sensing_range,
-        )?;
+        control.sensing_range = opt_pos(src, &c("obstacle", "sensing_range"), o.sensing_range, control.sensing_range)?;
         if g.d_off <= g.d_act {
-            return Err(src.invalid(
-                &c("obstacle", "d_off"),
-                format!("d_off ({}) must exceed d_act ({})", g.d_off, g.d_act),
-            ));
+            return Err(
+                src.invalid(&c("obstacle", "d_off"), format!("d_off ({}) must exceed d_act ({})", g.d_off, g.d_act))
+            );
         }
     }
     if let Some(s) = &raw.slide {
         let g = &mut params.slide;
         g.speed = opt_pos(src, &c("slide", "speed"), s.speed, g.speed)?;
-        g.min_follower_speed = opt_pos(
-            src,
-            &c("slide", "min_follower_speed"),
-            s.min_follower_speed,
-            g.min_follower_speed,
-        )?;
+        g.min_follower_speed =
+            opt_pos(src, &c("slide", "min_follower_speed"), s.min_follower_speed, g.min_follower_speed)?;
         g.k_s = opt_pos(src, &c("slide", "k_s"), s.k_s, g.k_s)?;
     }
     if let Some(f) = &raw.failsafe {
-        params.failsafe.stale_after = opt_pos(
-            src,
-            &c("failsafe", "stale_after"),
-            f.stale_after,
-            params.failsafe.stale_after,
-        )?;
+        params.failsafe.stale_after =
+            opt_pos(src, &c("failsafe", "stale_after"), f.stale_after, params.failsafe.stale_after)?;
         if let Some(n) = f.fresh_ticks {
             if n == 0 {
                 return Err(src.invalid(&c("failsafe", "fresh_ticks"), "must be at least 1"));
             }
             params.failsafe.fresh_ticks = n;
         }
-        control.command_timeout = opt_pos(
-            src,
-            &c("failsafe", "command_timeout"),
-            f.command_timeout,
-            control.command_timeout,
-        )?;
+        control.command_timeout =
+            opt_pos(src, &c("failsafe", "command_timeout"), f.command_timeout, control.command_timeout)?;
     }
     if let Some(rt) = &raw.realtime {
-        if let Some(p) = rt.fifo_priority {
-            if !(1..=99).contains(&p) {
-                return Err(src.invalid(
-                    &c("realtime", "fifo_priority"),
-                    format!("SCHED_FIFO priority must be 1 to 99, got {p}"),
-                ));
-            }
+        if let Some(p) = rt.fifo_priority
+            && !(1..=99).contains(&p)
+        {
+            return Err(
+                src.invalid(&c("realtime", "fifo_priority"), format!("SCHED_FIFO priority must be 1 to 99, got {p}"))
+            );
         }
         control.realtime = RealtimeConfig {
             fifo_priority: rt.fifo_priority,
@@ -281,20 +227,11 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
     if params.failsafe.stale_after <= period {
         return Err(src.invalid(
             &c("failsafe", "stale_after"),
-            format!(
-                "stale_after ({} s) must exceed the control period ({period} s)",
-                params.failsafe.stale_after
-            ),
+            format!("stale_after ({} s) must exceed the control period ({period} s)", params.failsafe.stale_after),
         ));
     }
     params.automaton = control.automaton;
-    Ok(Gains {
-        params,
-        leader_speed,
-        follower_speed,
-        d_safe_set,
-        control,
-    })
+    Ok(Gains { params, leader_speed, follower_speed, d_safe_set, control })
 }
 
 /// `sliding` or `naive`.
@@ -330,10 +267,9 @@ pub(crate) fn map(
     let min = point(src, &with(&bpath, &[Seg::Key("min")]), bounds.min)?;
     let max = point(src, &with(&bpath, &[Seg::Key("max")]), bounds.max)?;
     if max.x <= min.x || max.y <= min.y {
-        return Err(src.invalid(
-            &bpath,
-            format!("bounds max {max:?} must exceed min {min:?} on both axes").replace("\n", ""),
-        ));
+        return Err(
+            src.invalid(&bpath, format!("bounds max {max:?} must exceed min {min:?} on both axes").replace("\n", ""))
+        );
     }
     let bounds = Bounds { min, max };
     let mut out = Vec::with_capacity(obstacles.len());
@@ -351,10 +287,7 @@ pub(crate) fn map(
                 if vs.len() < 3 {
                     return Err(src.invalid(&ppath, format!("a polygon needs at least 3 points, got {}", vs.len())));
                 }
-                let vertices = vs
-                    .iter()
-                    .map(|v| point(src, &ppath, *v))
-                    .collect::<Result<Vec<_>, _>>()?;
+                let vertices = vs.iter().map(|v| point(src, &ppath, *v)).collect::<Result<Vec<_>, _>>()?;
                 if let Some((a, b)) = self_intersection(&vertices) {
                     return Err(src.invalid(&ppath, format!("polygon self-intersects: edge {a} crosses edge {b}")));
                 }
@@ -381,10 +314,7 @@ fn map_section(
 ) -> Result<Map, ConfigError> {
     let root = [Seg::Key("map")];
     let Some(raw) = raw else {
-        return Err(src.invalid(
-            &[],
-            "missing `[map]`: give `file = \"...\"` or inline `bounds` and `obstacles`",
-        ));
+        return Err(src.invalid(&[], "missing `[map]`: give `file = \"...\"` or inline `bounds` and `obstacles`"));
     };
     match (&raw.file, &raw.bounds, &raw.obstacles) {
         (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
@@ -399,21 +329,12 @@ fn map_section(
 fn hal(src: &Source<'_>, path: &[Seg], raw: Option<&RawHal>) -> Result<HalConfig, ConfigError> {
     match raw {
         None | Some(RawHal::Sim) => Ok(HalConfig::Sim),
-        Some(RawHal::Mavlink {
-            url,
-            system_id,
-            component_id,
-            arm,
-            set_guided,
-            command_message,
-            hold_on_stop,
-        }) => {
+        Some(RawHal::Mavlink { url, system_id, component_id, arm, set_guided, command_message, hold_on_stop }) => {
             check_mavlink_url(url).map_err(|m| src.invalid(&with(path, &[Seg::Key("url")]), m))?;
             if *system_id == 0 {
-                return Err(src.invalid(
-                    &with(path, &[Seg::Key("system_id")]),
-                    "system id 0 is the broadcast id; use 1 to 255",
-                ));
+                return Err(
+                    src.invalid(&with(path, &[Seg::Key("system_id")]), "system id 0 is the broadcast id; use 1 to 255")
+                );
             }
             let command = match command_message.as_deref() {
                 None | Some("position_target") => CommandMessage::PositionTarget,
@@ -440,25 +361,21 @@ fn hal(src: &Source<'_>, path: &[Seg], raw: Option<&RawHal>) -> Result<HalConfig
 
 /// Checks the form of a MAVLink connection URL.
 pub fn check_mavlink_url(url: &str) -> Result<(), String> {
-    let (scheme, rest) = url
-        .split_once(':')
-        .ok_or_else(|| format!("`{url}` is not a MAVLink URL (like udpin:0.0.0.0:14550)"))?;
+    let (scheme, rest) =
+        url.split_once(':').ok_or_else(|| format!("`{url}` is not a MAVLink URL (like udpin:0.0.0.0:14550)"))?;
     match scheme {
         "udpin" | "udpout" | "udpbcast" | "tcpin" | "tcpout" => {
-            let (host, port) = rest
-                .rsplit_once(':')
-                .ok_or_else(|| format!("`{url}` needs HOST:PORT after `{scheme}:`"))?;
+            let (host, port) =
+                rest.rsplit_once(':').ok_or_else(|| format!("`{url}` needs HOST:PORT after `{scheme}:`"))?;
             if host.is_empty() {
                 return Err(format!("`{url}` has an empty host"));
             }
-            port.parse::<u16>()
-                .map_err(|_| format!("`{url}` has a bad port `{port}`"))?;
+            port.parse::<u16>().map_err(|_| format!("`{url}` has a bad port `{port}`"))?;
             Ok(())
         }
         "serial" => {
-            let (port, baud) = rest
-                .rsplit_once(':')
-                .ok_or_else(|| format!("`{url}` needs PORT:BAUD after `serial:`"))?;
+            let (port, baud) =
+                rest.rsplit_once(':').ok_or_else(|| format!("`{url}` needs PORT:BAUD after `serial:`"))?;
             if port.is_empty() {
                 return Err(format!("`{url}` has an empty serial port"));
             }
@@ -479,38 +396,18 @@ fn slot(src: &Source<'_>, path: &[Seg], raw: Option<&RawSlot>, leaders: usize) -
         return Err(src.invalid(path, "a follower needs a `slot` (l_d and psi_d, or l13_d and l23_d)"));
     };
     match (leaders, s) {
-        (
-            1,
-            RawSlot {
-                l_d: Some(l),
-                psi_d: Some(psi),
-                l13_d: None,
-                l23_d: None,
-            },
-        ) => Ok(FormationSpec::LPsi(LPsiSlot {
-            l_d: positive(src, &with(&spath, &[Seg::Key("l_d")]), *l)?,
-            psi_d: formation_control::angle::wrap(finite(src, &with(&spath, &[Seg::Key("psi_d")]), *psi)?),
-        })),
-        (
-            2,
-            RawSlot {
-                l13_d: Some(a),
-                l23_d: Some(b),
-                l_d: None,
-                psi_d: None,
-            },
-        ) => Ok(FormationSpec::Ll(LlSlot {
+        (1, RawSlot { l_d: Some(l), psi_d: Some(psi), l13_d: None, l23_d: None }) => {
+            Ok(FormationSpec::LPsi(LPsiSlot {
+                l_d: positive(src, &with(&spath, &[Seg::Key("l_d")]), *l)?,
+                psi_d: formation_control::angle::wrap(finite(src, &with(&spath, &[Seg::Key("psi_d")]), *psi)?),
+            }))
+        }
+        (2, RawSlot { l13_d: Some(a), l23_d: Some(b), l_d: None, psi_d: None }) => Ok(FormationSpec::Ll(LlSlot {
             l13_d: positive(src, &with(&spath, &[Seg::Key("l13_d")]), *a)?,
             l23_d: positive(src, &with(&spath, &[Seg::Key("l23_d")]), *b)?,
         })),
-        (1, _) => Err(src.invalid(
-            &spath,
-            "one leader: the slot is l-psi and needs exactly `l_d` and `psi_d`",
-        )),
-        _ => Err(src.invalid(
-            &spath,
-            "two leaders: the slot is l-l and needs exactly `l13_d` and `l23_d`",
-        )),
+        (1, _) => Err(src.invalid(&spath, "one leader: the slot is l-psi and needs exactly `l_d` and `psi_d`")),
+        _ => Err(src.invalid(&spath, "two leaders: the slot is l-l and needs exactly `l13_d` and `l23_d`")),
     }
 }
 
@@ -537,10 +434,7 @@ pub(crate) fn config(
             || r.id.len() > 32
             || !r.id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
         {
-            return Err(src.invalid(
-                &path,
-                format!("robot id `{}` must be 1 to 32 characters of [A-Za-z0-9_-]", r.id),
-            ));
+            return Err(src.invalid(&path, format!("robot id `{}` must be 1 to 32 characters of [A-Za-z0-9_-]", r.id)));
         }
         if let Some(&j) = index.get(r.id.as_str()) {
             return Err(src.invalid(&path, format!("duplicate robot id `{}` (also robots[{j}])", r.id)));
@@ -560,19 +454,12 @@ pub(crate) fn config(
         if let Some(b) = raw.body.as_ref().and_then(|b| b.max_point_speed) {
             body.max_point_speed = b;
         }
-        let body = body_params(
-            src,
-            &with(&path, &[Seg::Key("body")]),
-            r.body.as_ref().unwrap_or(&RawBody::default()),
-            body,
-        )?;
+        let body =
+            body_params(src, &with(&path, &[Seg::Key("body")]), r.body.as_ref().unwrap_or(&RawBody::default()), body)?;
         if body.a >= body.radius {
             return Err(src.invalid(
                 &with(&path, &[Seg::Key("body"), Seg::Key("offset")]),
-                format!(
-                    "offset a ({}) must be smaller than the body radius R ({})",
-                    body.a, body.radius
-                ),
+                format!("offset a ({}) must be smaller than the body radius R ({})", body.a, body.radius),
             ));
         }
         let mut params = g.params;
@@ -614,19 +501,14 @@ pub(crate) fn config(
             }
             RawRole::Follower => {
                 if r.leaders.is_empty() {
-                    return Err(src.invalid(
-                        &path,
-                        format!("follower `{}` has no leader: set `leaders = [\"...\"]`", r.id),
-                    ));
+                    return Err(
+                        src.invalid(&path, format!("follower `{}` has no leader: set `leaders = [\"...\"]`", r.id))
+                    );
                 }
                 if r.leaders.len() > 2 {
                     return Err(src.invalid(
                         &lpath,
-                        format!(
-                            "follower `{}` lists {} leaders; l-psi takes 1, l-l takes 2",
-                            r.id,
-                            r.leaders.len()
-                        ),
+                        format!("follower `{}` lists {} leaders; l-psi takes 1, l-l takes 2", r.id, r.leaders.len()),
                     ));
                 }
                 let mut leaders = [None, None];
@@ -648,21 +530,11 @@ pub(crate) fn config(
                 if leaders[0] == leaders[1] {
                     return Err(src.invalid(&lpath, "the two leaders of an l-l follower must differ"));
                 }
-                Some(FormationConfig {
-                    leaders,
-                    spec: slot(src, &path, r.slot.as_ref(), r.leaders.len())?,
-                })
+                Some(FormationConfig { leaders, spec: slot(src, &path, r.slot.as_ref(), r.leaders.len())? })
             }
         };
         let hal = hal(src, &with(&path, &[Seg::Key("hal")]), r.hal.as_ref())?;
-        robots.push(RobotConfig {
-            id: r.id.clone(),
-            role: r.role.into(),
-            start,
-            params,
-            formation,
-            hal,
-        });
+        robots.push(RobotConfig { id: r.id.clone(), role: r.role.into(), start, params, formation, hal });
     }
     check_cycles(src, &robots)?;
     if !robots.iter().any(|r| r.role == Role::Leader) {
@@ -672,11 +544,7 @@ pub(crate) fn config(
     let goal_server = goal_server(src, raw.goal_server.as_ref())?;
     let sim = sim(src, raw.sim.as_ref(), g.control.period())?;
     let scenario = ScenarioConfig {
-        name: raw
-            .scenario
-            .as_ref()
-            .and_then(|s| s.name.clone())
-            .unwrap_or_else(|| "scenario".to_string()),
+        name: raw.scenario.as_ref().and_then(|s| s.name.clone()).unwrap_or_else(|| "scenario".to_string()),
         time_limit: opt_pos(
             src,
             &[Seg::Key("scenario"), Seg::Key("time_limit")],
@@ -685,11 +553,7 @@ pub(crate) fn config(
         )?,
     };
     let fleet_name = raw.fleet.and_then(|f| f.name).unwrap_or_else(|| "default".to_string());
-    if fleet_name.is_empty()
-        || !fleet_name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-    {
+    if fleet_name.is_empty() || !fleet_name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
         return Err(src.invalid(
             &[Seg::Key("fleet"), Seg::Key("name")],
             format!("fleet name `{fleet_name}` must be [A-Za-z0-9_-]+"),
@@ -725,10 +589,7 @@ fn check_cycles(src: &Source<'_>, robots: &[RobotConfig]) -> Result<(), ConfigEr
             if depth > robots.len() {
                 return Err(src.invalid(
                     &[Seg::Key("robots"), Seg::Index(start), Seg::Key("leaders")],
-                    format!(
-                        "leader cycle: robot `{}` follows a chain that comes back to itself",
-                        r.id
-                    ),
+                    format!("leader cycle: robot `{}` follows a chain that comes back to itself", r.id),
                 ));
             }
             if let Some(f) = robots[i].formation {
@@ -768,10 +629,7 @@ fn mission(
         }
         goals.push(p);
     }
-    Ok(MissionConfig {
-        goals,
-        plan: raw.plan.unwrap_or(false),
-    })
+    Ok(MissionConfig { goals, plan: raw.plan.unwrap_or(false) })
 }
 
 fn goal_server(src: &Source<'_>, raw: Option<&RawGoalServer>) -> Result<GoalServerConfig, ConfigError> {
@@ -799,10 +657,9 @@ fn goal_server(src: &Source<'_>, raw: Option<&RawGoalServer>) -> Result<GoalServ
     if let Some(o) = raw.origin {
         let path = [Seg::Key("goal_server"), Seg::Key("origin")];
         if !o.iter().all(|v| v.is_finite()) || o[0].abs() > 90.0 || o[1].abs() > 180.0 {
-            return Err(src.invalid(
-                &path,
-                "origin must be [latitude deg (-90..90), longitude deg (-180..180), altitude m]",
-            ));
+            return Err(
+                src.invalid(&path, "origin must be [latitude deg (-90..90), longitude deg (-180..180), altitude m]")
+            );
         }
         out.origin = Some(o);
     }
@@ -825,23 +682,14 @@ fn sim(src: &Source<'_>, raw: Option<&RawSim>, period: f64) -> Result<SimConfig,
         if out.step > period * (1.0 + 1e-9) {
             return Err(src.invalid(
                 &p("step"),
-                format!(
-                    "simulation step {} s is coarser than the control period {period} s",
-                    out.step
-                ),
+                format!("simulation step {} s is coarser than the control period {period} s", out.step),
             ));
         }
     }
     out.seed = raw.seed.unwrap_or(out.seed);
-    out.pose_noise = raw
-        .pose_noise
-        .map_or(Ok(0.0), |v| non_negative(src, &p("pose_noise"), v))?;
-    out.heading_noise = raw
-        .heading_noise
-        .map_or(Ok(0.0), |v| non_negative(src, &p("heading_noise"), v))?;
-    out.state_delay = raw
-        .state_delay
-        .map_or(Ok(0.0), |v| non_negative(src, &p("state_delay"), v))?;
+    out.pose_noise = raw.pose_noise.map_or(Ok(0.0), |v| non_negative(src, &p("pose_noise"), v))?;
+    out.heading_noise = raw.heading_noise.map_or(Ok(0.0), |v| non_negative(src, &p("heading_noise"), v))?;
+    out.state_delay = raw.state_delay.map_or(Ok(0.0), |v| non_negative(src, &p("state_delay"), v))?;
     if let Some(d) = raw.drop_probability {
         if !(0.0..1.0).contains(&d) {
             return Err(src.invalid(&p("drop_probability"), format!("must be in [0, 1), got {d}")));

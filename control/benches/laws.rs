@@ -1,7 +1,9 @@
 //! One evaluation of each control law and of the drive pipeline (issue target: <= 100 ns each).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use formation_control::automaton::{FollowerAutomaton, FollowerInput, FormationSpec, LeaderAutomaton, LeaderInput, LeaderView};
+use formation_control::automaton::{
+    FollowerAutomaton, FollowerInput, FormationSpec, LeaderAutomaton, LeaderInput, LeaderView,
+};
 use formation_control::drive::DriveLimiter;
 use formation_control::kinematics::{Pose, Twist};
 use formation_control::laws::LeaderState;
@@ -28,9 +30,22 @@ fn laws(c: &mut Criterion) {
         b.iter(|| lpsi_control(black_box(&pose), black_box(&leader), &slot, &p.robot, &p.formation, &mut m))
     });
     let ll = LlSlot { l13_d: 1.2, l23_d: 1.2 };
-    c.bench_function("ll", |b| b.iter(|| ll_control(black_box(&pose), black_box(&leader), &leader2, &ll, &p.robot, &p.formation)));
+    c.bench_function("ll", |b| {
+        b.iter(|| ll_control(black_box(&pose), black_box(&leader), &leader2, &ll, &p.robot, &p.formation))
+    });
     c.bench_function("avoid", |b| {
-        b.iter(|| avoid(black_box(&pose), black_box(&ob), &AvoidReference::Goal(goal), 1.0, &p.robot, &p.obstacle, &p.formation, 0.25))
+        b.iter(|| {
+            avoid(
+                black_box(&pose),
+                black_box(&ob),
+                &AvoidReference::Goal(goal),
+                1.0,
+                &p.robot,
+                &p.obstacle,
+                &p.formation,
+                0.25,
+            )
+        })
     });
     c.bench_function("slide", |b| b.iter(|| slide(black_box(&pose), black_box(&ob), 1.0, 0.25, 2.0, 0.1)));
     c.bench_function("drive_pipeline", |b| {
@@ -45,7 +60,12 @@ fn laws(c: &mut Criterion) {
     c.bench_function("follower_automaton_step", |b| {
         let mut a = FollowerAutomaton::in_formation(FormationSpec::LPsi(slot));
         let view = LeaderView { state: leader, age: 0.01, is_new: true };
-        b.iter(|| a.step(black_box(&FollowerInput { pose, data_age: 0.0, obstacle: Some(ob), leaders: [Some(view), None] }), &p))
+        b.iter(|| {
+            a.step(
+                black_box(&FollowerInput { pose, data_age: 0.0, obstacle: Some(ob), leaders: [Some(view), None] }),
+                &p,
+            )
+        })
     });
 }
 

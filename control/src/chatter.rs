@@ -36,11 +36,7 @@ pub fn chatter_stats(t: &[f64], burst_k: usize, burst_t: f64) -> ChatterStats {
         }
         max_in_window = max_in_window.max(hi - lo + 1);
     }
-    ChatterStats {
-        transitions: t.len(),
-        bursts,
-        max_in_window,
-    }
+    ChatterStats { transitions: t.len(), bursts, max_in_window }
 }
 
 #[cfg(test)]

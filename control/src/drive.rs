@@ -19,10 +19,7 @@ pub struct WheelSpeeds {
 #[inline]
 pub fn wheels_from_twist(u: Twist, robot: &RobotParams) -> WheelSpeeds {
     let half = 0.5 * robot.track_width * u.omega;
-    WheelSpeeds {
-        left: (u.v - half) / robot.wheel_radius,
-        right: (u.v + half) / robot.wheel_radius,
-    }
+    WheelSpeeds { left: (u.v - half) / robot.wheel_radius, right: (u.v + half) / robot.wheel_radius }
 }
 
 /// Inverse wheel map: `v = r(omega_R + omega_L)/2`, `omega = r(omega_R - omega_L)/b`.
@@ -40,10 +37,7 @@ pub fn limit_point_speed(u: Twist, robot: &RobotParams) -> Twist {
     let speed = (u.v * u.v + robot.a * robot.a * u.omega * u.omega).sqrt();
     if speed > robot.max_point_speed {
         let k = robot.max_point_speed / speed;
-        Twist {
-            v: u.v * k,
-            omega: u.omega * k,
-        }
+        Twist { v: u.v * k, omega: u.omega * k }
     } else {
         u
     }
@@ -55,10 +49,7 @@ pub fn saturate_wheels(w: WheelSpeeds, max: f64) -> WheelSpeeds {
     let m = w.left.abs().max(w.right.abs());
     if m > max {
         let k = max / m;
-        WheelSpeeds {
-            left: w.left * k,
-            right: w.right * k,
-        }
+        WheelSpeeds { left: w.left * k, right: w.right * k }
     } else {
         w
     }
@@ -72,10 +63,7 @@ pub fn limit_wheel_accel(cmd: WheelSpeeds, prev: WheelSpeeds, max_accel: f64, dt
     let bound = max_accel * dt;
     if m > bound {
         let k = bound / m;
-        WheelSpeeds {
-            left: prev.left + dl * k,
-            right: prev.right + dr * k,
-        }
+        WheelSpeeds { left: prev.left + dl * k, right: prev.right + dr * k }
     } else {
         cmd
     }
@@ -126,11 +114,7 @@ impl DriveLimiter {
         self.prev = accel;
         let twist = twist_from_wheels(accel, robot);
         let limited = (twist.v - raw.v).abs() > 1e-12 || (twist.omega - raw.omega).abs() > 1e-12;
-        DriveCommand {
-            wheels: accel,
-            twist,
-            limited,
-        }
+        DriveCommand { wheels: accel, twist, limited }
     }
 }
 

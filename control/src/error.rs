@@ -14,9 +14,5 @@ pub enum ControlError {
 /// Returns `Err(NonFinite(what))` unless every value is finite.
 #[inline]
 pub fn ensure_finite(what: &'static str, values: &[f64]) -> Result<(), ControlError> {
-    if values.iter().all(|v| v.is_finite()) {
-        Ok(())
-    } else {
-        Err(ControlError::NonFinite(what))
-    }
+    if values.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(ControlError::NonFinite(what)) }
 }

@@ -74,10 +74,7 @@ impl RobotCommand {
 #[derive(Debug, Clone, Copy)]
 enum Automaton {
     Leader(LeaderAutomaton),
-    Follower {
-        automaton: FollowerAutomaton,
-        leaders: [Option<usize>; 2],
-    },
+    Follower { automaton: FollowerAutomaton, leaders: [Option<usize>; 2] },
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -104,18 +101,14 @@ impl FleetController {
                 params: s.params,
                 automaton: match s.role {
                     RobotRole::Leader => Automaton::Leader(LeaderAutomaton::new()),
-                    RobotRole::Follower { spec, leaders } => Automaton::Follower {
-                        automaton: FollowerAutomaton::in_formation(spec),
-                        leaders,
-                    },
+                    RobotRole::Follower { spec, leaders } => {
+                        Automaton::Follower { automaton: FollowerAutomaton::in_formation(spec), leaders }
+                    }
                 },
                 limiter: DriveLimiter::new(),
             })
             .collect();
-        Self {
-            slots,
-            order: order.to_vec(),
-        }
+        Self { slots, order: order.to_vec() }
     }
 
     /// Number of robots.
@@ -186,19 +179,10 @@ impl FleetController {
             let i = self.order[k];
             let ob = &observations[i];
             let slot = &mut self.slots[i];
-            let age = if ob.valid && !ob.unhealthy {
-                now - ob.stamp
-            } else {
-                f64::INFINITY
-            };
+            let age = if ob.valid && !ob.unhealthy { now - ob.stamp } else { f64::INFINITY };
             let step = match &mut slot.automaton {
                 Automaton::Leader(l) => {
-                    let input = LeaderInput {
-                        pose: ob.pose,
-                        data_age: age,
-                        obstacle: ob.obstacle,
-                        goals: goals[i],
-                    };
+                    let input = LeaderInput { pose: ob.pose, data_age: age, obstacle: ob.obstacle, goals: goals[i] };
                     l.step(&input, &slot.params)
                 }
                 Automaton::Follower { automaton, leaders } => {
@@ -207,16 +191,9 @@ impl FleetController {
                         if !lo.valid {
                             return None;
                         }
-                        let age = if lo.unhealthy {
-                            f64::INFINITY
-                        } else {
-                            (now - lo.stamp).max(0.0)
-                        };
+                        let age = if lo.unhealthy { f64::INFINITY } else { (now - lo.stamp).max(0.0) };
                         Some(LeaderView {
-                            state: LeaderState {
-                                pose: lo.pose,
-                                twist: lo.twist,
-                            },
+                            state: LeaderState { pose: lo.pose, twist: lo.twist },
                             age,
                             is_new: lo.is_new,
                         })
@@ -231,10 +208,7 @@ impl FleetController {
                 }
             };
             let drive = slot.limiter.apply(step.twist, &slot.params.robot, dt);
-            out[i] = RobotCommand {
-                drive,
-                step: Some(step),
-            };
+            out[i] = RobotCommand { drive, step: Some(step) };
         }
     }
 }

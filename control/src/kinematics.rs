@@ -20,11 +20,7 @@ pub struct Pose {
 impl Pose {
     /// A pose with its heading wrapped.
     pub fn new(x: f64, y: f64, theta: f64) -> Self {
-        Self {
-            x,
-            y,
-            theta: wrap(theta),
-        }
+        Self { x, y, theta: wrap(theta) }
     }
 
     /// The axle centre as a vector.
@@ -82,10 +78,8 @@ pub fn offset_point_velocity(theta: f64, a: f64, u: Twist) -> Vec2 {
 /// `M^-1 = [[cos, sin], [-sin/a, cos/a]]`; `a > 0` is a configuration invariant.
 #[inline]
 pub fn twist_for_offset_velocity(theta: f64, a: f64, q: Vec2) -> Twist {
-    Twist {
-        v: e(theta).dot(&q),
-        omega: e_perp(theta).dot(&q) / a,
-    }
+    let (s, c) = theta.sin_cos();
+    Twist { v: c * q.x + s * q.y, omega: (c * q.y - s * q.x) / a }
 }
 
 /// Exact integration of the unicycle over `dt` with the input held constant (zero-order hold).
@@ -100,11 +94,7 @@ pub fn integrate(pose: &Pose, u: Twist, dt: f64) -> Pose {
         let r = u.v / u.omega;
         (r * ((th + dth).sin() - th.sin()), -r * ((th + dth).cos() - th.cos()))
     };
-    Pose {
-        x: pose.x + dx,
-        y: pose.y + dy,
-        theta: wrap(th + dth),
-    }
+    Pose { x: pose.x + dx, y: pose.y + dy, theta: wrap(th + dth) }
 }
 
 #[cfg(test)]

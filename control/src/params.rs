@@ -50,12 +50,7 @@ pub struct NavParams {
 
 impl Default for NavParams {
     fn default() -> Self {
-        Self {
-            c1: 1.0,
-            c2: 1.0,
-            subgoal_distance: 0.20,
-            arrive_tolerance: 0.05,
-        }
+        Self { c1: 1.0, c2: 1.0, subgoal_distance: 0.20, arrive_tolerance: 0.05 }
     }
 }
 
@@ -80,15 +75,7 @@ pub struct FormationParams {
 
 impl Default for FormationParams {
     fn default() -> Self {
-        Self {
-            k_l: 1.0,
-            k_psi: 1.0,
-            k_ll: 1.0,
-            l_min: 0.20,
-            l_hys: 0.05,
-            eps_sing: 0.10,
-            lambda0: 0.10,
-        }
+        Self { k_l: 1.0, k_psi: 1.0, k_ll: 1.0, l_min: 0.20, l_hys: 0.05, eps_sing: 0.10, lambda0: 0.10 }
     }
 }
 
@@ -147,11 +134,7 @@ pub struct SlideParams {
 
 impl Default for SlideParams {
     fn default() -> Self {
-        Self {
-            speed: 0.25,
-            min_follower_speed: 0.10,
-            k_s: 2.0,
-        }
+        Self { speed: 0.25, min_follower_speed: 0.10, k_s: 2.0 }
     }
 }
 
@@ -166,10 +149,7 @@ pub struct FailsafeParams {
 
 impl Default for FailsafeParams {
     fn default() -> Self {
-        Self {
-            stale_after: 0.25,
-            fresh_ticks: 3,
-        }
+        Self { stale_after: 0.25, fresh_ticks: 3 }
     }
 }
 

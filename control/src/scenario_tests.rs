@@ -44,21 +44,14 @@ struct OpenLoop {
 
 impl OpenLoop {
     fn new(pose: Pose) -> Self {
-        Self {
-            pose,
-            limiter: DriveLimiter::new(),
-            applied: Twist::ZERO,
-        }
+        Self { pose, limiter: DriveLimiter::new(), applied: Twist::ZERO }
     }
     fn step(&mut self, u: Twist, p: &Params) {
         self.applied = self.limiter.apply(u, &p.robot, DT).twist;
         self.pose = integrate(&self.pose, self.applied, DT);
     }
     fn state(&self) -> LeaderState {
-        LeaderState {
-            pose: self.pose,
-            twist: self.applied,
-        }
+        LeaderState { pose: self.pose, twist: self.applied }
     }
 }
 
@@ -71,25 +64,15 @@ fn slot_start(leader: &Pose, slot: &LPsiSlot, a: f64, offset: Vec2, heading: f64
 #[test]
 fn d1_navigation_through_subgoals() {
     let p = leader_params();
-    let goals = [
-        Vec2::new(2.0, 0.0),
-        Vec2::new(3.5, 1.5),
-        Vec2::new(3.5, 3.5),
-        Vec2::new(1.5, 4.5),
-        Vec2::new(0.0, 3.0),
-    ];
+    let goals =
+        [Vec2::new(2.0, 0.0), Vec2::new(3.5, 1.5), Vec2::new(3.5, 3.5), Vec2::new(1.5, 4.5), Vec2::new(0.0, 3.0)];
     let mut aut = LeaderAutomaton::new();
     let mut lim = DriveLimiter::new();
     let mut pose = Pose::new(0.0, 0.0, PI / 2.0);
     let mut arrived_at = None;
     let mut max_v: f64 = 0.0;
     for k in 0..1200 {
-        let input = LeaderInput {
-            pose,
-            data_age: 0.0,
-            obstacle: None,
-            goals: &goals,
-        };
+        let input = LeaderInput { pose, data_age: 0.0, obstacle: None, goals: &goals };
         let before = aut.subgoal();
         let out = aut.step(&input, &p);
         if out.subgoal_advanced {
@@ -145,27 +128,15 @@ fn lpsi_run(slot: LPsiSlot, offset: Vec2, heading_offset: f64, straight: bool) -
         }
     }
     let theta_ls = wrap(leader.pose.theta - f.theta).abs();
-    (
-        settle.unwrap_or(f64::INFINITY),
-        last_el,
-        last_epsi,
-        theta_ls,
-        fallback_ticks,
-    )
+    (settle.unwrap_or(f64::INFINITY), last_el, last_epsi, theta_ls, fallback_ticks)
 }
 
 /// [D2] Three l-psi followers from 20 random starts each converge while the leader drives a curve.
 #[test]
 fn d2_lpsi_followers_converge_from_random_starts() {
     let slots = [
-        LPsiSlot {
-            l_d: 1.0,
-            psi_d: 2.0 * PI / 3.0,
-        },
-        LPsiSlot {
-            l_d: 1.0,
-            psi_d: -2.0 * PI / 3.0,
-        },
+        LPsiSlot { l_d: 1.0, psi_d: 2.0 * PI / 3.0 },
+        LPsiSlot { l_d: 1.0, psi_d: -2.0 * PI / 3.0 },
         LPsiSlot { l_d: 1.6, psi_d: PI },
     ];
     let mut rng = rng(2);
@@ -176,19 +147,12 @@ fn d2_lpsi_followers_converge_from_random_starts() {
             let heading = uniform(&mut rng, -PI, PI);
             let (settle, el, epsi, _, _) = lpsi_run(slot, off, heading, false);
             assert!(settle < 20.0, "slot {slot:?} start {off:?}/{heading}: settle {settle}");
-            assert!(
-                el < 5e-3 && epsi < 5e-3,
-                "slot {slot:?}: final errors {el} m, {epsi} rad"
-            );
+            assert!(el < 5e-3 && epsi < 5e-3, "slot {slot:?}: final errors {el} m, {epsi} rad");
             settles.push(settle);
         }
     }
     settles.sort_by(f64::total_cmp);
-    assert!(
-        settles[settles.len() / 2] < 10.0,
-        "median settle {}",
-        settles[settles.len() / 2]
-    );
+    assert!(settles[settles.len() / 2] < 10.0, "median settle {}", settles[settles.len() / 2]);
 }
 
 /// [D2b] Behind a straight leader the relative heading decays to zero.
@@ -208,10 +172,7 @@ fn ll_run(
 ) -> (f64, f64, usize, bool, f64) {
     let (lp, fp) = (leader_params(), follower_params());
     let mut l1 = OpenLoop::new(Pose::new(0.0, 0.0, 0.0));
-    let s12 = |t: f64| LPsiSlot {
-        l_d: l12(t),
-        psi_d: psi12(t),
-    };
+    let s12 = |t: f64| LPsiSlot { l_d: l12(t), psi_d: psi12(t) };
     let mut l2 = OpenLoop::new(slot_start(&l1.pose, &s12(0.0), fp.robot.a, Vec2::zeros(), 0.0));
     let mut mem2 = LPsiMemory::default();
     let mut f = f_start;
@@ -233,9 +194,7 @@ fn ll_run(
         let u = lim.apply(out.twist, &fp.robot, DT).twist;
         max_w = max_w.max(u.omega.abs());
         f = integrate(&f, u, DT);
-        let u2 = lpsi_control(&l2.pose, &l1.state(), &s12(t), &fp.robot, &fp.formation, &mut mem2)
-            .unwrap()
-            .twist;
+        let u2 = lpsi_control(&l2.pose, &l1.state(), &s12(t), &fp.robot, &fp.formation, &mut mem2).unwrap().twist;
         l2.step(u2, &fp);
         l1.step(curve(t), &lp);
         let e1 = LegGeometry::new(&f, &l1.pose, fp.robot.a).l - slot.l13_d;
@@ -250,13 +209,7 @@ fn ll_run(
             worst_final = worst_final.max(err);
         }
     }
-    (
-        worst_final,
-        max_w,
-        damped,
-        start_side == side(&f, &l1.pose, &l2.pose),
-        settle.unwrap_or(f64::INFINITY),
-    )
+    (worst_final, max_w, damped, start_side == side(&f, &l1.pose, &l2.pose), settle.unwrap_or(f64::INFINITY))
 }
 
 fn ll_slot_start(offset: Vec2, heading: f64) -> Pose {
@@ -340,12 +293,7 @@ fn obstacle_pass(center: Vec2, radius: f64, kind: AutomatonKind) -> (usize, usiz
     let mut guarded = 0;
     let mut arrived = false;
     for k in 0..1600 {
-        let input = LeaderInput {
-            pose,
-            data_age: 0.0,
-            obstacle: Some(ob),
-            goals: &goals,
-        };
+        let input = LeaderInput { pose, data_age: 0.0, obstacle: Some(ob), goals: &goals };
         let out = aut.step(&input, &p);
         assert!(out.twist.is_finite() && out.fault.is_none());
         guarded += out.guarded as usize;
@@ -419,27 +367,15 @@ fn fleet_run(center: Vec2, radius: f64, kind: AutomatonKind, duration: f64) -> F
     let mut fp = follower_params();
     fp.automaton = kind;
     let slots = [
-        LPsiSlot {
-            l_d: 1.0,
-            psi_d: 2.0 * PI / 3.0,
-        },
-        LPsiSlot {
-            l_d: 1.0,
-            psi_d: -2.0 * PI / 3.0,
-        },
+        LPsiSlot { l_d: 1.0, psi_d: 2.0 * PI / 3.0 },
+        LPsiSlot { l_d: 1.0, psi_d: -2.0 * PI / 3.0 },
         LPsiSlot { l_d: 1.6, psi_d: PI },
     ];
-    let mut setups = vec![RobotSetup {
-        params: lp,
-        role: RobotRole::Leader,
-    }];
+    let mut setups = vec![RobotSetup { params: lp, role: RobotRole::Leader }];
     for s in slots {
         setups.push(RobotSetup {
             params: fp,
-            role: RobotRole::Follower {
-                spec: FormationSpec::LPsi(s),
-                leaders: [Some(0), None],
-            },
+            role: RobotRole::Follower { spec: FormationSpec::LPsi(s), leaders: [Some(0), None] },
         });
     }
     let mut fleet = FleetController::new(&setups, &[0, 1, 2, 3]);
@@ -489,16 +425,13 @@ fn fleet_run(center: Vec2, radius: f64, kind: AutomatonKind, duration: f64) -> F
         }
         for i in 0..4 {
             for j in i + 1..4 {
-                run.min_centre_distance = run
-                    .min_centre_distance
-                    .min((poses[i].origin() - poses[j].origin()).norm());
+                run.min_centre_distance = run.min_centre_distance.min((poses[i].origin() - poses[j].origin()).norm());
             }
         }
     }
     for (k, s) in slots.iter().enumerate() {
         let g = LPsiGeometry::new(&poses[k + 1], &poses[0], 0.1);
-        run.final_errors
-            .push(((s.l_d - g.l).abs(), wrap(s.psi_d - g.psi).abs()));
+        run.final_errors.push(((s.l_d - g.l).abs(), wrap(s.psi_d - g.psi).abs()));
     }
     run
 }
@@ -509,21 +442,14 @@ fn d5_follower_avoids_and_formation_recovers() {
     let run = fleet_run(Vec2::new(6.0, -0.85), 0.3, AutomatonKind::Sliding, 60.0);
     let f2 = &run.transitions[2];
     let stats = chatter_stats(f2, 5, 1.0);
-    assert!(
-        stats.bursts == 0 && (1..=6).contains(&stats.transitions),
-        "follower 2: {f2:?}"
-    );
+    assert!(stats.bursts == 0 && (1..=6).contains(&stats.transitions), "follower 2: {f2:?}");
     assert!(run.clearance.iter().all(|&c| c > 0.0), "{:?}", run.clearance);
     for (el, epsi) in &run.final_errors {
         assert!(*el < 0.02 && *epsi < 0.02, "{:?}", run.final_errors);
     }
     assert_eq!(run.failsafe_ticks, 0);
     let naive = fleet_run(Vec2::new(6.0, -0.85), 0.3, AutomatonKind::Naive, 60.0);
-    assert!(
-        naive.transitions[2].len() > f2.len(),
-        "naive {:?}",
-        naive.transitions[2]
-    );
+    assert!(naive.transitions[2].len() > f2.len(), "naive {:?}", naive.transitions[2]);
 }
 
 /// [D5b] An obstacle on the leader's path: leader and one follower pass with few transitions,
@@ -537,20 +463,13 @@ fn d5b_obstacle_on_leader_path() {
     }
     assert!(!run.transitions[0].is_empty(), "the leader should avoid");
     assert!(run.clearance.iter().all(|&c| c > 0.0), "{:?}", run.clearance);
-    assert!(
-        run.min_centre_distance > 0.4,
-        "robots collided: {}",
-        run.min_centre_distance
-    );
+    assert!(run.min_centre_distance > 0.4, "robots collided: {}", run.min_centre_distance);
 }
 
 /// [D6] Follower 1 gets no leader messages for `gap` seconds from t = 15 s.
 fn dropout(gap: f64) -> (Option<f64>, Option<f64>, f64, bool, f64) {
     let (lp, fp) = (leader_params(), follower_params());
-    let slot = LPsiSlot {
-        l_d: 1.0,
-        psi_d: 2.0 * PI / 3.0,
-    };
+    let slot = LPsiSlot { l_d: 1.0, psi_d: 2.0 * PI / 3.0 };
     let mut leader = OpenLoop::new(Pose::new(0.0, 0.0, 0.0));
     let mut f = slot_start(&leader.pose, &slot, fp.robot.a, Vec2::zeros(), 0.0);
     let mut aut = FollowerAutomaton::in_formation(FormationSpec::LPsi(slot));
@@ -568,20 +487,8 @@ fn dropout(gap: f64) -> (Option<f64>, Option<f64>, f64, bool, f64) {
         if is_new {
             last_msg = (t, leader.state());
         }
-        let view = LeaderView {
-            state: last_msg.1,
-            age: t - last_msg.0,
-            is_new,
-        };
-        let out = aut.step(
-            &FollowerInput {
-                pose: f,
-                data_age: 0.0,
-                obstacle: None,
-                leaders: [Some(view), None],
-            },
-            &fp,
-        );
+        let view = LeaderView { state: last_msg.1, age: t - last_msg.0, is_new };
+        let out = aut.step(&FollowerInput { pose: f, data_age: 0.0, obstacle: None, leaders: [Some(view), None] }, &fp);
         if out.mode == Mode::Failsafe && failsafe_at.is_none() {
             failsafe_at = Some(t);
         }
@@ -606,13 +513,7 @@ fn dropout(gap: f64) -> (Option<f64>, Option<f64>, f64, bool, f64) {
             settled_again = Some(t);
         }
     }
-    (
-        failsafe_at,
-        recovered_at,
-        max_el_after,
-        monotone,
-        settled_again.unwrap_or(f64::INFINITY),
-    )
+    (failsafe_at, recovered_at, max_el_after, monotone, settled_again.unwrap_or(f64::INFINITY))
 }
 
 #[test]

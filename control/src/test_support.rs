@@ -27,11 +27,7 @@ pub fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
 
 /// A random pose within `half` metres of the origin.
 pub fn random_pose(rng: &mut ChaCha8Rng, half: f64) -> Pose {
-    Pose::new(
-        uniform(rng, -half, half),
-        uniform(rng, -half, half),
-        uniform(rng, -3.1, 3.1),
-    )
+    Pose::new(uniform(rng, -half, half), uniform(rng, -half, half), uniform(rng, -3.1, 3.1))
 }
 
 type State = [f64; 3];
@@ -45,11 +41,7 @@ fn axpy(p: &State, k: &State, h: f64) -> State {
 }
 
 fn to_pose(s: &State) -> Pose {
-    Pose {
-        x: s[0],
-        y: s[1],
-        theta: s[2],
-    }
+    Pose { x: s[0], y: s[1], theta: s[2] }
 }
 
 fn from_pose(p: &Pose) -> State {
@@ -97,10 +89,7 @@ pub fn rk4_pair(f: &Pose, l: &Pose, t: f64, h: f64, law: impl Fn(&Pose, &Pose, f
     let (k2f, k2l) = eval(&axpy(&sf, &k1f, h / 2.0), &axpy(&sl, &k1l, h / 2.0), t + h / 2.0);
     let (k3f, k3l) = eval(&axpy(&sf, &k2f, h / 2.0), &axpy(&sl, &k2l, h / 2.0), t + h / 2.0);
     let (k4f, k4l) = eval(&axpy(&sf, &k3f, h), &axpy(&sl, &k3l, h), t + h);
-    (
-        combine(&sf, [k1f, k2f, k3f, k4f], h),
-        combine(&sl, [k1l, k2l, k3l, k4l], h),
-    )
+    (combine(&sf, [k1f, k2f, k3f, k4f], h), combine(&sl, [k1l, k2l, k3l, k4l], h))
 }
 
 /// One RK4 step of a follower and two leaders; `law` gives (follower, leader 1, leader 2) inputs.

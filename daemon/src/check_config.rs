@@ -26,18 +26,12 @@ pub fn summary(cfg: &Config) -> String {
             (Role::Follower, Some(f)) => {
                 let names: Vec<&str> = f.leaders.iter().flatten().map(|&i| cfg.robots[i].id.as_str()).collect();
                 match f.spec {
-                    FormationSpec::LPsi(s) => format!(
-                        "follows {} at l={:.2} m, psi={:.3} rad",
-                        names.join(","),
-                        s.l_d,
-                        s.psi_d
-                    ),
-                    FormationSpec::Ll(s) => format!(
-                        "follows {} at l13={:.2} m, l23={:.2} m",
-                        names.join(","),
-                        s.l13_d,
-                        s.l23_d
-                    ),
+                    FormationSpec::LPsi(s) => {
+                        format!("follows {} at l={:.2} m, psi={:.3} rad", names.join(","), s.l_d, s.psi_d)
+                    }
+                    FormationSpec::Ll(s) => {
+                        format!("follows {} at l13={:.2} m, l23={:.2} m", names.join(","), s.l13_d, s.l23_d)
+                    }
                 }
             }
             (Role::Follower, None) => "follower".to_string(),
@@ -48,12 +42,7 @@ pub fn summary(cfg: &Config) -> String {
             r.id, role, r.start.x, r.start.y, r.start.theta, r.params.robot.radius, r.params.robot.a
         );
     }
-    let circles = cfg
-        .map
-        .obstacles
-        .iter()
-        .filter(|o| matches!(o, Obstacle::Circle { .. }))
-        .count();
+    let circles = cfg.map.obstacles.iter().filter(|o| matches!(o, Obstacle::Circle { .. })).count();
     let b = cfg.map.bounds;
     let _ = writeln!(
         s,
@@ -66,12 +55,7 @@ pub fn summary(cfg: &Config) -> String {
         circles,
         cfg.map.obstacles.len() - circles
     );
-    let goals: Vec<String> = cfg
-        .mission
-        .goals
-        .iter()
-        .map(|g| format!("({:.1}, {:.1})", g.x, g.y))
-        .collect();
+    let goals: Vec<String> = cfg.mission.goals.iter().map(|g| format!("({:.1}, {:.1})", g.x, g.y)).collect();
     let _ = writeln!(
         s,
         "mission: {} goal(s) {}{}",
@@ -79,10 +63,6 @@ pub fn summary(cfg: &Config) -> String {
         goals.join(" "),
         if cfg.mission.plan { ", planned" } else { "" }
     );
-    let _ = write!(
-        s,
-        "goal server: {} (system id {})",
-        cfg.goal_server.url, cfg.goal_server.system_id
-    );
+    let _ = write!(s, "goal server: {} (system id {})", cfg.goal_server.url, cfg.goal_server.system_id);
     s
 }

@@ -73,12 +73,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             }
             Err(e) => bad_config(&e),
         },
-        Command::Simulate {
-            scenario,
-            automaton,
-            seed,
-            out,
-        } => {
+        Command::Simulate { scenario, automaton, seed, out } => {
             let cfg = match load_config(scenario.as_deref()) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),

@@ -22,11 +22,7 @@ pub fn run(cfg: &Config, automaton: Option<AutomatonKind>, seed: Option<u64>, ou
     } else {
         None
     };
-    let opts = RunOptions {
-        automaton,
-        seed,
-        ..RunOptions::default()
-    };
+    let opts = RunOptions { automaton, seed, ..RunOptions::default() };
     let result = match run_scenario(cfg, &opts, |t, _| {
         if let Some(b) = &bar {
             b.set_position((t * 10.0) as u64);
@@ -46,11 +42,7 @@ pub fn run(cfg: &Config, automaton: Option<AutomatonKind>, seed: Option<u64>, ou
     println!(
         "{}: {} in {:.2} s sim time ({:.3} s wall, {:.0}x real time), {} automaton",
         m.scenario,
-        if m.goal_reached {
-            "goal reached"
-        } else {
-            "goal NOT reached"
-        },
+        if m.goal_reached { "goal reached" } else { "goal NOT reached" },
         m.sim_time_s,
         m.wall_time_s,
         m.sim_time_s / m.wall_time_s.max(1e-9),

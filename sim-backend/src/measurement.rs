@@ -1,9 +1,8 @@
 //! What the simulated sensors report.
 
-use formation_control::angle::wrap;
 use formation_control::kinematics::{Pose, Twist};
 use formation_control::laws::obstacle::ObstacleObs;
-use formation_control::vec2::{Vec2, e};
+use formation_control::vec2::Vec2;
 
 /// The obstacle range sensor's reading, relative to the robot, measured from its offset point P.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -21,24 +20,13 @@ pub struct RangeReading {
 impl RangeReading {
     /// A reading from the obstacle's local circle seen from a robot at `pose` with offset `a`.
     pub fn from_observation(obs: &ObstacleObs, pose: &Pose, a: f64) -> Self {
-        let p = pose.offset_point(a);
-        let (_, alpha) = obs.normal(p);
-        Self {
-            id: obs.id,
-            distance: obs.distance(p),
-            bearing: wrap(alpha - pose.theta),
-            radius: obs.radius,
-        }
+        let (distance, bearing) = obs.range_from(pose, a);
+        Self { id: obs.id, distance, bearing, radius: obs.radius }
     }
 
     /// The obstacle in the map frame, placed with the (possibly noisy) measured `pose`.
     pub fn to_observation(&self, pose: &Pose, a: f64) -> ObstacleObs {
-        let p = pose.offset_point(a);
-        ObstacleObs {
-            id: self.id,
-            center: p + (self.distance + self.radius) * e(pose.theta + self.bearing),
-            radius: self.radius,
-        }
+        ObstacleObs::from_range(self.id, pose, a, self.distance, self.bearing, self.radius)
     }
 }
 

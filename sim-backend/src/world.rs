@@ -72,10 +72,7 @@ pub struct SimWorld {
 
 impl std::fmt::Debug for SimWorld {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SimWorld")
-            .field("robots", &self.rovers.len())
-            .field("time", &self.time)
-            .finish()
+        f.debug_struct("SimWorld").field("robots", &self.rovers.len()).field("time", &self.time).finish()
     }
 }
 
@@ -83,9 +80,7 @@ fn normal(sd: f64, what: &str) -> Result<Option<Normal<f64>>, SimError> {
     if sd == 0.0 {
         return Ok(None);
     }
-    Normal::new(0.0, sd)
-        .map(Some)
-        .map_err(|e| SimError::Setting(format!("{what}: {e}")))
+    Normal::new(0.0, sd).map(Some).map_err(|e| SimError::Setting(format!("{what}: {e}")))
 }
 
 impl SimWorld {
@@ -133,12 +128,7 @@ impl SimWorld {
                     }
                     CollisionKind::Bounds => format!("its body leaves the map bounds by {depth:.3} m"),
                 };
-                return Err(SimError::BadStart {
-                    robot: r.id.clone(),
-                    x: r.start.x,
-                    y: r.start.y,
-                    reason,
-                });
+                return Err(SimError::BadStart { robot: r.id.clone(), x: r.start.x, y: r.start.y, reason });
             }
             world.record_history(i);
         }
@@ -190,7 +180,7 @@ impl SimWorld {
 
     /// Advances the world by `dt` in steps of at most the configured step.
     pub fn advance(&mut self, dt: f64) {
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return;
         }
         let n = (dt / self.step - 1e-9).ceil().max(1.0) as usize;
@@ -218,11 +208,7 @@ impl SimWorld {
         let time = self.time;
         let delay = self.settings.state_delay;
         let r = &mut self.rovers[i];
-        r.history.push_back(Sample {
-            time,
-            pose: r.pose,
-            twist,
-        });
+        r.history.push_back(Sample { time, pose: r.pose, twist });
         // Keep the newest sample at least `delay` old, and everything after it.
         while r.history.len() > 1 && r.history[1].time <= time - delay + 1e-12 {
             r.history.pop_front();
@@ -253,13 +239,7 @@ impl SimWorld {
             .nearest(p, self.sensing_range)
             .map(|n| RangeReading::from_observation(&n.observation(p), &truth, a));
         let nearest_robot = self.robot_clearance(i);
-        Some(Measurement {
-            stamp: sample.time,
-            pose,
-            twist: sample.twist,
-            obstacle,
-            nearest_robot,
-        })
+        Some(Measurement { stamp: sample.time, pose, twist: sample.twist, obstacle, nearest_robot })
     }
 
     fn robot_clearance(&self, i: usize) -> Option<f64> {
@@ -305,12 +285,7 @@ impl SimWorld {
                 Some((kind, depth)) if r.contact != Some(kind) => {
                     r.contact = Some(kind);
                     r.collisions += 1;
-                    self.collisions.push(Collision {
-                        time: self.time,
-                        robot: i,
-                        kind,
-                        depth,
-                    });
+                    self.collisions.push(Collision { time: self.time, robot: i, kind, depth });
                 }
                 Some(_) => {}
                 None => r.contact = None,

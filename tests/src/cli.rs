@@ -4,10 +4,7 @@ use crate::{formationd, scenario, workspace};
 use std::process::Command;
 
 fn run(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(formationd())
-        .args(args)
-        .output()
-        .expect("running formationd");
+    let out = Command::new(formationd()).args(args).output().expect("running formationd");
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -58,13 +55,8 @@ fn check_config_bad_files_exit_2_with_location() {
 #[test]
 fn simulate_writes_metrics_trace_and_plot() {
     let dir = std::env::temp_dir().join(format!("formation-sim-{}", std::process::id()));
-    let (code, out, err) = run(&[
-        "simulate",
-        "--scenario",
-        scenario("corridor").to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let (code, out, err) =
+        run(&["simulate", "--scenario", scenario("corridor").to_str().unwrap(), "--out", dir.to_str().unwrap()]);
     assert_eq!(code, 0, "{out}{err}");
     let metrics: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
@@ -103,34 +95,18 @@ fn simulate_rejects_a_scenario_that_cannot_start() {
         .replace("start = [0.7, 6.0, 0.0]", "start = [1.9, 6.1, 0.0]");
     let p = dir.join("overlap.toml");
     std::fs::write(&p, text).unwrap();
-    let (code, _, err) = run(&[
-        "simulate",
-        "--scenario",
-        p.to_str().unwrap(),
-        "--out",
-        dir.join("o").to_str().unwrap(),
-    ]);
+    let (code, _, err) =
+        run(&["simulate", "--scenario", p.to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]);
     assert_eq!(code, 2, "{err}");
-    assert!(
-        err.contains("cannot start") && err.contains("overlaps robot `tail`"),
-        "{err}"
-    );
+    assert!(err.contains("cannot start") && err.contains("overlaps robot `tail`"), "{err}");
     let inside = std::fs::read_to_string(scenario("corridor"))
         .unwrap()
         .replace("start = [2.0, 6.0, 0.0]", "start = [10.0, 3.0, 0.0]");
     std::fs::write(&p, inside).unwrap();
-    let (code, _, err) = run(&[
-        "simulate",
-        "--scenario",
-        p.to_str().unwrap(),
-        "--out",
-        dir.join("o").to_str().unwrap(),
-    ]);
+    let (code, _, err) =
+        run(&["simulate", "--scenario", p.to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]);
     assert_eq!(code, 2, "{err}");
-    assert!(
-        err.contains("robots[0].start") && err.contains("starts inside an obstacle"),
-        "{err}"
-    );
+    assert!(err.contains("robots[0].start") && err.contains("starts inside an obstacle"), "{err}");
     let (code, _, err) = run(&["simulate", "--automaton", "fuzzy"]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("unknown automaton `fuzzy`"), "{err}");

@@ -9,9 +9,7 @@ use std::sync::OnceLock;
 
 /// The workspace root.
 pub fn workspace() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ lives in the workspace")
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ lives in the workspace")
 }
 
 /// A file under `config/scenarios/`.
@@ -26,8 +24,7 @@ pub fn formationd() -> &'static Path {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
         let release = !cfg!(debug_assertions);
         let mut cmd = std::process::Command::new(cargo);
-        cmd.current_dir(workspace())
-            .args(["build", "-q", "-p", "formationd", "--bin", "formationd"]);
+        cmd.current_dir(workspace()).args(["build", "-q", "-p", "formationd", "--bin", "formationd"]);
         if release {
             cmd.arg("--release");
         }

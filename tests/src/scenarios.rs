@@ -6,10 +6,7 @@ use formationd::simulate::{RunOptions, RunResult, output, run_scenario};
 
 fn run(name: &str, automaton: Option<AutomatonKind>) -> (formation_config::Config, RunResult) {
     let cfg = formation_config::load_file(&scenario(name)).unwrap_or_else(|e| panic!("{e}"));
-    let opts = RunOptions {
-        automaton,
-        ..RunOptions::default()
-    };
+    let opts = RunOptions { automaton, ..RunOptions::default() };
     let r = run_scenario(&cfg, &opts, |_, _| {}).unwrap_or_else(|e| panic!("{name}: {e}"));
     (cfg, r)
 }
@@ -18,10 +15,7 @@ fn assert_no_collision(name: &str, r: &RunResult) {
     assert!(r.collisions.is_empty(), "{name}: collisions {:?}", r.collisions);
     for m in &r.metrics.robots {
         assert_eq!(m.collisions, 0, "{name}: {}", m.id);
-        assert!(
-            m.min_obstacle_clearance_m > 0.0 && m.min_robot_clearance_m > 0.0,
-            "{name}: {m:?}"
-        );
+        assert!(m.min_obstacle_clearance_m > 0.0 && m.min_robot_clearance_m > 0.0, "{name}: {m:?}");
     }
 }
 
@@ -33,19 +27,9 @@ fn fig2_reaches_the_goal_in_formation_without_collision() {
     for (i, m) in r.metrics.robots.iter().enumerate() {
         let p = cfg.robots[i].params.robot;
         // Spec: d_obs >= 2R keeps the body at least R - a from obstacles.
-        assert!(
-            m.min_obstacle_clearance_m >= p.radius - p.a,
-            "{}: clearance {}",
-            m.id,
-            m.min_obstacle_clearance_m
-        );
+        assert!(m.min_obstacle_clearance_m >= p.radius - p.a, "{}: clearance {}", m.id, m.min_obstacle_clearance_m);
         if cfg.robots[i].formation.is_some() {
-            assert!(
-                m.formation_error_final_m < 0.05,
-                "{}: final error {}",
-                m.id,
-                m.formation_error_final_m
-            );
+            assert!(m.formation_error_final_m < 0.05, "{}: final error {}", m.id, m.formation_error_final_m);
         }
     }
     // On straight stretches (leader yaw rate ~0 for at least 8 s) every follower is within 5 cm
@@ -61,11 +45,7 @@ fn fig2_reaches_the_goal_in_formation_without_collision() {
             (false, Some(s)) => {
                 if row.time - s >= 8.0 {
                     let t_end = rows[k - 1].time;
-                    for f in r
-                        .trace
-                        .iter()
-                        .filter(|t| (t.time - t_end).abs() < 1e-9 && t.robot != leader)
-                    {
+                    for f in r.trace.iter().filter(|t| (t.time - t_end).abs() < 1e-9 && t.robot != leader) {
                         assert!(
                             f.formation_error < 0.05,
                             "follower {} error {} at t = {t_end}",
@@ -80,10 +60,7 @@ fn fig2_reaches_the_goal_in_formation_without_collision() {
             _ => {}
         }
     }
-    assert!(
-        checked >= 3,
-        "no straight stretch long enough was found ({checked} checks)"
-    );
+    assert!(checked >= 3, "no straight stretch long enough was found ({checked} checks)");
 }
 
 #[test]
@@ -119,12 +96,7 @@ fn two_leader_corridor_and_wall_arrive_without_collision() {
                 m.min_obstacle_clearance_m
             );
             if cfg.robots[i].formation.is_some() {
-                assert!(
-                    m.formation_error_final_m < 0.05,
-                    "{name}/{}: final error {}",
-                    m.id,
-                    m.formation_error_final_m
-                );
+                assert!(m.formation_error_final_m < 0.05, "{name}/{}: final error {}", m.id, m.formation_error_final_m);
             }
         }
     }
@@ -138,20 +110,14 @@ fn noisy_has_no_collision() {
 }
 
 fn without_wall_time(json: &str) -> String {
-    json.lines()
-        .filter(|l| !l.contains("\"wall_time_s\""))
-        .collect::<Vec<_>>()
-        .join("\n")
+    json.lines().filter(|l| !l.contains("\"wall_time_s\"")).collect::<Vec<_>>().join("\n")
 }
 
 #[test]
 fn same_seed_gives_identical_metrics() {
     let cfg = formation_config::load_file(&scenario("noisy")).unwrap();
     let go = |seed| {
-        let opts = RunOptions {
-            seed: Some(seed),
-            ..RunOptions::default()
-        };
+        let opts = RunOptions { seed: Some(seed), ..RunOptions::default() };
         without_wall_time(&output::metrics_json(&run_scenario(&cfg, &opts, |_, _| {}).unwrap()))
     };
     let a = go(5);

@@ -1,7 +1,7 @@
 //! The follower automaton: FORMATION, AVOID, SLIDE, FAILSAFE (spec §7.3).
 
 use super::guard_table::{AvoidMemory, ObstacleView, Phase, next_phase};
-use super::{Mode, StepOutput, transition};
+use super::{Mode, StepOutput, fresh, transition};
 use crate::error::ControlError;
 use crate::kinematics::{Pose, integrate};
 use crate::laws::ll::{LlSlot, ll_control};
@@ -52,10 +52,7 @@ pub struct LeaderView {
 impl LeaderView {
     /// The leader state dead-reckoned with its last (v, omega) to now.
     pub fn now(&self) -> LeaderState {
-        LeaderState {
-            pose: integrate(&self.state.pose, self.state.twist, self.age),
-            twist: self.state.twist,
-        }
+        LeaderState { pose: integrate(&self.state.pose, self.state.twist, self.age), twist: self.state.twist }
     }
 }
 
@@ -85,21 +82,12 @@ pub struct FollowerAutomaton {
 impl FollowerAutomaton {
     /// A follower that starts in FAILSAFE until its leaders' messages are fresh.
     pub fn new(spec: FormationSpec) -> Self {
-        Self {
-            spec,
-            mode: Mode::Failsafe,
-            fresh_ticks: 0,
-            memory: AvoidMemory::default(),
-            lpsi: LPsiMemory::default(),
-        }
+        Self { spec, mode: Mode::Failsafe, fresh_ticks: 0, memory: AvoidMemory::default(), lpsi: LPsiMemory::default() }
     }
 
     /// A follower that starts directly in FORMATION (data assumed fresh).
     pub fn in_formation(spec: FormationSpec) -> Self {
-        Self {
-            mode: Mode::Formation,
-            ..Self::new(spec)
-        }
+        Self { mode: Mode::Formation, ..Self::new(spec) }
     }
 
     /// Current mode.
@@ -131,11 +119,9 @@ impl FollowerAutomaton {
         let need = self.spec.leader_count();
         let fault = validate(input, need);
         let stale_after = params.failsafe.stale_after;
-        let leaders_fresh = input.leaders[..need]
-            .iter()
-            .all(|l| l.is_some_and(|l| l.age <= stale_after));
+        let leaders_fresh = input.leaders[..need].iter().all(|l| l.is_some_and(|l| l.age <= stale_after));
         // F0: any leader message (or own data) stale, or invalid input.
-        if fault.is_some() || !(input.data_age <= stale_after) || !leaders_fresh {
+        if fault.is_some() || !fresh(input.data_age, stale_after) || !leaders_fresh {
             self.fresh_ticks = 0;
             self.mode = Mode::Failsafe;
             return StepOutput::stopped(Mode::Failsafe, transition(from, Mode::Failsafe), 0, fault);
@@ -180,10 +166,7 @@ impl FollowerAutomaton {
             (Mode::Avoid, Some(ob), Some(l1)) => avoid(
                 &input.pose,
                 &ob,
-                &AvoidReference::Leader {
-                    leader: l1,
-                    l_d: self.spec.first_distance(),
-                },
+                &AvoidReference::Leader { leader: l1, l_d: self.spec.first_distance() },
                 self.memory.side,
                 &params.robot,
                 &params.obstacle,
@@ -200,14 +183,7 @@ impl FollowerAutomaton {
                     params.slide.min_follower_speed,
                     params.robot.max_point_speed,
                 );
-                slide(
-                    &input.pose,
-                    &ob,
-                    self.memory.side,
-                    speed,
-                    params.slide.k_s,
-                    params.robot.a,
-                )
+                slide(&input.pose, &ob, self.memory.side, speed, params.slide.k_s, params.robot.a)
             }
             _ => nominal,
         };

@@ -30,13 +30,7 @@ impl ObstacleView {
     pub fn new(obstacle: ObstacleObs, p: Vec2, theta: f64) -> Self {
         let (normal, alpha) = obstacle.normal(p);
         let sigma_p = wrap(theta - alpha);
-        Self {
-            obstacle,
-            distance: obstacle.distance(p),
-            normal,
-            sigma_p,
-            approaching: sigma_p.cos() > 0.0,
-        }
+        Self { obstacle, distance: obstacle.distance(p), normal, sigma_p, approaching: sigma_p.cos() > 0.0 }
     }
 }
 
@@ -56,6 +50,7 @@ fn side_on_slide(view: &ObstacleView) -> f64 {
 }
 
 /// Evaluates the obstacle guards for one tick and returns the next phase.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn next_phase(
     phase: Phase,
     memory: &mut AvoidMemory,
@@ -72,11 +67,7 @@ pub(crate) fn next_phase(
     };
     // A new nearest obstacle re-latches the side without counting as a transition.
     if phase != Phase::Nominal && memory.obstacle_id != Some(v.obstacle.id) {
-        memory.side = if phase == Phase::Slide {
-            side_on_slide(v)
-        } else {
-            side_on_entry(v, u_nom)
-        };
+        memory.side = if phase == Phase::Slide { side_on_slide(v) } else { side_on_entry(v, u_nom) };
         memory.obstacle_id = Some(v.obstacle.id);
     }
     let d = v.distance;

@@ -46,11 +46,7 @@ mod tests {
     use super::*;
 
     fn ob() -> ObstacleObs {
-        ObstacleObs {
-            id: 0,
-            center: Vec2::new(4.0, 0.25),
-            radius: 0.5,
-        }
+        ObstacleObs { id: 0, center: Vec2::new(4.0, 0.25), radius: 0.5 }
     }
 
     #[test]

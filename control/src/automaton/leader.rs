@@ -1,7 +1,7 @@
 //! The leader automaton: IDLE, NAV, AVOID, SLIDE, ARRIVED, FAILSAFE (spec §7.2).
 
 use super::guard_table::{AvoidMemory, ObstacleView, Phase, next_phase};
-use super::{Mode, StepOutput, transition};
+use super::{Mode, StepOutput, fresh, transition};
 use crate::error::ControlError;
 use crate::kinematics::Pose;
 use crate::laws::nav::{advance_subgoal, nav_point_velocity};
@@ -42,12 +42,7 @@ impl Default for LeaderAutomaton {
 impl LeaderAutomaton {
     /// A leader that starts navigating its first sub-goal (or idles without goals).
     pub fn new() -> Self {
-        Self {
-            mode: Mode::Navigate,
-            subgoal: 0,
-            fresh_ticks: 0,
-            memory: AvoidMemory::default(),
-        }
+        Self { mode: Mode::Navigate, subgoal: 0, fresh_ticks: 0, memory: AvoidMemory::default() }
     }
 
     /// Current mode.
@@ -81,7 +76,7 @@ impl LeaderAutomaton {
         let from = self.mode;
         let fault = validate(input);
         // L0: stale or invalid data.
-        if fault.is_some() || !(input.data_age <= params.failsafe.stale_after) {
+        if fault.is_some() || !fresh(input.data_age, params.failsafe.stale_after) {
             self.fresh_ticks = 0;
             self.mode = Mode::Failsafe;
             return StepOutput::stopped(Mode::Failsafe, transition(from, Mode::Failsafe), self.subgoal, fault);
@@ -92,11 +87,7 @@ impl LeaderAutomaton {
             if self.fresh_ticks < params.failsafe.fresh_ticks {
                 return StepOutput::stopped(Mode::Failsafe, None, self.subgoal, None);
             }
-            self.mode = if input.goals.is_empty() {
-                Mode::Idle
-            } else {
-                Mode::Navigate
-            };
+            self.mode = if input.goals.is_empty() { Mode::Idle } else { Mode::Navigate };
             self.memory = AvoidMemory::default();
             let out = self.flow(input, params);
             return self.finish(from, out, false);
@@ -169,11 +160,7 @@ impl LeaderAutomaton {
 
     fn flow(&self, input: &LeaderInput<'_>, params: &Params) -> Result<LawOutput, ControlError> {
         let Some(&goal) = input.goals.get(self.subgoal) else {
-            return Ok(LawOutput {
-                twist: Default::default(),
-                q: Vec2::zeros(),
-                guarded: false,
-            });
+            return Ok(LawOutput { twist: Default::default(), q: Vec2::zeros(), guarded: false });
         };
         match (self.mode, input.obstacle) {
             (Mode::Avoid, Some(ob)) => avoid(
@@ -186,19 +173,12 @@ impl LeaderAutomaton {
                 &params.formation,
                 params.slide.speed,
             ),
-            (Mode::Slide, Some(ob)) => slide(
-                &input.pose,
-                &ob,
-                self.memory.side,
-                params.slide.speed,
-                params.slide.k_s,
-                params.robot.a,
-            ),
-            (Mode::Idle | Mode::Arrived | Mode::Failsafe, _) => Ok(LawOutput {
-                twist: Default::default(),
-                q: Vec2::zeros(),
-                guarded: false,
-            }),
+            (Mode::Slide, Some(ob)) => {
+                slide(&input.pose, &ob, self.memory.side, params.slide.speed, params.slide.k_s, params.robot.a)
+            }
+            (Mode::Idle | Mode::Arrived | Mode::Failsafe, _) => {
+                Ok(LawOutput { twist: Default::default(), q: Vec2::zeros(), guarded: false })
+            }
             _ => nav::navigate(&input.pose, goal, &params.robot, &params.nav),
         }
     }

@@ -39,15 +39,8 @@ pub enum Mode {
 
 impl Mode {
     /// Every mode, in wire order.
-    pub const ALL: [Mode; 7] = [
-        Mode::Idle,
-        Mode::Navigate,
-        Mode::Formation,
-        Mode::Avoid,
-        Mode::Slide,
-        Mode::Arrived,
-        Mode::Failsafe,
-    ];
+    pub const ALL: [Mode; 7] =
+        [Mode::Idle, Mode::Navigate, Mode::Formation, Mode::Avoid, Mode::Slide, Mode::Arrived, Mode::Failsafe];
 
     /// Short upper-case name, as in logs and traces.
     pub fn name(self) -> &'static str {
@@ -103,16 +96,14 @@ impl StepOutput {
         subgoal: usize,
         fault: Option<ControlError>,
     ) -> Self {
-        Self {
-            mode,
-            twist: Twist::ZERO,
-            transition,
-            guarded: false,
-            subgoal,
-            subgoal_advanced: false,
-            fault,
-        }
+        Self { mode, twist: Twist::ZERO, transition, guarded: false, subgoal, subgoal_advanced: false, fault }
     }
+}
+
+/// True when data of age `age` is usable (`age <= limit`; NaN is never fresh).
+#[inline]
+pub(crate) fn fresh(age: f64, limit: f64) -> bool {
+    age <= limit
 }
 
 pub(crate) fn transition(from: Mode, to: Mode) -> Option<Transition> {

@@ -37,12 +37,7 @@ impl LegGeometry {
     pub fn new(follower: &Pose, leader: &Pose, a: f64) -> Self {
         let r = follower.offset_point(a) - leader.origin();
         let beta = bearing(&r);
-        Self {
-            l: r.norm(),
-            beta,
-            psi: wrap(beta - leader.theta),
-            gamma: wrap(beta - follower.theta),
-        }
+        Self { l: r.norm(), beta, psi: wrap(beta - leader.theta), gamma: wrap(beta - follower.theta) }
     }
 }
 
@@ -88,11 +83,7 @@ mod tests {
     use proptest::prelude::*;
 
     fn outputs(f: &Pose, l1: &Pose, l2: &Pose, a: f64) -> Vector3<f64> {
-        Vector3::new(
-            LegGeometry::new(f, l1, a).l,
-            LegGeometry::new(f, l2, a).l,
-            theta123(l1, l2, f),
-        )
+        Vector3::new(LegGeometry::new(f, l1, a).l, LegGeometry::new(f, l2, a).l, theta123(l1, l2, f))
     }
 
     fn minus(t: Twist) -> Twist {
@@ -151,10 +142,7 @@ mod tests {
     #[test]
     fn c3_ll_exactness() {
         let robot = RobotParams::default();
-        let gains = FormationParams {
-            k_ll: 0.9,
-            ..FormationParams::default()
-        };
+        let gains = FormationParams { k_ll: 0.9, ..FormationParams::default() };
         let slot = LlSlot { l13_d: 1.2, l23_d: 1.2 };
         for seed in 0..5u64 {
             let mut rng = rng(seed);
@@ -166,10 +154,8 @@ mod tests {
                 -0.6 + uniform(&mut rng, -0.3, 0.3),
                 uniform(&mut rng, -1.0, 1.0),
             );
-            let (e10, e20) = (
-                slot.l13_d - LegGeometry::new(&f, &l1, robot.a).l,
-                slot.l23_d - LegGeometry::new(&f, &l2, robot.a).l,
-            );
+            let (e10, e20) =
+                (slot.l13_d - LegGeometry::new(&f, &l1, robot.a).l, slot.l23_d - LegGeometry::new(&f, &l2, robot.a).l);
             let w = |t: f64| Twist::new(0.3, 0.1 * (t * 0.5).sin());
             let h = 5e-4;
             let (mut f, mut l1, mut l2) = (f, l1, l2);

@@ -70,13 +70,7 @@ pub fn lpsi_point_velocity(
     ensure_finite("follower pose", &[follower.x, follower.y, follower.theta])?;
     ensure_finite(
         "leader state",
-        &[
-            leader.pose.x,
-            leader.pose.y,
-            leader.pose.theta,
-            leader.twist.v,
-            leader.twist.omega,
-        ],
+        &[leader.pose.x, leader.pose.y, leader.pose.theta, leader.twist.v, leader.twist.omega],
     )?;
     ensure_finite("slot", &[slot.l_d, slot.psi_d])?;
     let g = LPsiGeometry::new(follower, &leader.pose, robot.a);
@@ -98,8 +92,10 @@ pub fn lpsi_point_velocity(
     let e_l = slot.l_d - g.l;
     let e_psi = wrap(slot.psi_d - g.psi);
     let (s_psi, c_psi) = g.psi.sin_cos();
-    let q = e(g.beta) * (gains.k_l * e_l + v_l * c_psi)
-        + e_perp(g.beta) * (g.l * gains.k_psi * e_psi + g.l * w_l - v_l * s_psi);
+    let (s_beta, c_beta) = g.beta.sin_cos();
+    let (radial, tangential) = (Vec2::new(c_beta, s_beta), Vec2::new(-s_beta, c_beta));
+    let q =
+        radial * (gains.k_l * e_l + v_l * c_psi) + tangential * (g.l * gains.k_psi * e_psi + g.l * w_l - v_l * s_psi);
     Ok((q, false))
 }
 
@@ -131,10 +127,7 @@ pub fn lpsi_control_matrix_form(
     let r1 = gains.k_l * (slot.l_d - g.l) + v_l * g.psi.cos();
     let r2 = gains.k_psi * wrap(slot.psi_d - g.psi) - v_l * g.psi.sin() / g.l + w_l;
     let (sg, cg) = g.gamma.sin_cos();
-    crate::kinematics::Twist {
-        v: cg * r1 - g.l * sg * r2,
-        omega: (sg * r1 + g.l * cg * r2) / a,
-    }
+    crate::kinematics::Twist { v: cg * r1 - g.l * sg * r2, omega: (sg * r1 + g.l * cg * r2) / a }
 }
 
 #[cfg(test)]
@@ -215,23 +208,13 @@ mod tests {
     #[test]
     fn c2_lpsi_exactness() {
         let robot = RobotParams::default();
-        let gains = FormationParams {
-            k_l: 0.8,
-            k_psi: 1.3,
-            ..FormationParams::default()
-        };
+        let gains = FormationParams { k_l: 0.8, k_psi: 1.3, ..FormationParams::default() };
         for seed in 0..5u64 {
             let mut rng = rng(seed);
-            let slot = LPsiSlot {
-                l_d: 1.2,
-                psi_d: uniform(&mut rng, -3.1, 3.1),
-            };
+            let slot = LPsiSlot { l_d: 1.2, psi_d: uniform(&mut rng, -3.1, 3.1) };
             let mut leader = Pose::new(0.0, 0.0, uniform(&mut rng, -3.0, 3.0));
-            let mut follower = Pose::new(
-                uniform(&mut rng, -2.0, 2.0),
-                uniform(&mut rng, -2.0, 2.0),
-                uniform(&mut rng, -3.0, 3.0),
-            );
+            let mut follower =
+                Pose::new(uniform(&mut rng, -2.0, 2.0), uniform(&mut rng, -2.0, 2.0), uniform(&mut rng, -3.0, 3.0));
             let g0 = LPsiGeometry::new(&follower, &leader, robot.a);
             assert!(g0.l > 0.5);
             let (el0, epsi0) = (slot.l_d - g0.l, wrap(slot.psi_d - g0.psi));
@@ -243,9 +226,7 @@ mod tests {
                 // RK4 of the joint system, the leader's input a known function of time.
                 (follower, leader) = rk4_pair(&follower, &leader, t, h, |f, l, t| {
                     let ls = LeaderState { pose: *l, twist: wl(t) };
-                    let u = lpsi_control(f, &ls, &slot, &robot, &gains, &mut LPsiMemory::default())
-                        .unwrap()
-                        .twist;
+                    let u = lpsi_control(f, &ls, &slot, &robot, &gains, &mut LPsiMemory::default()).unwrap().twist;
                     (u, wl(t))
                 });
                 let g = LPsiGeometry::new(&follower, &leader, robot.a);
@@ -261,14 +242,8 @@ mod tests {
     fn cartesian_fallback_near_leader_is_finite_and_latched() {
         let robot = RobotParams::default();
         let gains = FormationParams::default();
-        let leader = LeaderState {
-            pose: Pose::new(0.0, 0.0, 0.3),
-            twist: Twist::new(0.3, 0.1),
-        };
-        let slot = LPsiSlot {
-            l_d: 1.0,
-            psi_d: std::f64::consts::PI,
-        };
+        let leader = LeaderState { pose: Pose::new(0.0, 0.0, 0.3), twist: Twist::new(0.3, 0.1) };
+        let slot = LPsiSlot { l_d: 1.0, psi_d: std::f64::consts::PI };
         let mut mem = LPsiMemory::default();
         // P exactly on the leader origin: l = 0, psi undefined.
         let f = Pose::new(-robot.a, 0.0, 0.0);
@@ -276,25 +251,14 @@ mod tests {
         assert!(out.guarded && mem.cartesian && out.twist.is_finite());
         // Inside the hysteresis band the fallback stays on.
         let f = Pose::new(-0.22 - robot.a, 0.0, 0.0);
-        assert!(
-            lpsi_control(&f, &leader, &slot, &robot, &gains, &mut mem)
-                .unwrap()
-                .guarded
-        );
+        assert!(lpsi_control(&f, &leader, &slot, &robot, &gains, &mut mem).unwrap().guarded);
         let f = Pose::new(-0.3 - robot.a, 0.0, 0.0);
-        assert!(
-            !lpsi_control(&f, &leader, &slot, &robot, &gains, &mut mem)
-                .unwrap()
-                .guarded
-        );
+        assert!(!lpsi_control(&f, &leader, &slot, &robot, &gains, &mut mem).unwrap().guarded);
     }
 
     #[test]
     fn non_finite_leader_is_an_error() {
-        let leader = LeaderState {
-            pose: Pose::new(0.0, 0.0, 0.0),
-            twist: Twist::new(f64::NAN, 0.0),
-        };
+        let leader = LeaderState { pose: Pose::new(0.0, 0.0, 0.0), twist: Twist::new(f64::NAN, 0.0) };
         let slot = LPsiSlot { l_d: 1.0, psi_d: 3.0 };
         let r = lpsi_control(
             &Pose::new(-1.0, 0.0, 0.0),

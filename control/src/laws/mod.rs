@@ -27,11 +27,7 @@ impl LawOutput {
     /// The law output for a commanded P-velocity.
     #[inline]
     pub(crate) fn from_point_velocity(pose: &Pose, a: f64, q: Vec2, guarded: bool) -> Self {
-        Self {
-            twist: twist_for_offset_velocity(pose.theta, a, q),
-            q,
-            guarded,
-        }
+        Self { twist: twist_for_offset_velocity(pose.theta, a, q), q, guarded }
     }
 }
 

@@ -19,12 +19,7 @@ pub fn navigate(pose: &Pose, goal: Vec2, robot: &RobotParams, nav: &NavParams) -
     ensure_finite("pose", &[pose.x, pose.y, pose.theta])?;
     ensure_finite("goal", &[goal.x, goal.y])?;
     let p = pose.offset_point(robot.a);
-    Ok(LawOutput::from_point_velocity(
-        pose,
-        robot.a,
-        nav_point_velocity(p, goal, nav),
-        false,
-    ))
+    Ok(LawOutput::from_point_velocity(pose, robot.a, nav_point_velocity(p, goal, nav), false))
 }
 
 /// Advances the sub-goal index while P is within `d_sub` of the current one (never past the last).
@@ -46,11 +41,7 @@ mod tests {
     #[test]
     fn c1_navigation_exactness() {
         let robot = RobotParams::default();
-        let nav = NavParams {
-            c1: 0.7,
-            c2: 1.3,
-            ..NavParams::default()
-        };
+        let nav = NavParams { c1: 0.7, c2: 1.3, ..NavParams::default() };
         for seed in 0..5u64 {
             let mut rng = rng(seed);
             let mut pose = random_pose(&mut rng, 3.0);

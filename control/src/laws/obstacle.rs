@@ -38,6 +38,21 @@ impl ObstacleObs {
         Self { id, center, radius }
     }
 
+    /// The obstacle from a range reading taken at `pose` (offset `a`): signed distance from P,
+    /// bearing of the centre direction in the robot frame, local radius of curvature.
+    pub fn from_range(id: u32, pose: &Pose, a: f64, distance: f64, bearing: f64, radius: f64) -> Self {
+        let p = pose.offset_point(a);
+        Self { id, center: p + (distance + radius) * e(pose.theta + bearing), radius }
+    }
+
+    /// The range reading of this obstacle from `pose`: (signed distance from P, bearing of the
+    /// centre direction in the robot frame), the inverse of [`ObstacleObs::from_range`].
+    pub fn range_from(&self, pose: &Pose, a: f64) -> (f64, f64) {
+        let p = pose.offset_point(a);
+        let (_, alpha) = self.normal(p);
+        (self.distance(p), wrap(alpha - pose.theta))
+    }
+
     /// Distance from `p` to the boundary, `|c - p| - rho` (negative inside).
     #[inline]
     pub fn distance(&self, p: Vec2) -> f64 {
@@ -49,11 +64,7 @@ impl ObstacleObs {
     pub fn normal(&self, p: Vec2) -> (Vec2, f64) {
         let w = self.center - p;
         let n = w.norm();
-        if n > 0.0 {
-            (w / n, bearing(&w))
-        } else {
-            (Vec2::new(1.0, 0.0), 0.0)
-        }
+        if n > 0.0 { (w / n, bearing(&w)) } else { (Vec2::new(1.0, 0.0), 0.0) }
     }
 
     /// True when centre and radius are finite.
@@ -111,27 +122,18 @@ pub fn avoid(
                 return Err(ControlError::NonFinite("leader reference"));
             }
             let beta = bearing(&(p - leader.pose.origin()));
-            (
-                leader.pose.origin(),
-                *l_d,
-                leader.twist.v * wrap(beta - leader.pose.theta).cos(),
-            )
+            (leader.pose.origin(), *l_d, leader.twist.v * wrap(beta - leader.pose.theta).cos())
         }
     };
     let r_vec = p - ref_point;
     let l = r_vec.norm();
-    let beta = bearing(&r_vec);
-    let (n, alpha) = obstacle.normal(p);
+    // Unit radial direction e(beta); at the reference itself any direction will do.
+    let radial = if l > 0.0 { r_vec / l } else { Vec2::new(1.0, 0.0) };
+    let (n, _) = obstacle.normal(p);
     let d = obstacle.distance(p);
     let row1 = (obs.c1_obs * (l_d - l)).clamp(-obs.r1_max, obs.r1_max) + feed_forward;
     let row2 = obs.c2_obs * (obs.d_safe - d);
-    let s = solve_rows(
-        e(beta),
-        -n,
-        Vec2::new(row1, row2),
-        formation.eps_sing,
-        formation.lambda0,
-    );
+    let s = solve_rows(radial, -n, Vec2::new(row1, row2), formation.eps_sing, formation.lambda0);
     let mut q = s.q;
     if s.damped {
         // Near-parallel rows: the goal is behind the obstacle. Blend, with weight
@@ -142,7 +144,8 @@ pub fn avoid(
         // pulls P back onto the reference-obstacle line, cancelling the tie-break; so the part
         // of the damped solution that opposes `side` is dropped as well.
         let w = 1.0 - s.det.abs() / formation.eps_sing;
-        let around = e(alpha + side * core::f64::consts::FRAC_PI_2);
+        // e(alpha_P + side pi/2), with n = e(alpha_P).
+        let around = side * Vec2::new(-n.y, n.x);
         let against = q.dot(&around).min(0.0);
         q = (1.0 - w) * (q - against * around) + w * (-row2 * n + tie_speed * around);
     }
@@ -158,11 +161,7 @@ mod tests {
     use proptest::prelude::*;
 
     fn circle(c: Vec2, r: f64) -> ObstacleObs {
-        ObstacleObs {
-            id: 0,
-            center: c,
-            radius: r,
-        }
+        ObstacleObs { id: 0, center: c, radius: r }
     }
 
     proptest! {
@@ -227,10 +226,7 @@ mod tests {
     #[test]
     fn c4_avoid_exactness() {
         let robot = RobotParams::default();
-        let obs = ObstacleParams {
-            r1_max: 1e9,
-            ..ObstacleParams::default()
-        };
+        let obs = ObstacleParams { r1_max: 1e9, ..ObstacleParams::default() };
         let formation = FormationParams::default();
         for seed in 0..5u64 {
             let mut rng = rng(seed);

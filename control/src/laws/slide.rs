@@ -9,13 +9,14 @@ use super::obstacle::{ObstacleObs, Side};
 use crate::angle::wrap;
 use crate::error::{ControlError, ensure_finite};
 use crate::kinematics::{Pose, Twist, offset_point_velocity};
-use crate::vec2::bearing;
 use core::f64::consts::FRAC_PI_2;
 
 /// Sliding error `s = wrap(sigma_O - side pi/2)` and `(sigma_O, rho_O)` of `pose` w.r.t. `obstacle`.
 pub fn slide_error(pose: &Pose, obstacle: &ObstacleObs, side: Side) -> (f64, f64, f64) {
     let w = obstacle.center - pose.origin();
-    let sigma = wrap(pose.theta - bearing(&w));
+    let (sin_t, cos_t) = pose.theta.sin_cos();
+    // sigma = theta - atan2(w): one atan2 of (cross(w, h), w.h) with h = e(theta).
+    let sigma = (w.x * sin_t - w.y * cos_t).atan2(w.x * cos_t + w.y * sin_t);
     (wrap(sigma - side * FRAC_PI_2), sigma, w.norm())
 }
 
@@ -39,11 +40,7 @@ pub fn slide(
     }
     let omega = -k_s * s - speed * sigma.sin() / rho;
     let twist = Twist::new(speed, omega);
-    Ok(LawOutput {
-        twist,
-        q: offset_point_velocity(pose.theta, a, twist),
-        guarded: false,
-    })
+    Ok(LawOutput { twist, q: offset_point_velocity(pose.theta, a, twist), guarded: false })
 }
 
 /// The follower's distance-keeping slide speed: `clip(v_L + k_l (l - l_d), min, max)` (spec §6).
@@ -58,6 +55,7 @@ mod tests {
     use crate::kinematics::integrate;
     use crate::test_support::*;
     use crate::vec2::Vec2;
+    use crate::vec2::bearing;
     use proptest::prelude::*;
 
     proptest! {
@@ -110,11 +108,7 @@ mod tests {
 
     #[test]
     fn slide_keeps_constant_radius() {
-        let ob = ObstacleObs {
-            id: 0,
-            center: Vec2::new(0.0, 0.0),
-            radius: 0.5,
-        };
+        let ob = ObstacleObs { id: 0, center: Vec2::new(0.0, 0.0), radius: 0.5 };
         // Origin at radius 1, heading tangent clockwise (obstacle on the right).
         let mut pose = Pose::new(0.0, 1.0, 0.0);
         for _ in 0..400 {

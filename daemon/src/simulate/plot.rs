@@ -66,11 +66,7 @@ pub fn write_svg(
         "{} ({} automaton): {}",
         cfg.scenario.name,
         result.metrics.automaton,
-        if result.metrics.goal_reached {
-            "goal reached"
-        } else {
-            "goal NOT reached"
-        }
+        if result.metrics.goal_reached { "goal reached" } else { "goal NOT reached" }
     );
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 18))
@@ -103,12 +99,7 @@ pub fn write_svg(
     order.sort_by_key(|&i| cfg.robots[i].role == Role::Leader);
     for i in order {
         let color = robot_color(cfg, i);
-        let pts: Vec<(f64, f64)> = result
-            .trace
-            .iter()
-            .filter(|r| r.robot == i)
-            .map(|r| (r.x, r.y))
-            .collect();
+        let pts: Vec<(f64, f64)> = result.trace.iter().filter(|r| r.robot == i).map(|r| (r.x, r.y)).collect();
         let label = format!("{} ({})", cfg.robots[i].id, cfg.robots[i].role.name());
         chart
             .draw_series(LineSeries::new(pts, color.stroke_width(2)))?
@@ -139,12 +130,8 @@ pub fn write_svg(
             .legend(|(x, y)| Cross::new((x + 8, y), 5, BLACK.stroke_width(2)));
     }
     for mode in Mode::ALL {
-        let pts: Vec<(f64, f64)> = result
-            .transitions
-            .iter()
-            .filter(|t| t.to == mode)
-            .map(|t| (t.position.x, t.position.y))
-            .collect();
+        let pts: Vec<(f64, f64)> =
+            result.transitions.iter().filter(|t| t.to == mode).map(|t| (t.position.x, t.position.y)).collect();
         if pts.is_empty() {
             continue;
         }

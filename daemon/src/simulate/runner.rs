@@ -24,12 +24,7 @@ pub struct RunOptions {
 
 impl Default for RunOptions {
     fn default() -> Self {
-        Self {
-            automaton: None,
-            seed: None,
-            settle_time: 5.0,
-            trace_every: 1,
-        }
+        Self { automaton: None, seed: None, settle_time: 5.0, trace_every: 1 }
     }
 }
 
@@ -167,13 +162,7 @@ pub fn run_scenario(
             world.command(i, c.drive.wheels);
             if let Some(t) = c.step.and_then(|s| s.transition) {
                 let p = world.true_pose(i);
-                transitions.push(TransitionEvent {
-                    time: now,
-                    robot: i,
-                    from: t.from,
-                    to: t.to,
-                    position: p.origin(),
-                });
+                transitions.push(TransitionEvent { time: now, robot: i, from: t.from, to: t.to, position: p.origin() });
             }
         }
         world.advance(dt);
@@ -183,7 +172,7 @@ pub fn run_scenario(
             let e = formation_error(&cfg, &world, i);
             err_sum[i] += e * e;
             err_last[i] = e;
-            if opts.trace_every > 0 && (ticks - 1) % opts.trace_every == 0 {
+            if opts.trace_every > 0 && (ticks - 1).is_multiple_of(opts.trace_every) {
                 let p = world.true_pose(i);
                 let u = world.true_twist(i);
                 trace.push(TraceRow {
@@ -202,7 +191,7 @@ pub fn run_scenario(
         if arrival.is_none() && leaders.iter().all(|&i| controller.mode(i) == Mode::Arrived) {
             arrival = Some(t);
         }
-        if ticks % 200 == 0 {
+        if ticks.is_multiple_of(200) {
             progress(t, limit);
         }
         let settled = arrival.is_some_and(|a| t >= a + opts.settle_time);
@@ -214,8 +203,6 @@ pub fn run_scenario(
     let robots = (0..n)
         .map(|i| {
             let times: Vec<f64> = transitions.iter().filter(|e| e.robot == i).map(|e| e.time).collect();
-            let p = &cfg.robots[i].params;
-            let _ = p;
             let stats = chatter_stats(&times, 5, 1.0);
             RobotMetrics {
                 id: cfg.robots[i].id.clone(),

@@ -1,0 +1,232 @@
+//! The iceoryx2 services of a fleet, opened with one set of builder settings in every process.
+//!
+//! Publishers and subscribers of `ipc::Service` are not `Send`: use them on the thread that
+//! opened them. Sending loans a shared-memory sample, writes it in place and publishes it
+//! (zero copy); receiving drains to the newest sample.
+
+use crate::services;
+use crate::wire::{CommandMsg, StateMsg, StatusMsg};
+use iceoryx2::node::NodeState;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use std::fmt::Debug;
+
+/// Publishers per service (the HAL, plus a restarted one while the old one is cleaned up).
+const MAX_PUBLISHERS: usize = 2;
+/// Subscribers per service (the loop or bridge, plus observers such as `jitter` or tests).
+const MAX_SUBSCRIBERS: usize = 4;
+/// Nodes per service.
+const MAX_NODES: usize = 8;
+/// Samples a subscriber buffers; older ones are overwritten (safe overflow).
+const BUFFER: usize = 4;
+
+/// Why a channel could not be opened or used.
+#[derive(Debug, thiserror::Error)]
+pub enum ChannelError {
+    /// The iceoryx2 node could not be created.
+    #[error("cannot create the iceoryx2 node `{name}`: {source}")]
+    Node {
+        /// Node name.
+        name: String,
+        /// iceoryx2's error.
+        source: iceoryx2::node::NodeCreationFailure,
+    },
+    /// A name is not a valid service or node name.
+    #[error("invalid iceoryx2 name `{0}`")]
+    Name(String),
+    /// The service could not be opened or created.
+    #[error("cannot open service `{service}`: {reason}")]
+    Service {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error, rendered.
+        reason: String,
+    },
+    /// A port could not be created.
+    #[error("cannot create a port on `{service}`: {reason}")]
+    Port {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error, rendered.
+        reason: String,
+    },
+    /// Sending failed.
+    #[error("send failed: {0}")]
+    Send(String),
+    /// Receiving failed.
+    #[error("receive failed: {0}")]
+    Receive(String),
+}
+
+/// A typed publisher of one service.
+pub struct Publisher<T: Debug + ZeroCopySend + Copy + 'static> {
+    inner: iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Publisher<T> {
+    /// Loans a sample, writes `value` into shared memory and publishes it; returns how many
+    /// subscribers it reached. Never blocks (safe overflow drops a slow subscriber's oldest).
+    ///
+    /// Note: iceoryx2 0.10 makes one small heap allocation per loaned sample (an `Rc` of the
+    /// sample's shared state); see ARCHITECTURE.md.
+    #[inline]
+    pub fn send(&self, value: T) -> Result<usize, ChannelError> {
+        let sample = self.inner.loan_uninit().map_err(|e| ChannelError::Send(e.to_string()))?;
+        sample.write_payload(value).send().map_err(|e| ChannelError::Send(e.to_string()))
+    }
+}
+
+/// A typed subscriber of one service.
+pub struct Subscriber<T: Debug + ZeroCopySend + Copy + 'static> {
+    inner: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
+    /// Drains the buffer and returns the newest sample, if any arrived.
+    #[inline]
+    pub fn newest(&self) -> Result<Option<T>, ChannelError> {
+        let mut latest = None;
+        while let Some(s) = self.inner.receive().map_err(|e| ChannelError::Receive(e.to_string()))? {
+            latest = Some(*s);
+        }
+        Ok(latest)
+    }
+}
+
+/// The services of one fleet, seen from one process.
+pub struct Channels {
+    node: Node<ipc::Service>,
+    fleet: String,
+}
+
+impl std::fmt::Debug for Channels {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Channels").field("fleet", &self.fleet).finish()
+    }
+}
+
+/// Removes the resources of dead iceoryx2 nodes (after `kill -9`); returns how many were cleaned.
+pub fn cleanup_stale_nodes() -> usize {
+    let mut cleaned = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            if view.try_remove_stale_resources().is_ok() {
+                cleaned += 1;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    cleaned
+}
+
+impl Channels {
+    /// Opens a node named `node_name` for `fleet`, cleaning up dead nodes first.
+    pub fn open(fleet: &str, node_name: &str) -> Result<Self, ChannelError> {
+        let cleaned = cleanup_stale_nodes();
+        if cleaned > 0 {
+            tracing::info!(cleaned, "removed resources of dead iceoryx2 nodes");
+        }
+        let name = NodeName::new(node_name).map_err(|_| ChannelError::Name(node_name.to_string()))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|source| ChannelError::Node { name: node_name.to_string(), source })?;
+        Ok(Self { node, fleet: fleet.to_string() })
+    }
+
+    /// The fleet name.
+    pub fn fleet(&self) -> &str {
+        &self.fleet
+    }
+
+    fn service<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+    ) -> Result<PortFactory<ipc::Service, T, ()>, ChannelError> {
+        let sname = ServiceName::new(name).map_err(|_| ChannelError::Name(name.to_string()))?;
+        self.node
+            .service_builder(&sname)
+            .publish_subscribe::<T>()
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(BUFFER)
+            .history_size(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| ChannelError::Service { service: name.to_string(), reason: e.to_string() })
+    }
+
+    fn publisher<T: Debug + ZeroCopySend + Copy + 'static>(&self, name: &str) -> Result<Publisher<T>, ChannelError> {
+        let f = self.service::<T>(name)?;
+        let inner = f
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| ChannelError::Port { service: name.to_string(), reason: e.to_string() })?;
+        Ok(Publisher { inner })
+    }
+
+    fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(&self, name: &str) -> Result<Subscriber<T>, ChannelError> {
+        let f = self.service::<T>(name)?;
+        let inner = f
+            .subscriber_builder()
+            .buffer_size(BUFFER)
+            .create()
+            .map_err(|e| ChannelError::Port { service: name.to_string(), reason: e.to_string() })?;
+        Ok(Subscriber { inner })
+    }
+
+    /// Publisher of a robot's state (HAL side).
+    pub fn state_publisher(&self, robot: &str) -> Result<Publisher<StateMsg>, ChannelError> {
+        self.publisher(&services::state(&self.fleet, robot))
+    }
+
+    /// Subscriber of a robot's state (control side).
+    pub fn state_subscriber(&self, robot: &str) -> Result<Subscriber<StateMsg>, ChannelError> {
+        self.subscriber(&services::state(&self.fleet, robot))
+    }
+
+    /// Publisher of a robot's command (control side).
+    pub fn command_publisher(&self, robot: &str) -> Result<Publisher<CommandMsg>, ChannelError> {
+        self.publisher(&services::command(&self.fleet, robot))
+    }
+
+    /// Subscriber of a robot's command (HAL side).
+    pub fn command_subscriber(&self, robot: &str) -> Result<Subscriber<CommandMsg>, ChannelError> {
+        self.subscriber(&services::command(&self.fleet, robot))
+    }
+
+    /// Publisher of the fleet status (control side).
+    pub fn status_publisher(&self) -> Result<Publisher<StatusMsg>, ChannelError> {
+        self.publisher(&services::status(&self.fleet))
+    }
+
+    /// Subscriber of the fleet status (observers).
+    pub fn status_subscriber(&self) -> Result<Subscriber<StatusMsg>, ChannelError> {
+        self.subscriber(&services::status(&self.fleet))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn state_round_trip_through_shared_memory() {
+        let fleet = format!("t{}", std::process::id());
+        let a = Channels::open(&fleet, "hal-test").unwrap();
+        let b = Channels::open(&fleet, "ctl-test").unwrap();
+        let publisher = a.state_publisher("r1").unwrap();
+        let subscriber = b.state_subscriber("r1").unwrap();
+        assert_eq!(subscriber.newest().unwrap(), None);
+        for seq in 0..10 {
+            publisher.send(StateMsg { seq, x: seq as f64, ..Default::default() }).unwrap();
+        }
+        // The buffer keeps the newest; `newest` drains to the last one.
+        let got = subscriber.newest().unwrap().unwrap();
+        assert_eq!((got.seq, got.x), (9, 9.0));
+        assert_eq!(subscriber.newest().unwrap(), None);
+    }
+}
