@@ -167,12 +167,12 @@ impl FleetController {
     /// sub-goals (used by leaders). Writes one command per robot into `out`.
     ///
     /// Allocation-free. Panics only if the slices are shorter than the fleet.
-    pub fn tick(
+    pub fn tick<G: AsRef<[Vec2]>>(
         &mut self,
         now: f64,
         dt: f64,
         observations: &[Observation],
-        goals: &[&[Vec2]],
+        goals: &[G],
         out: &mut [RobotCommand],
     ) {
         for k in 0..self.order.len() {
@@ -182,7 +182,8 @@ impl FleetController {
             let age = if ob.valid && !ob.unhealthy { now - ob.stamp } else { f64::INFINITY };
             let step = match &mut slot.automaton {
                 Automaton::Leader(l) => {
-                    let input = LeaderInput { pose: ob.pose, data_age: age, obstacle: ob.obstacle, goals: goals[i] };
+                    let input =
+                        LeaderInput { pose: ob.pose, data_age: age, obstacle: ob.obstacle, goals: goals[i].as_ref() };
                     l.step(&input, &slot.params)
                 }
                 Automaton::Follower { automaton, leaders } => {

@@ -49,6 +49,31 @@ pub enum Command {
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
+    /// Run the real-time control loop with the HAL bridge (the simulated backend). Without
+    /// --config: the embedded demo, which ends by itself once the mission is done.
+    Run {
+        /// Configuration file (the daemon runs until SIGTERM/SIGINT).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Control loop only: the HAL runs in other processes (`formationd hal`).
+        #[arg(long)]
+        no_hal: bool,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+    },
+    /// Run a HAL bridge only (the simulated backend) for some or all robots.
+    Hal {
+        /// Configuration file; omit for the embedded default.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Serve only this robot (repeatable); default: every robot.
+        #[arg(long = "robot")]
+        robots: Vec<String>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+    },
 }
 
 fn parse_automaton_arg(s: &str) -> Result<AutomatonKind, String> {
@@ -79,6 +104,24 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 Err(e) => return bad_config(&e),
             };
             crate::simulate_cmd::run(&cfg, automaton, seed, &out)
+        }
+        Command::Run { config, no_hal, duration } => {
+            let cfg = match load_config(config.as_deref()) {
+                Ok(c) => c,
+                Err(e) => return bad_config(&e),
+            };
+            let demo = config.is_none();
+            let args = crate::run_cmd::RunArgs { no_hal, exit_after_arrival: demo.then_some(3.0), duration };
+            crate::run_cmd::run(&cfg, args)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Hal { config, robots, duration } => {
+            let cfg = match load_config(config.as_deref()) {
+                Ok(c) => c,
+                Err(e) => return bad_config(&e),
+            };
+            crate::run_cmd::hal(&cfg, &robots, duration)?;
+            Ok(ExitCode::SUCCESS)
         }
     }
 }

@@ -8,5 +8,7 @@ pub mod check_config;
 pub mod cli;
 pub mod logging;
 pub mod planning;
+pub mod rt;
+pub mod run_cmd;
 pub mod simulate;
 pub mod simulate_cmd;

@@ -1,6 +1,9 @@
-//! Log set-up: `tracing` to stderr, level from `-v` or `RUST_LOG`.
+//! Log set-up: to journald when started by systemd with a journal stream (`JOURNAL_STREAM`),
+//! to stderr otherwise; level from `-v` or `RUST_LOG`.
 
 use tracing_subscriber::EnvFilter;
+use tracing_subscriber::layer::SubscriberExt;
+use tracing_subscriber::util::SubscriberInitExt;
 
 /// Installs the global subscriber once; later calls do nothing.
 pub fn init(verbose: u8) {
@@ -9,7 +12,19 @@ pub fn init(verbose: u8) {
         1 => "debug",
         _ => "trace",
     };
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
+    let filter = || EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
+    if std::env::var_os("JOURNAL_STREAM").is_some() {
+        match tracing_journald::layer() {
+            Ok(layer) => {
+                let _ = tracing_subscriber::registry()
+                    .with(filter())
+                    .with(layer.with_syslog_identifier("formationd".into()))
+                    .try_init();
+                return;
+            }
+            Err(e) => eprintln!("formationd: journald unavailable ({e}); logging to stderr"),
+        }
+    }
     let _ =
-        tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
+        tracing_subscriber::fmt().with_env_filter(filter()).with_writer(std::io::stderr).with_target(false).try_init();
 }

@@ -105,10 +105,17 @@ impl std::fmt::Debug for Channels {
     }
 }
 
+/// The iceoryx2 configuration every Formation process uses: iceoryx2's defaults (root under
+/// `/tmp/iceoryx2`, shared memory in `/dev/shm`), without searching for a config file.
+pub fn iceoryx_config() -> &'static Config {
+    static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
+    CONFIG.get_or_init(Config::default)
+}
+
 /// Removes the resources of dead iceoryx2 nodes (after `kill -9`); returns how many were cleaned.
 pub fn cleanup_stale_nodes() -> usize {
     let mut cleaned = 0;
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(iceoryx_config(), |state| {
         if let NodeState::Dead(view) = state {
             if view.try_remove_stale_resources().is_ok() {
                 cleaned += 1;
@@ -130,6 +137,7 @@ impl Channels {
         let node = NodeBuilder::new()
             .name(&name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
+            .config(iceoryx_config())
             .create::<ipc::Service>()
             .map_err(|source| ChannelError::Node { name: node_name.to_string(), source })?;
         Ok(Self { node, fleet: fleet.to_string() })

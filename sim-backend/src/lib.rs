@@ -18,10 +18,12 @@
 //! assert!((m.pose.x - 3.0).abs() < 1e-9);
 //! ```
 
+pub mod backend;
 mod collision;
 mod measurement;
 mod world;
 
+pub use backend::SimBackend;
 pub use collision::{Collision, CollisionKind};
 pub use measurement::{Measurement, RangeReading};
 pub use world::{SimError, SimWorld};

@@ -7,4 +7,6 @@ pub mod plot;
 mod runner;
 
 pub use metrics::{Metrics, RobotMetrics};
-pub use runner::{RunError, RunOptions, RunResult, TraceRow, TransitionEvent, run_scenario};
+pub use runner::{
+    RunError, RunOptions, RunResult, TraceRow, TransitionEvent, run_scenario, subgoals as runner_subgoals,
+};

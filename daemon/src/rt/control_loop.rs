@@ -1,0 +1,265 @@
+//! The control loop over the channels: newest states in, the fleet tick, commands out.
+//!
+//! Everything is allocated in [`ControlLoop::new`]; [`ControlLoop::ingest`] and
+//! [`ControlLoop::compute`] allocate nothing (tested with a counting allocator). Publishing
+//! loans one iceoryx2 sample per robot, which in iceoryx2 0.10 costs one small allocation per
+//! sample inside iceoryx2 (see ARCHITECTURE.md).
+
+use super::events::LoopEvent;
+use super::systemd::LoopHealth;
+use super::timing::Timing;
+use formation_config::Config;
+use formation_control::automaton::Mode;
+use formation_control::fleet::{FleetController, Observation, RobotCommand};
+use formation_control::kinematics::{Pose, Twist};
+use formation_control::laws::obstacle::ObstacleObs;
+use formation_control::vec2::Vec2;
+use formation_hal::channels::{ChannelError, Channels, Publisher, Subscriber};
+use formation_hal::wire::{CommandMsg, MAX_STATUS_ROBOTS, StateMsg, StatusMsg, command_flags, state_flags};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+/// The control loop of a fleet.
+pub struct ControlLoop {
+    states: Vec<Subscriber<StateMsg>>,
+    commands: Vec<Publisher<CommandMsg>>,
+    status: Publisher<StatusMsg>,
+    controller: FleetController,
+    offsets: Vec<f64>,
+    observations: Vec<Observation>,
+    commands_out: Vec<RobotCommand>,
+    state_seq: Vec<u64>,
+    state_publish_ns: Vec<u64>,
+    fresh_state: Vec<bool>,
+    command_seq: Vec<u64>,
+    goals: Vec<Vec<Vec2>>,
+    leaders: Vec<usize>,
+    epoch_ns: u64,
+    period_s: f64,
+    events: rtrb::Producer<LoopEvent>,
+    dropped_events: u64,
+    status_msg: StatusMsg,
+    health: Arc<LoopHealth>,
+    /// Timing statistics of the ticks run so far.
+    pub timing: Timing,
+}
+
+impl ControlLoop {
+    /// Opens the ports of every robot of `cfg` and builds the controller. `goals[i]` are robot
+    /// `i`'s sub-goals (empty for followers).
+    pub fn new(
+        cfg: &Config,
+        channels: &Channels,
+        goals: Vec<Vec<Vec2>>,
+        events: rtrb::Producer<LoopEvent>,
+        health: Arc<LoopHealth>,
+        epoch_ns: u64,
+    ) -> Result<Self, ChannelError> {
+        let n = cfg.robots.len();
+        let states = cfg.robots.iter().map(|r| channels.state_subscriber(&r.id)).collect::<Result<Vec<_>, _>>()?;
+        let commands = cfg.robots.iter().map(|r| channels.command_publisher(&r.id)).collect::<Result<Vec<_>, _>>()?;
+        let status = channels.status_publisher()?;
+        let leaders = (0..n).filter(|&i| cfg.robots[i].formation.is_none()).collect();
+        Ok(Self {
+            states,
+            commands,
+            status,
+            controller: FleetController::new(&cfg.robot_setups(), &cfg.control_order()),
+            offsets: cfg.robots.iter().map(|r| r.params.robot.a).collect(),
+            observations: vec![Observation::default(); n],
+            commands_out: vec![RobotCommand::default(); n],
+            state_seq: vec![0; n],
+            state_publish_ns: vec![0; n],
+            fresh_state: vec![false; n],
+            command_seq: vec![0; n],
+            goals,
+            leaders,
+            epoch_ns,
+            period_s: cfg.control.period(),
+            events,
+            dropped_events: 0,
+            status_msg: StatusMsg::default(),
+            health,
+            timing: Timing::new(),
+        })
+    }
+
+    /// Number of robots.
+    pub fn len(&self) -> usize {
+        self.observations.len()
+    }
+
+    /// True without robots.
+    pub fn is_empty(&self) -> bool {
+        self.observations.is_empty()
+    }
+
+    /// Mode of robot `i`.
+    pub fn mode(&self, i: usize) -> Mode {
+        self.controller.mode(i)
+    }
+
+    /// True when every leader has arrived.
+    pub fn all_arrived(&self) -> bool {
+        !self.leaders.is_empty() && self.leaders.iter().all(|&i| self.controller.mode(i) == Mode::Arrived)
+    }
+
+    /// Events that did not fit in the ring.
+    pub fn dropped_events(&self) -> u64 {
+        self.dropped_events
+    }
+
+    /// Replaces the sub-goals of robot `i` and restarts the mission (not in a tick: allocates).
+    pub fn set_goals(&mut self, i: usize, goals: Vec<Vec2>) {
+        self.goals[i] = goals;
+        self.controller.start_mission();
+    }
+
+    /// The controller (parameters, slots).
+    pub fn controller_mut(&mut self) -> &mut FleetController {
+        &mut self.controller
+    }
+
+    fn secs(&self, ns: u64) -> f64 {
+        (ns as i128 - self.epoch_ns as i128) as f64 * 1e-9
+    }
+
+    /// Takes the newest state of every robot from the channels.
+    #[inline]
+    pub fn ingest(&mut self) -> Result<(), ChannelError> {
+        for i in 0..self.states.len() {
+            self.observations[i].is_new = false;
+            self.fresh_state[i] = false;
+            let Some(s) = self.states[i].newest()? else { continue };
+            if s.seq <= self.state_seq[i] && self.state_seq[i] != 0 && s.seq != 1 {
+                continue;
+            }
+            self.state_seq[i] = s.seq;
+            self.state_publish_ns[i] = s.publish_ns;
+            self.fresh_state[i] = true;
+            let pose = Pose::new(s.x, s.y, s.theta);
+            let obstacle = (s.flags & state_flags::OBSTACLE != 0).then(|| {
+                ObstacleObs::from_range(
+                    s.obstacle_id,
+                    &pose,
+                    self.offsets[i],
+                    s.obstacle_distance,
+                    s.obstacle_bearing,
+                    s.obstacle_radius,
+                )
+            });
+            self.observations[i] = Observation {
+                valid: true,
+                stamp: self.secs(s.stamp_ns),
+                pose,
+                twist: Twist::new(s.v, s.omega),
+                obstacle,
+                is_new: true,
+                unhealthy: s.flags & state_flags::HEALTHY == 0,
+            };
+        }
+        Ok(())
+    }
+
+    /// Runs the fleet tick at `now_ns` and queues the mode changes for the logger.
+    #[inline]
+    pub fn compute(&mut self, now_ns: u64) {
+        let now = self.secs(now_ns);
+        self.controller.tick(now, self.period_s, &self.observations, &self.goals, &mut self.commands_out);
+        for i in 0..self.commands_out.len() {
+            let Some(step) = self.commands_out[i].step else { continue };
+            if let Some(t) = step.transition {
+                let e = LoopEvent::Transition { t_ns: now_ns, robot: i, from: t.from, to: t.to, fault: step.fault };
+                if self.events.push(e).is_err() {
+                    self.dropped_events += 1;
+                }
+                if t.to == formation_control::automaton::Mode::Arrived
+                    && self.events.push(LoopEvent::Arrived { t_ns: now_ns, robot: i }).is_err()
+                {
+                    self.dropped_events += 1;
+                }
+            }
+        }
+    }
+
+    /// Publishes every robot's command; robots in a stopping mode get the STOP flag.
+    #[inline]
+    pub fn publish(&mut self, now_ns: u64) -> Result<(), ChannelError> {
+        for i in 0..self.commands.len() {
+            let c = &self.commands_out[i];
+            let mode = c.mode();
+            self.command_seq[i] += 1;
+            let mut flags = 0;
+            if let Some(s) = c.step {
+                flags |= if s.guarded { command_flags::GUARDED } else { 0 };
+            }
+            flags |= if c.drive.limited { command_flags::LIMITED } else { 0 };
+            let msg = CommandMsg {
+                stamp_ns: now_ns,
+                seq: self.command_seq[i],
+                state_seq: self.state_seq[i],
+                state_publish_ns: self.state_publish_ns[i],
+                left: c.drive.wheels.left,
+                right: c.drive.wheels.right,
+                v: c.drive.twist.v,
+                omega: c.drive.twist.omega,
+                mode: mode as u8,
+                flags,
+                reserved: [0; 6],
+            };
+            self.commands[i].send(msg)?;
+            if self.fresh_state[i] {
+                let sent = formation_hal::clock::now_ns();
+                self.timing.record_state_to_command(sent.saturating_sub(self.state_publish_ns[i]));
+            }
+        }
+        Ok(())
+    }
+
+    /// One whole tick: ingest, compute, publish.
+    pub fn tick(&mut self, now_ns: u64) -> Result<(), ChannelError> {
+        self.ingest()?;
+        self.compute(now_ns);
+        self.publish(now_ns)
+    }
+
+    /// Publishes the fleet status and refreshes the watchdog's counters.
+    pub fn publish_status(&mut self, now_ns: u64, max_compute_ns: u64, max_wakeup_ns: u64) -> Result<(), ChannelError> {
+        let n = self.len().min(MAX_STATUS_ROBOTS);
+        let mut failsafe = 0;
+        for i in 0..self.len() {
+            let m = self.controller.mode(i);
+            failsafe += (m == Mode::Failsafe) as u32;
+            if i < n {
+                self.status_msg.modes[i] = m as u8;
+            }
+            self.health.modes[i].store(m as u8, Ordering::Relaxed);
+        }
+        self.status_msg.stamp_ns = now_ns;
+        self.status_msg.ticks = self.timing.ticks;
+        self.status_msg.deadline_misses = self.timing.deadline_misses;
+        self.status_msg.max_compute_ns = max_compute_ns;
+        self.status_msg.max_wakeup_ns = max_wakeup_ns;
+        self.status_msg.robots = n as u32;
+        self.status_msg.failsafe = failsafe;
+        self.status.send(self.status_msg)?;
+        Ok(())
+    }
+
+    /// Publishes a STOP (zero wheels) command to every robot.
+    pub fn stop_all(&mut self, now_ns: u64) -> Result<(), ChannelError> {
+        for i in 0..self.commands.len() {
+            self.command_seq[i] += 1;
+            let msg = CommandMsg {
+                stamp_ns: now_ns,
+                seq: self.command_seq[i],
+                state_seq: self.state_seq[i],
+                mode: Mode::Failsafe as u8,
+                flags: command_flags::STOP,
+                ..CommandMsg::default()
+            };
+            self.commands[i].send(msg)?;
+        }
+        Ok(())
+    }
+}

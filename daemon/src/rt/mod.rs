@@ -1,0 +1,9 @@
+//! The real-time side of `formationd`: the fixed-rate control loop over the iceoryx2 channels,
+//! its timing statistics, real-time set-up, systemd integration and the event log.
+
+pub mod control_loop;
+pub mod events;
+pub mod pacing;
+pub mod realtime;
+pub mod systemd;
+pub mod timing;

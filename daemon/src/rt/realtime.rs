@@ -1,0 +1,64 @@
+//! Optional real-time set-up: memory locking, SCHED_FIFO priority and CPU pinning. Each step
+//! that is not permitted gives one clear warning (to stderr unconditionally, and to the log),
+//! and the loop runs on without it.
+
+use formation_config::RealtimeConfig;
+
+/// What the set-up achieved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RealtimeStatus {
+    /// `mlockall` succeeded.
+    pub memory_locked: bool,
+    /// SCHED_FIFO is in force at this priority.
+    pub fifo_priority: Option<u8>,
+    /// Pinned to this CPU.
+    pub cpu: Option<usize>,
+}
+
+fn warn(what: &str) {
+    let err = std::io::Error::last_os_error();
+    eprintln!("formationd: warning: {what}: {err}; running without it");
+    tracing::warn!("{what}: {err}; running without it");
+}
+
+/// Applies `cfg` to the calling thread (and the process for memory locking).
+pub fn setup(cfg: &RealtimeConfig) -> RealtimeStatus {
+    let mut status = RealtimeStatus::default();
+    if cfg.lock_memory {
+        // SAFETY: mlockall takes flags only.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+            status.memory_locked = true;
+        } else {
+            warn("cannot lock memory (mlockall; needs CAP_IPC_LOCK or LimitMEMLOCK=infinity)");
+        }
+    }
+    if let Some(cpu) = cfg.cpu {
+        // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes within it for cpu < CPU_SETSIZE.
+        let ok = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            if cpu < libc::CPU_SETSIZE as usize {
+                libc::CPU_SET(cpu, &mut set);
+                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+            } else {
+                false
+            }
+        };
+        if ok {
+            status.cpu = Some(cpu);
+        } else {
+            warn(&format!("cannot pin the control loop to CPU {cpu}"));
+        }
+    }
+    if let Some(prio) = cfg.fifo_priority {
+        let param = libc::sched_param { sched_priority: i32::from(prio) };
+        // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+            status.fifo_priority = Some(prio);
+        } else {
+            warn(&format!(
+                "cannot switch to SCHED_FIFO priority {prio} (needs CAP_SYS_NICE or LimitRTPRIO; kernels with RT group scheduling refuse it inside services)"
+            ));
+        }
+    }
+    status
+}

@@ -1,0 +1,218 @@
+//! `formationd run`: the control loop (and, unless `--no-hal`, the HAL bridge) in real time.
+//! `formationd hal`: a HAL bridge only. Both stop gracefully on SIGTERM or SIGINT: zero
+//! commands to every robot, a summary, exit 0.
+
+use crate::rt::control_loop::ControlLoop;
+use crate::rt::events::{ring, spawn_logger};
+use crate::rt::pacing::Pacer;
+use crate::rt::realtime;
+use crate::rt::systemd::{self, LoopHealth};
+use crate::rt::timing::Timing;
+use anyhow::{Context, Result, bail};
+use formation_config::{Config, HalConfig};
+use formation_hal::bridge::{Bridge, BridgeEvent};
+use formation_hal::channels::Channels;
+use formation_hal::clock::{now_ns, secs_to_ns};
+use formation_sim::SimBackend;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Options of `formationd run`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunArgs {
+    /// Control loop only; the HAL runs in other processes.
+    pub no_hal: bool,
+    /// Stop by itself this long after every leader arrived (the demo), s.
+    pub exit_after_arrival: Option<f64>,
+    /// Stop by itself after this long, s.
+    pub duration: Option<f64>,
+}
+
+/// The flag SIGTERM and SIGINT set.
+pub fn termination_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&flag)).context("installing the signal handler")?;
+    }
+    Ok(flag)
+}
+
+fn sim_only(cfg: &Config, robots: &[usize]) -> Result<()> {
+    for &i in robots {
+        if let HalConfig::Mavlink(_) = cfg.robots[i].hal {
+            bail!("robot `{}` uses the MAVLink backend, which this build does not drive yet", cfg.robots[i].id);
+        }
+    }
+    Ok(())
+}
+
+fn log_bridge_events(events: impl Iterator<Item = BridgeEvent>, ids: &[&str]) {
+    for e in events {
+        match e {
+            BridgeEvent::CommandTimeout { robot } => {
+                tracing::warn!(robot = ids[robot], "no command within the timeout: robot stopped by the HAL")
+            }
+            BridgeEvent::CommandsResumed { robot } => tracing::info!(robot = ids[robot], "commands resumed"),
+            BridgeEvent::Health { robot, health } => tracing::info!(robot = ids[robot], "backend health {health:?}"),
+            BridgeEvent::BackendFailed { robot } => {
+                tracing::error!(robot = ids[robot], "backend call failed: robot stopped")
+            }
+        }
+    }
+}
+
+/// Runs the control loop until a signal (or the demo's end).
+pub fn run(cfg: &Config, args: RunArgs) -> Result<()> {
+    let all: Vec<usize> = (0..cfg.robots.len()).collect();
+    if !args.no_hal {
+        sim_only(cfg, &all)?;
+    }
+    let goals = crate::simulate::runner_subgoals(cfg).context("planning the mission")?;
+    let term = termination_flag()?;
+    let rt = realtime::setup(&cfg.control.realtime);
+    let pid = std::process::id();
+    let channels =
+        Channels::open(&cfg.fleet_name, &format!("formationd-{pid}")).context("opening the iceoryx2 node")?;
+    let ids: Vec<&str> = cfg.robots.iter().map(|r| r.id.as_str()).collect();
+    let period = secs_to_ns(cfg.control.period());
+    let mut bridge = if args.no_hal {
+        None
+    } else {
+        let backend = SimBackend::new(cfg, None).context("starting the simulated backend")?;
+        Some(
+            Bridge::new(&channels, backend, &ids, secs_to_ns(cfg.control.command_timeout))
+                .context("opening the HAL channels")?,
+        )
+    };
+    let (tx, rx) = ring();
+    let logger = spawn_logger(rx, cfg.robots.iter().map(|r| r.id.clone()).collect());
+    let health = LoopHealth::new(cfg.robots.len());
+    let mut pacer = Pacer::new(period);
+    let mut control = ControlLoop::new(cfg, &channels, goals, tx, Arc::clone(&health), pacer.start())
+        .context("opening the control channels")?;
+    systemd::ready(&format!(
+        "{} robots at {} Hz{}",
+        cfg.robots.len(),
+        cfg.control.rate_hz,
+        if args.no_hal { ", no HAL" } else { "" }
+    ));
+    let watchdog = systemd::spawn_watchdog(Arc::clone(&health));
+    tracing::info!(
+        fleet = cfg.fleet_name.as_str(),
+        robots = cfg.robots.len(),
+        rate_hz = cfg.control.rate_hz,
+        hal = if args.no_hal { "external" } else { "sim (in process)" },
+        memory_locked = rt.memory_locked,
+        fifo = ?rt.fifo_priority,
+        "control loop running; Ctrl-C stops"
+    );
+    let status_every = ((cfg.control.rate_hz / 10.0).round() as u64).max(1);
+    let (mut max_compute, mut max_wakeup) = (0u64, 0u64);
+    let started = now_ns();
+    let mut arrived_at: Option<u64> = None;
+    let mut result = Ok(());
+    while !term.load(Ordering::Relaxed) {
+        let (deadline, wake) = pacer.wait();
+        if let Some(b) = bridge.as_mut() {
+            if let Err(e) = b.step(wake) {
+                result = Err(anyhow::Error::new(e).context("HAL bridge"));
+                break;
+            }
+        }
+        if let Err(e) = control.tick(wake) {
+            result = Err(anyhow::Error::new(e).context("control tick"));
+            break;
+        }
+        let end = now_ns();
+        let on_time = control.timing.record_tick(deadline, wake, end, period);
+        let counter = if on_time { &health.on_time_ticks } else { &health.missed_ticks };
+        counter.fetch_add(1, Ordering::Relaxed);
+        max_compute = max_compute.max(end - wake);
+        max_wakeup = max_wakeup.max(wake.saturating_sub(deadline));
+        if control.timing.ticks.is_multiple_of(status_every) {
+            let _ = control.publish_status(end, max_compute, max_wakeup);
+            (max_compute, max_wakeup) = (0, 0);
+            if let Some(b) = bridge.as_mut() {
+                log_bridge_events(b.drain_events(), &ids);
+            }
+        }
+        if control.all_arrived() {
+            let at = *arrived_at.get_or_insert(end);
+            if args.exit_after_arrival.is_some_and(|s| end - at >= secs_to_ns(s)) {
+                tracing::info!("mission complete");
+                break;
+            }
+        }
+        if args.duration.is_some_and(|d| end - started >= secs_to_ns(d)) {
+            break;
+        }
+    }
+    systemd::stopping();
+    let stop_at = now_ns();
+    let _ = control.stop_all(stop_at);
+    if let Some(b) = bridge.as_mut() {
+        let _ = b.step(stop_at);
+        let _ = b.stop_all();
+    }
+    health.stopping.store(true, Ordering::Relaxed);
+    let summary = summary(cfg, &control, pacer.skipped());
+    drop(control);
+    let _ = logger.join();
+    let _ = watchdog.join();
+    println!("{summary}");
+    result
+}
+
+fn summary(cfg: &Config, control: &ControlLoop, skipped: u64) -> String {
+    let t = &control.timing;
+    let w = Timing::percentiles(&t.wakeup);
+    let c = Timing::percentiles(&t.compute);
+    let mut s = format!(
+        "formationd: {} ticks at {} Hz, {} deadline misses, {} skipped; wake-up latency p50 {:.1} us p99 {:.1} us max {:.1} us; compute p50 {:.1} us p99 {:.1} us max {:.1} us",
+        t.ticks, cfg.control.rate_hz, t.deadline_misses, skipped, w.p50, w.p99, w.max, c.p50, c.p99, c.max
+    );
+    for (i, r) in cfg.robots.iter().enumerate() {
+        s.push_str(&format!("\n  {:<10} {}", r.id, control.mode(i).name()));
+    }
+    if control.dropped_events() > 0 {
+        s.push_str(&format!("\n  ({} log events dropped)", control.dropped_events()));
+    }
+    s
+}
+
+/// Runs a HAL bridge for `robots` (all when empty) until a signal.
+pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>) -> Result<()> {
+    let robots: Vec<usize> = if robot_ids.is_empty() {
+        (0..cfg.robots.len()).collect()
+    } else {
+        robot_ids
+            .iter()
+            .map(|id| cfg.robot_index(id).with_context(|| format!("unknown robot id `{id}` (see check-config)")))
+            .collect::<Result<_>>()?
+    };
+    sim_only(cfg, &robots)?;
+    let term = termination_flag()?;
+    let channels = Channels::open(&cfg.fleet_name, &format!("formationd-hal-{}", std::process::id()))
+        .context("opening the iceoryx2 node")?;
+    let ids: Vec<&str> = robots.iter().map(|&i| cfg.robots[i].id.as_str()).collect();
+    let backend = SimBackend::new(cfg, Some(&robots)).context("starting the simulated backend")?;
+    let mut bridge = Bridge::new(&channels, backend, &ids, secs_to_ns(cfg.control.command_timeout))
+        .context("opening the HAL channels")?;
+    systemd::ready(&format!("HAL bridge for {} robots", ids.len()));
+    tracing::info!(robots = ?ids, "HAL bridge running (simulated backend); Ctrl-C stops");
+    let period = secs_to_ns(cfg.control.period());
+    let mut pacer = Pacer::new(period);
+    let started = now_ns();
+    while !term.load(Ordering::Relaxed) {
+        let (_, wake) = pacer.wait();
+        bridge.step(wake).context("HAL bridge")?;
+        log_bridge_events(bridge.drain_events(), &ids);
+        if duration.is_some_and(|d| wake - started >= secs_to_ns(d)) {
+            break;
+        }
+    }
+    systemd::stopping();
+    bridge.stop_all().context("stopping the robots")?;
+    tracing::info!("HAL bridge stopped; robots commanded to zero");
+    Ok(())
+}
