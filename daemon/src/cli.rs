@@ -62,6 +62,24 @@ pub enum Command {
         #[arg(long)]
         duration: Option<f64>,
     },
+    /// Measure the loop's timing: control loop and simulated HAL in separate processes.
+    Jitter {
+        /// Control rate, Hz.
+        #[arg(long, default_value_t = 100.0)]
+        rate: f64,
+        /// Robots in the synthetic fleet.
+        #[arg(long, default_value_t = 4)]
+        robots: usize,
+        /// Seconds to measure.
+        #[arg(long, default_value_t = 5.0)]
+        duration: f64,
+        /// Write the report here as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Write a wake-up latency histogram here as SVG.
+        #[arg(long)]
+        svg: Option<PathBuf>,
+    },
     /// Run a HAL bridge only (the simulated backend) for some or all robots.
     Hal {
         /// Configuration file; omit for the embedded default.
@@ -112,7 +130,13 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             };
             let demo = config.is_none();
             let args = crate::run_cmd::RunArgs { no_hal, exit_after_arrival: demo.then_some(3.0), duration };
-            crate::run_cmd::run(&cfg, args)?;
+            let outcome = crate::run_cmd::run(&cfg, args)?;
+            println!("{}", outcome.summary);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Jitter { rate, robots, duration, json, svg } => {
+            let report = crate::jitter_cmd::jitter(rate, robots, duration, json.as_deref(), svg.as_deref())?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(ExitCode::SUCCESS)
         }
         Command::Hal { config, robots, duration } => {

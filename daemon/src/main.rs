@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    formationd::rt::realtime::raise_fd_limit();
     formationd::logging::init(cli.verbose);
     match run(cli) {
         Ok(code) => code,

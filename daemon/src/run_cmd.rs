@@ -61,8 +61,19 @@ fn log_bridge_events(events: impl Iterator<Item = BridgeEvent>, ids: &[&str]) {
     }
 }
 
+/// What a run measured.
+#[derive(Debug)]
+pub struct RunOutcome {
+    /// Timing statistics of every tick.
+    pub timing: Timing,
+    /// Ticks skipped because the loop fell a whole period behind.
+    pub skipped: u64,
+    /// The human-readable summary.
+    pub summary: String,
+}
+
 /// Runs the control loop until a signal (or the demo's end).
-pub fn run(cfg: &Config, args: RunArgs) -> Result<()> {
+pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let all: Vec<usize> = (0..cfg.robots.len()).collect();
     if !args.no_hal {
         sim_only(cfg, &all)?;
@@ -108,7 +119,6 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<()> {
     );
     let status_every = ((cfg.control.rate_hz / 10.0).round() as u64).max(1);
     let (mut max_compute, mut max_wakeup) = (0u64, 0u64);
-    let started = now_ns();
     let mut arrived_at: Option<u64> = None;
     let mut result = Ok(());
     while !term.load(Ordering::Relaxed) {
@@ -143,7 +153,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<()> {
                 break;
             }
         }
-        if args.duration.is_some_and(|d| end - started >= secs_to_ns(d)) {
+        if args.duration.is_some_and(|d| end.saturating_sub(pacer.start()) >= secs_to_ns(d)) {
             break;
         }
     }
@@ -156,11 +166,11 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<()> {
     }
     health.stopping.store(true, Ordering::Relaxed);
     let summary = summary(cfg, &control, pacer.skipped());
+    let timing = std::mem::take(&mut control.timing);
     drop(control);
     let _ = logger.join();
     let _ = watchdog.join();
-    println!("{summary}");
-    result
+    result.map(|()| RunOutcome { timing, skipped: pacer.skipped(), summary })
 }
 
 fn summary(cfg: &Config, control: &ControlLoop, skipped: u64) -> String {
@@ -201,7 +211,7 @@ pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>) -> Result<
     systemd::ready(&format!("HAL bridge for {} robots", ids.len()));
     tracing::info!(robots = ?ids, "HAL bridge running (simulated backend); Ctrl-C stops");
     let period = secs_to_ns(cfg.control.period());
-    let mut pacer = Pacer::new(period);
+    let mut pacer = Pacer::with_phase(period, period / 4);
     let started = now_ns();
     while !term.load(Ordering::Relaxed) {
         let (_, wake) = pacer.wait();

@@ -42,6 +42,7 @@ struct Port {
     command: Subscriber<CommandMsg>,
     last_command_ns: u64,
     timed_out: bool,
+    stopped_by_command: bool,
     health: Health,
     seq: u64,
 }
@@ -66,6 +67,7 @@ impl<B: Backend> Bridge<B> {
                     command: channels.command_subscriber(id)?,
                     last_command_ns: start,
                     timed_out: false,
+                    stopped_by_command: false,
                     health: Health::NotReady,
                     seq: 0,
                 })
@@ -101,7 +103,8 @@ impl<B: Backend> Bridge<B> {
                 Some(c) => {
                     port.last_command_ns = now_ns;
                     let resumed = std::mem::replace(&mut port.timed_out, false);
-                    let result = if c.flags & command_flags::STOP != 0 {
+                    port.stopped_by_command = c.flags & command_flags::STOP != 0;
+                    let result = if port.stopped_by_command {
                         self.backend.stop(i)
                     } else {
                         let command = WheelCommand {
@@ -122,7 +125,10 @@ impl<B: Backend> Bridge<B> {
                     if !port.timed_out && now_ns.saturating_sub(port.last_command_ns) > self.command_timeout_ns {
                         port.timed_out = true;
                         let _ = self.backend.stop(i);
-                        self.push(BridgeEvent::CommandTimeout { robot: i });
+                        // After an explicit STOP the silence is expected: no warning.
+                        if !port.stopped_by_command {
+                            self.push(BridgeEvent::CommandTimeout { robot: i });
+                        }
                     }
                 }
             }

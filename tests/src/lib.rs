@@ -40,6 +40,10 @@ pub fn formationd() -> &'static Path {
 }
 
 #[cfg(test)]
+mod alloc_count;
+#[cfg(test)]
 mod cli;
+#[cfg(test)]
+mod rt;
 #[cfg(test)]
 mod scenarios;

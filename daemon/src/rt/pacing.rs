@@ -13,10 +13,21 @@ pub struct Pacer {
 }
 
 impl Pacer {
-    /// A schedule with period `period_ns` starting one period from now.
+    /// A schedule with period `period_ns` whose deadlines are multiples of the period on the
+    /// monotonic clock (so processes with the same rate tick in phase), the first at least one
+    /// period from now.
     pub fn new(period_ns: u64) -> Self {
-        let start = now_ns() + period_ns;
-        Self { start, period: period_ns, next: start, skipped: 0 }
+        Self::with_phase(period_ns, 0)
+    }
+
+    /// Like [`Pacer::new`], with every deadline `lead_ns` earlier. The HAL runs a quarter
+    /// period ahead of the control loop, so the loop reads states that are a quarter period old
+    /// instead of up to a whole period.
+    pub fn with_phase(period_ns: u64, lead_ns: u64) -> Self {
+        let period = period_ns.max(1);
+        let lead = lead_ns % period;
+        let start = (now_ns() / period + 2) * period - lead;
+        Self { start, period, next: start, skipped: 0 }
     }
 
     /// The period, ns.

@@ -62,3 +62,16 @@ pub fn setup(cfg: &RealtimeConfig) -> RealtimeStatus {
     }
     status
 }
+
+/// Raises the soft open-file limit to the hard limit: every iceoryx2 service keeps a few
+/// descriptors open, and large fleets need thousands.
+pub fn raise_fd_limit() {
+    let mut lim = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: getrlimit/setrlimit with a valid rlimit struct.
+    unsafe {
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) == 0 && lim.rlim_cur < lim.rlim_max {
+            lim.rlim_cur = lim.rlim_max;
+            let _ = libc::setrlimit(libc::RLIMIT_NOFILE, &lim);
+        }
+    }
+}

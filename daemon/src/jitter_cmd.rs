@@ -1,0 +1,217 @@
+//! `formationd jitter`: the control loop and the simulated HAL in separate processes, talking
+//! through the channels, with the loop's timing reported as JSON and an SVG histogram.
+
+use crate::rt::timing::{Percentiles, Timing};
+use crate::run_cmd::{RunArgs, run};
+use anyhow::{Context, Result, bail};
+use formation_hal::channels::Channels;
+use plotters::prelude::*;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The report `jitter` prints and writes.
+#[derive(Debug, Serialize)]
+pub struct JitterReport {
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Robots.
+    pub robots: usize,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Ticks that finished after the next deadline.
+    pub deadline_misses: u64,
+    /// Ticks skipped because the loop fell a whole period behind.
+    pub skipped_ticks: u64,
+    /// Wake-up minus deadline.
+    pub wakeup_latency_us: Percentiles,
+    /// |period - nominal period|.
+    pub period_jitter_us: Percentiles,
+    /// Wake-up to commands published.
+    pub compute_us: Compute,
+    /// HAL publish of a state to publish of the command computed from it.
+    pub state_to_command_us: Compute,
+}
+
+/// Percentiles without p999 (as the report format asks).
+#[derive(Debug, Serialize)]
+pub struct Compute {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl From<Percentiles> for Compute {
+    fn from(p: Percentiles) -> Self {
+        Self { p50: p.p50, p99: p.p99, max: p.max }
+    }
+}
+
+/// A synthetic fleet for timing runs: one leader driving east and `robots - 1` l-psi followers
+/// in a grid behind it, each starting in its slot, on an empty map.
+pub fn synthetic_config(fleet: &str, robots: usize, rate_hz: f64) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "[fleet]\nname = \"{fleet}\"\n\n[control]\nrate_hz = {rate_hz:?}\n");
+    let _ = writeln!(s, "[control.failsafe]\nstale_after = 0.25\ncommand_timeout = 0.5\n");
+    let _ = writeln!(s, "[[robots]]\nid = \"r0\"\nrole = \"leader\"\nstart = [0.0, 0.0, 0.0]\n");
+    for k in 1..robots {
+        let (row, col) = ((k - 1) / 32, (k - 1) % 32);
+        let (dx, dy) = (-1.0 - row as f64, col as f64 - 15.5);
+        let l = (dx * dx + dy * dy).sqrt();
+        let psi = dy.atan2(dx);
+        // The follower's offset point sits on the slot; its axle centre 0.1 m behind.
+        let _ = writeln!(
+            s,
+            "[[robots]]\nid = \"r{k}\"\nrole = \"follower\"\nleaders = [\"r0\"]\nslot = {{ l_d = {l:?}, psi_d = {psi:?} }}\nstart = [{:?}, {dy:?}, 0.0]\n",
+            dx - 0.1
+        );
+    }
+    let _ =
+        writeln!(s, "[map.bounds]\nmin = [-100.0, -40.0]\nmax = [2000.0, 40.0]\n\n[mission]\ngoals = [[1990.0, 0.0]]");
+    s
+}
+
+fn spawn_hal(config: &Path) -> Result<Child> {
+    let exe = std::env::current_exe().context("locating the formationd binary")?;
+    Command::new(exe)
+        .args(["hal", "--config"])
+        .arg(config)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("starting the HAL process")
+}
+
+fn stop_child(child: &mut Child) {
+    // SAFETY: kill with a valid pid of our own child.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while Instant::now() < deadline {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// Runs the measurement.
+pub fn jitter(
+    rate_hz: f64,
+    robots: usize,
+    duration: f64,
+    json: Option<&Path>,
+    svg: Option<&Path>,
+) -> Result<JitterReport> {
+    if !(1.0..=2000.0).contains(&rate_hz) {
+        bail!("--rate must be 1 to 2000 Hz, got {rate_hz}");
+    }
+    if robots == 0 || robots > formation_hal::wire::MAX_STATUS_ROBOTS {
+        bail!("--robots must be 1 to {}, got {robots}", formation_hal::wire::MAX_STATUS_ROBOTS);
+    }
+    if !(duration > 0.0 && duration <= 3600.0) {
+        bail!("--duration must be in (0, 3600] s, got {duration}");
+    }
+    let fleet = format!("jitter{}", std::process::id());
+    let text = synthetic_config(&fleet, robots, rate_hz);
+    let cfg = formation_config::load_str(&text, "<jitter fleet>", None).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let dir = std::env::temp_dir().join(format!("formationd-{fleet}"));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join("fleet.toml");
+    std::fs::write(&path, &text)?;
+    let mut child = spawn_hal(&path)?;
+    // Wait until the HAL publishes, so the measurement starts with data flowing.
+    let probe = Channels::open(&fleet, &format!("jitter-probe-{}", std::process::id()))?;
+    let sub = probe.state_subscriber("r0")?;
+    let t0 = Instant::now();
+    loop {
+        if sub.newest()?.is_some() {
+            break;
+        }
+        if let Ok(Some(status)) = child.try_wait() {
+            bail!("the HAL process exited early: {status}");
+        }
+        if t0.elapsed() > Duration::from_secs(20) {
+            stop_child(&mut child);
+            bail!("the HAL process published no state within 20 s");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    drop(sub);
+    drop(probe);
+    let outcome = run(&cfg, RunArgs { no_hal: true, exit_after_arrival: None, duration: Some(duration) });
+    stop_child(&mut child);
+    let _ = std::fs::remove_dir_all(&dir);
+    let outcome = outcome?;
+    let t = &outcome.timing;
+    let report = JitterReport {
+        rate_hz,
+        robots,
+        ticks: t.ticks,
+        deadline_misses: t.deadline_misses,
+        skipped_ticks: outcome.skipped,
+        wakeup_latency_us: Timing::percentiles(&t.wakeup),
+        period_jitter_us: Timing::percentiles(&t.jitter),
+        compute_us: Timing::percentiles(&t.compute).into(),
+        state_to_command_us: Timing::percentiles(&t.state_to_command).into(),
+    };
+    if let Some(p) = json {
+        std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(p) = svg {
+        histogram_svg(t, &report, p)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(report)
+}
+
+fn histogram_svg(t: &Timing, r: &JitterReport, path: &Path) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let hi = (r.wakeup_latency_us.p999 * 1.5).max(10.0);
+    let bins = 60usize;
+    let width = hi / bins as f64;
+    let mut counts = vec![0u64; bins];
+    for v in t.wakeup.iter_recorded() {
+        let us = v.value_iterated_to() as f64 / 1e3;
+        let b = ((us / width) as usize).min(bins - 1);
+        counts[b] += v.count_at_value();
+    }
+    let top = counts.iter().copied().max().unwrap_or(1).max(1) as f64;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("wake-up latency, {} robots at {} Hz ({} ticks)", r.robots, r.rate_hz, r.ticks),
+            ("sans-serif", 18),
+        )
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..hi, (0.5..top * 2.0).log_scale())?;
+    chart.configure_mesh().x_desc("wake-up latency [us] (last bin: everything above)").y_desc("ticks").draw()?;
+    chart.draw_series(counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(i, c)| {
+        let x0 = i as f64 * width;
+        Rectangle::new([(x0, 0.5), (x0 + width * 0.9, *c as f64)], BLUE.mix(0.6).filled())
+    }))?;
+    for (label, v, color) in [
+        ("p50", r.wakeup_latency_us.p50, GREEN),
+        ("p99", r.wakeup_latency_us.p99, RED),
+        ("p99.9", r.wakeup_latency_us.p999, MAGENTA),
+    ] {
+        chart
+            .draw_series(std::iter::once(PathElement::new(vec![(v, 0.5), (v, top * 2.0)], color.stroke_width(2))))?
+            .label(format!("{label} {v:.1} us"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw()?;
+    root.present()?;
+    Ok(())
+}

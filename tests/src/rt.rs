@@ -1,0 +1,300 @@
+//! The real-time daemon: allocation-free ticks, processes talking only through the channels,
+//! crash recovery, graceful stop, systemd notify, the jitter report.
+
+use crate::alloc_count::allocations;
+use crate::{formationd, workspace};
+use formation_control::automaton::Mode;
+use formation_hal::bridge::Bridge;
+use formation_hal::channels::Channels;
+use formation_hal::clock::secs_to_ns;
+use formation_hal::wire::StatusMsg;
+use formationd::rt::control_loop::ControlLoop;
+use formationd::rt::events::ring;
+use formationd::rt::systemd::LoopHealth;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The demo configuration under a fleet name of its own, written to a temp file.
+fn demo_config(tag: &str) -> (String, PathBuf) {
+    let fleet = format!("t{tag}{}", std::process::id());
+    let text = formation_config::EMBEDDED_DEFAULT.replacen("name = \"demo\"", &format!("name = \"{fleet}\""), 1);
+    let dir = std::env::temp_dir().join(format!("formation-rt-{fleet}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("fleet.toml");
+    std::fs::write(&path, text).unwrap();
+    (fleet, path)
+}
+
+struct Proc(Child);
+
+impl Proc {
+    fn spawn(args: &[&str]) -> Self {
+        Proc(
+            Command::new(formationd())
+                .args(args)
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("spawn formationd"),
+        )
+    }
+    fn kill9(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+    fn term(&mut self) -> Option<i32> {
+        // SAFETY: signalling our own child.
+        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            if let Ok(Some(s)) = self.0.try_wait() {
+                return s.code();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.kill9();
+        None
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            self.kill9();
+        }
+    }
+}
+
+/// Waits until `pred` holds for the newest status, or panics after `timeout`.
+fn wait_status(
+    sub: &formation_hal::channels::Subscriber<StatusMsg>,
+    timeout: Duration,
+    what: &str,
+    pred: impl Fn(&StatusMsg) -> bool,
+) -> StatusMsg {
+    let t0 = Instant::now();
+    let mut last = None;
+    while t0.elapsed() < timeout {
+        if let Some(s) = sub.newest().unwrap() {
+            if pred(&s) {
+                return s;
+            }
+            last = Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let modes: Vec<&str> = last
+        .map(|s| s.modes[..s.robots as usize].iter().map(|&m| Mode::from_u8(m).map_or("?", |m| m.name())).collect())
+        .unwrap_or_default();
+    panic!("timed out waiting for {what}; last modes {modes:?}");
+}
+
+fn modes(s: &StatusMsg) -> Vec<Mode> {
+    s.modes[..s.robots as usize].iter().map(|&m| Mode::from_u8(m).unwrap()).collect()
+}
+
+fn driving(s: &StatusMsg) -> bool {
+    s.robots == 4 && modes(s).iter().all(|m| matches!(m, Mode::Navigate | Mode::Formation | Mode::Avoid | Mode::Slide))
+}
+
+#[test]
+fn processes_talk_through_channels_and_survive_kill_9() {
+    let (fleet, cfg) = demo_config("x");
+    let cfg = cfg.to_str().unwrap();
+    let mut leader_hal = Proc::spawn(&["hal", "--config", cfg, "--robot", "leader"]);
+    let mut follower_hal =
+        Proc::spawn(&["hal", "--config", cfg, "--robot", "left", "--robot", "right", "--robot", "tail"]);
+    let mut control = Proc::spawn(&["run", "--no-hal", "--config", cfg]);
+    let observer = Channels::open(&fleet, "test-observer").unwrap();
+    let status = observer.status_subscriber().unwrap();
+    let left_state = observer.state_subscriber("left").unwrap();
+    wait_status(&status, Duration::from_secs(20), "the fleet driving", driving);
+
+    // The leader's HAL dies: the leader and its followers (whose own HAL lives) stop.
+    leader_hal.kill9();
+    wait_status(&status, Duration::from_secs(5), "every robot in FAILSAFE", |s| {
+        modes(s).iter().all(|m| *m == Mode::Failsafe)
+    });
+    // A new leader HAL process works at once (stale iceoryx2 resources cleaned up).
+    let _leader_hal2 = Proc::spawn(&["hal", "--config", cfg, "--robot", "leader"]);
+    wait_status(&status, Duration::from_secs(20), "recovery after the HAL restart", driving);
+
+    // The control loop dies: the HAL stops the followers by itself within command_timeout.
+    let before = wait_status(&status, Duration::from_secs(5), "status", |_| true).ticks;
+    control.kill9();
+    std::thread::sleep(Duration::from_millis(2500));
+    let s = left_state.newest().unwrap().expect("the HAL keeps publishing");
+    assert!(s.v.abs() < 1e-6 && s.omega.abs() < 1e-6, "left still moving after the loop died: v {} w {}", s.v, s.omega);
+    // A new control loop takes over.
+    let mut control2 = Proc::spawn(&["run", "--no-hal", "--config", cfg]);
+    let s = wait_status(&status, Duration::from_secs(20), "a new loop driving", driving);
+    assert!(s.ticks < before, "status should come from the new loop");
+    // SIGTERM stops gracefully with exit code 0 and zero commands.
+    assert_eq!(control2.term(), Some(0));
+    std::thread::sleep(Duration::from_millis(300));
+    let s = left_state.newest().unwrap().unwrap();
+    assert!(s.v.abs() < 0.75, "{}", s.v);
+    assert_eq!(follower_hal.term(), Some(0));
+}
+
+#[test]
+fn systemd_notify_ready_watchdog_stopping_in_order() {
+    use std::os::unix::net::UnixDatagram;
+    let (_fleet, cfg) = demo_config("n");
+    let sock_path = std::env::temp_dir().join(format!("formation-notify-{}.sock", std::process::id()));
+    let _ = std::fs::remove_file(&sock_path);
+    let sock = UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+    let mut child = Command::new(formationd())
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .env("NOTIFY_SOCKET", &sock_path)
+        .env("WATCHDOG_USEC", "200000")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut msgs = Vec::new();
+    let t0 = Instant::now();
+    let mut buf = [0u8; 4096];
+    let mut termed = false;
+    loop {
+        if let Ok(n) = sock.recv(&mut buf) {
+            msgs.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+        }
+        if !termed && t0.elapsed() > Duration::from_secs(3) {
+            // SAFETY: signalling our own child.
+            unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+            termed = true;
+        }
+        if let Ok(Some(status)) = child.try_wait() {
+            while let Ok(n) = sock.recv(&mut buf) {
+                msgs.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+            }
+            assert_eq!(status.code(), Some(0), "SIGTERM should exit 0");
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "daemon did not stop: {msgs:?}");
+    }
+    let pos = |what: &str| msgs.iter().position(|m| m.lines().any(|l| l == what));
+    let ready = pos("READY=1").expect("READY=1 sent");
+    let watchdog = pos("WATCHDOG=1").expect("WATCHDOG=1 sent");
+    let stopping = pos("STOPPING=1").expect("STOPPING=1 sent");
+    assert!(ready < watchdog && watchdog < stopping, "{msgs:?}");
+    assert!(msgs.iter().any(|m| m.contains("STATUS=4 robots:")), "{msgs:?}");
+    let _ = std::fs::remove_file(&sock_path);
+}
+
+#[test]
+fn systemd_unit_verifies() {
+    let unit = std::fs::read_to_string(workspace().join("daemon/systemd/formationd.service")).unwrap();
+    for needed in [
+        "Type=notify",
+        "WatchdogSec=",
+        "Restart=on-failure",
+        "LimitRTPRIO=",
+        "LimitMEMLOCK=infinity",
+        "RemoveIPC=no",
+        "NoNewPrivileges=yes",
+        "/etc/formation/",
+    ] {
+        assert!(unit.contains(needed), "unit lacks {needed}");
+    }
+    assert!(!unit.contains("DynamicUser=yes") && !unit.contains("PrivateTmp=yes"), "breaks iceoryx2");
+    let dir = std::env::temp_dir().join(format!("formation-unit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("formationd.service");
+    std::fs::write(&path, unit.replace("/usr/local/bin/formationd", formationd().to_str().unwrap())).unwrap();
+    let out = Command::new("systemd-analyze")
+        .args(["verify", "--man=no"])
+        .arg(&path)
+        .output()
+        .expect("systemd-analyze (installed by .ci/provision)");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && !err.contains("formationd.service:"), "systemd-analyze verify: {err}");
+}
+
+#[test]
+fn jitter_report_is_complete_and_consistent() {
+    let dir = std::env::temp_dir().join(format!("formation-jitter-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (json, svg) = (dir.join("j.json"), dir.join("j.svg"));
+    let out = Command::new(formationd())
+        .args([
+            "jitter",
+            "--rate",
+            "200",
+            "--robots",
+            "6",
+            "--duration",
+            "2",
+            "--json",
+            json.to_str().unwrap(),
+            "--svg",
+            svg.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(r["rate_hz"], 200.0);
+    assert_eq!(r["robots"], 6);
+    let ticks = r["ticks"].as_u64().unwrap();
+    let skipped = r["skipped_ticks"].as_u64().unwrap();
+    // 2 s at 200 Hz: every deadline is either run or counted as skipped.
+    assert!((400..=403).contains(&(ticks + skipped)), "ticks {ticks} + skipped {skipped}");
+    assert!(r["deadline_misses"].as_u64().unwrap() <= ticks);
+    for key in ["wakeup_latency_us", "period_jitter_us"] {
+        let p = &r[key];
+        let (a, b, c, d) = (
+            p["p50"].as_f64().unwrap(),
+            p["p99"].as_f64().unwrap(),
+            p["p999"].as_f64().unwrap(),
+            p["max"].as_f64().unwrap(),
+        );
+        assert!(0.0 <= a && a <= b && b <= c && c <= d, "{key}: {p}");
+    }
+    for key in ["compute_us", "state_to_command_us"] {
+        let p = &r[key];
+        let (a, b, d) = (p["p50"].as_f64().unwrap(), p["p99"].as_f64().unwrap(), p["max"].as_f64().unwrap());
+        assert!(0.0 < a && a <= b && b <= d, "{key}: {p}");
+        // Loose sanity bound only: this machine is shared.
+        assert!(a < 100_000.0, "{key} median {a} us");
+    }
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("wake-up latency"));
+}
+
+#[test]
+fn control_tick_allocates_nothing() {
+    let (fleet, path) = demo_config("a");
+    let cfg = formation_config::load_file(&path).unwrap();
+    let channels = Channels::open(&fleet, "alloc-test").unwrap();
+    let ids: Vec<&str> = cfg.robots.iter().map(|r| r.id.as_str()).collect();
+    let backend = formation_sim::SimBackend::new(&cfg, None).unwrap();
+    let mut bridge = Bridge::new(&channels, backend, &ids, secs_to_ns(0.5)).unwrap();
+    let goals = formationd::simulate::runner_subgoals(&cfg).unwrap();
+    let (tx, _rx) = ring();
+    let mut control = ControlLoop::new(&cfg, &channels, goals, tx, LoopHealth::new(cfg.robots.len()), 0).unwrap();
+    let period = secs_to_ns(cfg.control.period());
+    let mut now = 1_000_000_000u64;
+    let (mut compute_allocs, mut publish_allocs) = (0, 0);
+    for k in 0..3000 {
+        now += period;
+        bridge.step(now).unwrap();
+        let a0 = allocations();
+        control.ingest().unwrap();
+        control.compute(now);
+        let a1 = allocations();
+        control.publish(now).unwrap();
+        let a2 = allocations();
+        if k >= 100 {
+            compute_allocs += a1 - a0;
+            publish_allocs += a2 - a1;
+        }
+    }
+    assert!((0..4).all(|i| control.mode(i) != Mode::Failsafe), "the fleet should be driving");
+    assert_eq!(compute_allocs, 0, "ingest + compute allocated");
+    // iceoryx2 0.10 allocates one Rc per loaned sample; nothing else in publish may allocate.
+    assert!(publish_allocs <= 2900 * 4, "publish allocated {publish_allocs} times for {} samples", 2900 * 4);
+}
