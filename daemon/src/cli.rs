@@ -61,6 +61,9 @@ pub enum Command {
         /// Stop after this many seconds.
         #[arg(long)]
         duration: Option<f64>,
+        /// Do not serve MAVLink goals.
+        #[arg(long)]
+        no_goal_server: bool,
     },
     /// Measure the loop's timing: control loop and simulated HAL in separate processes.
     Jitter {
@@ -123,13 +126,18 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             };
             crate::simulate_cmd::run(&cfg, automaton, seed, &out)
         }
-        Command::Run { config, no_hal, duration } => {
+        Command::Run { config, no_hal, duration, no_goal_server } => {
             let cfg = match load_config(config.as_deref()) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
             };
             let demo = config.is_none();
-            let args = crate::run_cmd::RunArgs { no_hal, exit_after_arrival: demo.then_some(3.0), duration };
+            let args = crate::run_cmd::RunArgs {
+                no_hal,
+                exit_after_arrival: demo.then_some(3.0),
+                duration,
+                goal_server: !no_goal_server,
+            };
             let outcome = crate::run_cmd::run(&cfg, args)?;
             println!("{}", outcome.summary);
             Ok(ExitCode::SUCCESS)

@@ -146,7 +146,8 @@ pub fn jitter(
     }
     drop(sub);
     drop(probe);
-    let outcome = run(&cfg, RunArgs { no_hal: true, exit_after_arrival: None, duration: Some(duration) });
+    let outcome =
+        run(&cfg, RunArgs { no_hal: true, exit_after_arrival: None, duration: Some(duration), goal_server: false });
     stop_child(&mut child);
     let _ = std::fs::remove_dir_all(&dir);
     let outcome = outcome?;

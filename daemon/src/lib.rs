@@ -6,6 +6,7 @@
 
 pub mod check_config;
 pub mod cli;
+pub mod goal_server;
 pub mod jitter_cmd;
 pub mod logging;
 pub mod planning;

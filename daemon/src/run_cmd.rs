@@ -2,8 +2,10 @@
 //! `formationd hal`: a HAL bridge only. Both stop gracefully on SIGTERM or SIGINT: zero
 //! commands to every robot, a summary, exit 0.
 
+use crate::goal_server::GoalServer;
 use crate::rt::control_loop::ControlLoop;
 use crate::rt::events::{ring, spawn_logger};
+use crate::rt::goal_port;
 use crate::rt::pacing::Pacer;
 use crate::rt::realtime;
 use crate::rt::systemd::{self, LoopHealth};
@@ -26,6 +28,8 @@ pub struct RunArgs {
     pub exit_after_arrival: Option<f64>,
     /// Stop by itself after this long, s.
     pub duration: Option<f64>,
+    /// Serve MAVLink goals on `[goal_server] url`.
+    pub goal_server: bool,
 }
 
 /// The flag SIGTERM and SIGINT set.
@@ -101,6 +105,17 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let mut pacer = Pacer::new(period);
     let mut control = ControlLoop::new(cfg, &channels, goals, tx, Arc::clone(&health), pacer.start())
         .context("opening the control channels")?;
+    let server_stop = Arc::new(AtomicBool::new(false));
+    let server = if args.goal_server {
+        let (loop_side, server_side) = goal_port::port(cfg.robots.len());
+        control.attach_goal_port(loop_side);
+        let server = GoalServer::new(Arc::new(cfg.clone()), server_side)
+            .with_context(|| format!("starting the MAVLink goal server on {}", cfg.goal_server.url))?;
+        tracing::info!(addr = ?server.local_addr(), system_id = cfg.goal_server.system_id, "MAVLink goal server listening");
+        Some(server.spawn(Arc::clone(&server_stop)))
+    } else {
+        None
+    };
     systemd::ready(&format!(
         "{} robots at {} Hz{}",
         cfg.robots.len(),
@@ -140,6 +155,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         max_compute = max_compute.max(end - wake);
         max_wakeup = max_wakeup.max(wake.saturating_sub(deadline));
         if control.timing.ticks.is_multiple_of(status_every) {
+            control.service_goal_port(end);
             let _ = control.publish_status(end, max_compute, max_wakeup);
             (max_compute, max_wakeup) = (0, 0);
             if let Some(b) = bridge.as_mut() {
@@ -165,6 +181,12 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         let _ = b.stop_all();
     }
     health.stopping.store(true, Ordering::Relaxed);
+    server_stop.store(true, Ordering::Relaxed);
+    if let Some(s) = server {
+        if let Ok(stats) = s.join() {
+            tracing::info!(?stats, "goal server stopped");
+        }
+    }
     let summary = summary(cfg, &control, pacer.skipped());
     let timing = std::mem::take(&mut control.timing);
     drop(control);

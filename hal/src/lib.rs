@@ -14,5 +14,6 @@ pub mod backend;
 pub mod bridge;
 pub mod channels;
 pub mod clock;
+pub mod mavlink;
 pub mod services;
 pub mod wire;

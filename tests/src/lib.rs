@@ -44,6 +44,8 @@ mod alloc_count;
 #[cfg(test)]
 mod cli;
 #[cfg(test)]
+mod goals;
+#[cfg(test)]
 mod rt;
 #[cfg(test)]
 mod scenarios;

@@ -100,8 +100,9 @@ impl LeaderAutomaton {
             return StepOutput::stopped(Mode::Arrived, None, self.subgoal, None);
         }
         if self.mode == Mode::Idle {
+            // Resuming (goals came back after a pause) keeps the progress; a new mission
+            // restarts through `start_mission`.
             self.mode = Mode::Navigate;
-            self.subgoal = 0;
         }
         let a = params.robot.a;
         let p = input.pose.offset_point(a);

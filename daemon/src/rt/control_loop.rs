@@ -6,6 +6,7 @@
 //! sample inside iceoryx2 (see ARCHITECTURE.md).
 
 use super::events::LoopEvent;
+use super::goal_port::{LoopReport, LoopRequest, LoopSide, MAX_SUBGOALS, RobotReport};
 use super::systemd::LoopHealth;
 use super::timing::Timing;
 use formation_config::Config;
@@ -40,6 +41,9 @@ pub struct ControlLoop {
     dropped_events: u64,
     status_msg: StatusMsg,
     health: Arc<LoopHealth>,
+    goal_port: Option<LoopSide>,
+    paused: bool,
+    no_goals: Vec<Vec<Vec2>>,
     /// Timing statistics of the ticks run so far.
     pub timing: Timing,
 }
@@ -60,6 +64,11 @@ impl ControlLoop {
         let commands = cfg.robots.iter().map(|r| channels.command_publisher(&r.id)).collect::<Result<Vec<_>, _>>()?;
         let status = channels.status_publisher()?;
         let leaders = (0..n).filter(|&i| cfg.robots[i].formation.is_none()).collect();
+        let mut goals = goals;
+        goals.resize_with(n, Vec::new);
+        for g in &mut goals {
+            g.reserve(MAX_SUBGOALS.saturating_sub(g.len()));
+        }
         Ok(Self {
             states,
             commands,
@@ -80,6 +89,9 @@ impl ControlLoop {
             dropped_events: 0,
             status_msg: StatusMsg::default(),
             health,
+            goal_port: None,
+            paused: false,
+            no_goals: vec![Vec::new(); n],
             timing: Timing::new(),
         })
     }
@@ -165,13 +177,17 @@ impl ControlLoop {
     #[inline]
     pub fn compute(&mut self, now_ns: u64) {
         let now = self.secs(now_ns);
-        self.controller.tick(now, self.period_s, &self.observations, &self.goals, &mut self.commands_out);
+        let goals = if self.paused { &self.no_goals } else { &self.goals };
+        self.controller.tick(now, self.period_s, &self.observations, goals, &mut self.commands_out);
         for i in 0..self.commands_out.len() {
             let Some(step) = self.commands_out[i].step else { continue };
             if let Some(t) = step.transition {
                 let e = LoopEvent::Transition { t_ns: now_ns, robot: i, from: t.from, to: t.to, fault: step.fault };
                 if self.events.push(e).is_err() {
                     self.dropped_events += 1;
+                }
+                if let Some(p) = self.goal_port.as_mut() {
+                    let _ = p.reports.push(LoopReport::Event(e));
                 }
                 if t.to == formation_control::automaton::Mode::Arrived
                     && self.events.push(LoopEvent::Arrived { t_ns: now_ns, robot: i }).is_err()
@@ -221,6 +237,61 @@ impl ControlLoop {
         self.ingest()?;
         self.compute(now_ns);
         self.publish(now_ns)
+    }
+
+    /// Connects the goal server.
+    pub fn attach_goal_port(&mut self, port: LoopSide) {
+        self.goal_port = Some(port);
+    }
+
+    /// True while the mission is paused.
+    pub fn paused(&self) -> bool {
+        self.paused
+    }
+
+    /// Applies the goal server's requests and sends it every robot's state (between ticks;
+    /// allocation-free: goal lists are copied into preallocated vectors).
+    pub fn service_goal_port(&mut self, now_ns: u64) {
+        let Some(port) = self.goal_port.as_mut() else { return };
+        while let Ok(req) = port.requests.pop() {
+            match req {
+                LoopRequest::SetGoals { robot, goals } => {
+                    if let Some(g) = self.goals.get_mut(robot) {
+                        g.clear();
+                        g.extend_from_slice(goals.as_slice());
+                        self.paused = false;
+                        self.controller.start_mission();
+                    }
+                }
+                LoopRequest::Pause => self.paused = true,
+                LoopRequest::Resume => self.paused = false,
+                LoopRequest::SetParams { robot, params } => {
+                    if robot < self.controller.len() {
+                        self.controller.set_params(robot, params);
+                    }
+                }
+                LoopRequest::SetFormation { robot, spec } => {
+                    if robot < self.controller.len() {
+                        self.controller.set_formation(robot, spec);
+                    }
+                }
+            }
+        }
+        for i in 0..self.observations.len() {
+            let o = &self.observations[i];
+            let report = RobotReport {
+                robot: i,
+                t_ns: now_ns,
+                valid: o.valid,
+                pose: o.pose,
+                twist: o.twist,
+                mode: self.controller.mode(i),
+                subgoal: self.commands_out[i].step.map_or(0, |s| s.subgoal),
+            };
+            if port.reports.push(LoopReport::Robot(report)).is_err() {
+                break;
+            }
+        }
     }
 
     /// Publishes the fleet status and refreshes the watchdog's counters.

@@ -3,6 +3,7 @@
 
 pub mod control_loop;
 pub mod events;
+pub mod goal_port;
 pub mod pacing;
 pub mod realtime;
 pub mod systemd;

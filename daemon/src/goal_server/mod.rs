@@ -1,0 +1,795 @@
+//! The MAVLink goal server of `formationd run`: a companion-computer endpoint (our system id,
+//! MAV_COMP_ID_ONBOARD_COMPUTER, HEARTBEAT at 1 Hz) that takes goals, missions, mission
+//! start/pause and parameters from pymavlink, MAVProxy or a ground station, and reports the
+//! fleet back.
+//!
+//! - Goals: SET_POSITION_TARGET_LOCAL_NED (position, MAV_FRAME_LOCAL_NED), COMMAND_INT or
+//!   COMMAND_LONG with MAV_CMD_DO_REPOSITION or MAV_CMD_NAV_WAYPOINT (COMMAND_INT local frames:
+//!   x, y in metres x 1e4; global frames and COMMAND_LONG: latitude/longitude, which needs the
+//!   configured geodetic origin). A goal is a one-item mission and starts at once.
+//! - Missions: MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT (or MISSION_ITEM) /
+//!   MISSION_ACK, MISSION_CLEAR_ALL, MISSION_SET_CURRENT; MAV_CMD_MISSION_START runs it and
+//!   MAV_CMD_DO_PAUSE_CONTINUE (param1 0 pause, 1 continue) holds and resumes the leader.
+//! - Parameters: PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET, PARAM_VALUE (see [`params`]).
+//! - Reports: LOCAL_POSITION_NED of robot k at 10 Hz with component id 25 + k (and
+//!   GLOBAL_POSITION_INT with an origin), MISSION_CURRENT at 1 Hz, MISSION_ITEM_REACHED as the
+//!   leader reaches items, STATUSTEXT for mode changes, failsafes and every denial, COMMAND_ACK
+//!   and MISSION_ACK with the denial's result.
+//!
+//! The server runs in its own thread; it talks to the control loop only through the
+//! wait-free [`crate::rt::goal_port`].
+
+// MISSION_ITEM and MISSION_SET_CURRENT are deprecated in the XML but still sent by MAVProxy and
+// older ground stations; the server accepts them on purpose.
+#![allow(deprecated)]
+
+pub mod geo;
+pub mod mission;
+pub mod params;
+pub mod transport;
+
+use crate::planning::{MissionError, check_goals, plan_legs};
+use crate::rt::events::LoopEvent;
+use crate::rt::goal_port::{GoalList, LoopReport, LoopRequest, RobotReport, ServerSide};
+use formation_config::Config;
+use formation_config::geometry::MapGeometry;
+use formation_control::automaton::Mode;
+use formation_control::vec2::Vec2;
+use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
+use mavlink::types::CharArray;
+use mission::{ActiveMission, MAX_ITEMS, MAX_RETRIES, RETRY_AFTER, Upload};
+use params::ParamTable;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use transport::{Incoming, Transport};
+
+/// Our component id: MAV_COMP_ID_ONBOARD_COMPUTER.
+pub const COMPONENT_ID: u8 = 191;
+/// Denials logged and announced per second at most.
+const DENIALS_PER_SECOND: u32 = 10;
+/// Robot k's telemetry goes out with component id `ROBOT_COMPONENT_BASE + k`.
+pub const ROBOT_COMPONENT_BASE: u8 = 25;
+
+/// Counters of the server, for tests and the shutdown summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ServerStats {
+    /// Goals and missions accepted.
+    pub goals_accepted: u64,
+    /// Goals and missions denied.
+    pub goals_denied: u64,
+    /// Parameters set.
+    pub params_set: u64,
+    /// What the transport counted.
+    pub transport: transport::TransportStats,
+}
+
+/// The goal server.
+pub struct GoalServer {
+    cfg: Arc<Config>,
+    geometry: MapGeometry,
+    transport: Transport,
+    port: ServerSide,
+    system_id: u8,
+    leader: usize,
+    reports: Vec<Option<RobotReport>>,
+    mission: ActiveMission,
+    upload: Option<Upload>,
+    params: ParamTable,
+    started: Instant,
+    last_heartbeat: Option<Instant>,
+    last_telemetry: Instant,
+    last_current: Instant,
+    incoming: Vec<Incoming>,
+    stats: ServerStats,
+    text_id: u16,
+    denial_window: Instant,
+    denials_in_window: u32,
+    denials_suppressed: u32,
+}
+
+impl std::fmt::Debug for GoalServer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GoalServer").field("transport", &self.transport).finish()
+    }
+}
+
+fn text(s: &str) -> CharArray<50> {
+    let mut b = [0u8; 50];
+    let n = s.len().min(50);
+    b[..n].copy_from_slice(&s.as_bytes()[..n]);
+    CharArray::new(b)
+}
+
+fn param_id(s: &str) -> CharArray<16> {
+    let mut b = [0u8; 16];
+    let n = s.len().min(16);
+    b[..n].copy_from_slice(&s.as_bytes()[..n]);
+    CharArray::new(b)
+}
+
+fn id_str(c: &CharArray<16>) -> String {
+    let bytes: &[u8] = &c[..];
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    String::from_utf8_lossy(&bytes[..end]).into_owned()
+}
+
+impl GoalServer {
+    /// Opens the endpoint of `cfg.goal_server` and connects to the loop through `port`.
+    pub fn new(cfg: Arc<Config>, port: ServerSide) -> anyhow::Result<Self> {
+        let key = match &cfg.goal_server.signing_key_file {
+            Some(p) => Some(transport::read_key(p).map_err(anyhow::Error::msg)?),
+            None => None,
+        };
+        let transport = Transport::open(&cfg.goal_server.url, key)?;
+        let leader = cfg.first_leader().unwrap_or(0);
+        let params = ParamTable::new(&cfg);
+        let geometry = MapGeometry::new(&cfg.map);
+        let n = cfg.robots.len();
+        let now = Instant::now();
+        Ok(Self {
+            system_id: cfg.goal_server.system_id,
+            cfg,
+            geometry,
+            transport,
+            port,
+            leader,
+            reports: vec![None; n],
+            mission: ActiveMission::default(),
+            upload: None,
+            params,
+            started: now,
+            last_heartbeat: None,
+            last_telemetry: now,
+            last_current: now,
+            incoming: Vec::with_capacity(16),
+            stats: ServerStats::default(),
+            text_id: 0,
+            denial_window: now,
+            denials_in_window: 0,
+            denials_suppressed: 0,
+        })
+    }
+
+    /// The bound address (tests bind port 0).
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        self.transport.local_addr()
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> ServerStats {
+        ServerStats { transport: self.transport.stats, ..self.stats }
+    }
+
+    /// Serves until `stop` is set; returns the final counters.
+    pub fn run(mut self, stop: &AtomicBool) -> ServerStats {
+        while !stop.load(Ordering::Relaxed) {
+            self.step();
+        }
+        self.stats()
+    }
+
+    /// Starts [`GoalServer::run`] in its own thread.
+    pub fn spawn(self, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<ServerStats> {
+        std::thread::Builder::new()
+            .name("formationd-goals".into())
+            .spawn(move || self.run(&stop))
+            .expect("spawning the goal server thread")
+    }
+
+    /// One iteration: receive (up to 20 ms), handle, drain loop reports, periodic output.
+    pub fn step(&mut self) {
+        let mut incoming = std::mem::take(&mut self.incoming);
+        self.transport.receive(&mut incoming);
+        for m in incoming.drain(..) {
+            self.handle(m);
+        }
+        self.incoming = incoming;
+        self.drain_reports();
+        self.periodic();
+    }
+
+    fn ms(&self) -> u32 {
+        self.started.elapsed().as_millis() as u32
+    }
+
+    fn send(&mut self, to: SocketAddr, msg: MavMessage) {
+        self.transport.send_to(to, self.system_id, COMPONENT_ID, &msg);
+    }
+
+    fn broadcast(&mut self, msg: MavMessage) {
+        self.transport.broadcast(self.system_id, COMPONENT_ID, &msg);
+    }
+
+    /// Sends `s` as STATUSTEXT; longer than 50 bytes it goes out in MAVLink 2 chunks (same
+    /// non-zero `id`, increasing `chunk_seq`), as MAVProxy and QGroundControl reassemble them.
+    fn statustext(&mut self, severity: apm::MavSeverity, s: &str) {
+        if s.len() <= 50 {
+            self.broadcast(MavMessage::STATUSTEXT(apm::STATUSTEXT_DATA {
+                severity,
+                text: text(s),
+                ..Default::default()
+            }));
+            return;
+        }
+        self.text_id = self.text_id.wrapping_add(1).max(1);
+        let bytes = s.as_bytes();
+        for (k, chunk) in bytes.chunks(50).enumerate() {
+            let piece = String::from_utf8_lossy(chunk);
+            let msg = apm::STATUSTEXT_DATA { severity, text: text(&piece), id: self.text_id, chunk_seq: k as u8 };
+            self.broadcast(MavMessage::STATUSTEXT(msg));
+        }
+    }
+
+    fn for_us(&self, target_system: u8) -> bool {
+        target_system == 0 || target_system == self.system_id
+    }
+
+    fn handle(&mut self, m: Incoming) {
+        let from = m.from;
+        let (sys, comp) = (m.header.system_id.min(255) as u8, m.header.component_id);
+        match m.message {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) if self.for_us(d.target_system) => self.on_position_target(&d),
+            MavMessage::COMMAND_LONG(d) if self.for_us(d.target_system) => {
+                let result = self.on_command(
+                    d.command,
+                    [d.param1, d.param2, d.param3, d.param4],
+                    None,
+                    d.param5 as f64,
+                    d.param6 as f64,
+                );
+                self.send(from, ack(d.command, result, sys, comp));
+            }
+            MavMessage::COMMAND_INT(d) if self.for_us(d.target_system) => {
+                let result = self.on_command(
+                    d.command,
+                    [d.param1, d.param2, d.param3, d.param4],
+                    Some(d.frame),
+                    d.x as f64,
+                    d.y as f64,
+                );
+                self.send(from, ack(d.command, result, sys, comp));
+            }
+            MavMessage::MISSION_COUNT(d) if self.for_us(d.target_system) => {
+                self.on_mission_count(from, sys, comp, d.count)
+            }
+            MavMessage::MISSION_ITEM_INT(d) if self.for_us(d.target_system) => {
+                let pos = self.item_position(d.frame, d.x as f64, d.y as f64, true);
+                self.on_mission_item(from, d.seq, d.command, pos);
+            }
+            MavMessage::MISSION_ITEM(d) if self.for_us(d.target_system) => {
+                let pos = self.item_position(d.frame, d.x as f64, d.y as f64, false);
+                self.on_mission_item(from, d.seq, d.command, pos);
+            }
+            MavMessage::MISSION_CLEAR_ALL(d) if self.for_us(d.target_system) => {
+                self.mission = ActiveMission::default();
+                self.upload = None;
+                self.request(LoopRequest::SetGoals {
+                    robot: self.leader,
+                    goals: GoalList::new(&[]).expect("empty list"),
+                });
+                self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, "mission cleared: leader holds");
+            }
+            MavMessage::MISSION_SET_CURRENT(d) if self.for_us(d.target_system) => {
+                if (d.seq as usize) < self.mission.items.len() {
+                    self.start_mission(d.seq as usize, from, sys, comp);
+                } else {
+                    self.statustext(
+                        apm::MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("MISSION_SET_CURRENT {} out of range", d.seq),
+                    );
+                }
+            }
+            MavMessage::PARAM_REQUEST_LIST(d) if self.for_us(d.target_system) => {
+                for i in 0..self.params.len() {
+                    self.send_param(from, i);
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(d) if self.for_us(d.target_system) => {
+                let index = if d.param_index >= 0 {
+                    Some(d.param_index as usize)
+                } else {
+                    self.params.index_of(&id_str(&d.param_id))
+                };
+                match index.filter(|&i| i < self.params.len()) {
+                    Some(i) => self.send_param(from, i),
+                    None => self.statustext(
+                        apm::MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("unknown parameter {}", id_str(&d.param_id)),
+                    ),
+                }
+            }
+            MavMessage::PARAM_SET(d) if self.for_us(d.target_system) => {
+                self.on_param_set(from, &id_str(&d.param_id), d.param_value)
+            }
+            _ => {}
+        }
+    }
+
+    fn request(&mut self, r: LoopRequest) {
+        if self.port.requests.push(r).is_err() {
+            tracing::warn!("goal server: the control loop's request queue is full; request dropped");
+        }
+    }
+
+    fn leader_position(&self) -> Vec2 {
+        self.reports[self.leader]
+            .filter(|r| r.valid)
+            .map_or(self.cfg.robots[self.leader].start.origin(), |r| r.pose.origin())
+    }
+
+    /// Validates, plans and sends `goals` (items `first..`) to the leader.
+    fn drive(&mut self, items: Vec<Vec2>, first: usize) -> Result<(), MissionError> {
+        let robot = &self.cfg.robots[self.leader];
+        let start = self.leader_position();
+        let (subgoals, ends) = plan_legs(&self.cfg, &self.geometry, robot, start, &items[first..])?;
+        let Some(list) = GoalList::new(&subgoals) else {
+            return Err(MissionError::Unreachable {
+                leg: first,
+                x: items[first].x,
+                y: items[first].y,
+                reason: "too many sub-goals".into(),
+            });
+        };
+        self.request(LoopRequest::SetGoals { robot: self.leader, goals: list });
+        self.mission = ActiveMission {
+            items,
+            item_end: ends,
+            first,
+            reached: first,
+            started: true,
+            paused: false,
+            complete: false,
+        };
+        self.stats.goals_accepted += 1;
+        Ok(())
+    }
+
+    /// True when another denial may be logged and announced now: at most
+    /// [`DENIALS_PER_SECOND`] per second, so a flood of bad goals floods neither the log nor
+    /// the clients (the count still grows).
+    fn may_report_denial(&mut self) -> bool {
+        let now = Instant::now();
+        if now.duration_since(self.denial_window) >= Duration::from_secs(1) {
+            if self.denials_suppressed > 0 {
+                tracing::warn!(suppressed = self.denials_suppressed, "goal server: further denials not shown");
+            }
+            self.denial_window = now;
+            self.denials_in_window = 0;
+            self.denials_suppressed = 0;
+        }
+        self.denials_in_window += 1;
+        if self.denials_in_window > DENIALS_PER_SECOND {
+            self.denials_suppressed += 1;
+            return false;
+        }
+        true
+    }
+
+    fn deny(&mut self, e: &MissionError) {
+        self.stats.goals_denied += 1;
+        if self.may_report_denial() {
+            tracing::warn!("goal denied: {e}");
+            self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("denied: {}", e.short()));
+        }
+    }
+
+    fn on_position_target(&mut self, d: &apm::SET_POSITION_TARGET_LOCAL_NED_DATA) {
+        let ignore_pos = apm::PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE
+            | apm::PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Y_IGNORE;
+        if d.type_mask.intersects(ignore_pos) {
+            self.statustext(
+                apm::MavSeverity::MAV_SEVERITY_WARNING,
+                "SET_POSITION_TARGET_LOCAL_NED without a position is not a goal",
+            );
+            return;
+        }
+        if d.coordinate_frame != apm::MavFrame::MAV_FRAME_LOCAL_NED {
+            self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "goals need MAV_FRAME_LOCAL_NED");
+            return;
+        }
+        let goal = geo::from_local_ned(d.x as f64, d.y as f64);
+        match self.drive(vec![goal], 0) {
+            Ok(()) => self.statustext(
+                apm::MavSeverity::MAV_SEVERITY_INFO,
+                &format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y),
+            ),
+            Err(e) => self.deny(&e),
+        }
+    }
+
+    /// A position from a command: local frames in metres (COMMAND_INT scales x, y by 1e4),
+    /// global frames (and COMMAND_LONG) in degrees relative to the configured origin.
+    fn command_position(&self, frame: Option<apm::MavFrame>, x: f64, y: f64) -> Result<Vec2, String> {
+        use apm::MavFrame::*;
+        match frame {
+            Some(MAV_FRAME_LOCAL_NED) => Ok(geo::from_local_ned(x / 1e4, y / 1e4)),
+            Some(MAV_FRAME_GLOBAL_INT | MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) => self.global(x / 1e7, y / 1e7),
+            None | Some(MAV_FRAME_GLOBAL | MAV_FRAME_GLOBAL_RELATIVE_ALT) => self.global(x, y),
+            Some(f) => Err(format!("frame {f:?} is not supported; use MAV_FRAME_LOCAL_NED or a global frame")),
+        }
+    }
+
+    fn global(&self, lat: f64, lon: f64) -> Result<Vec2, String> {
+        match self.cfg.goal_server.origin {
+            Some(o) if lat.is_finite() && lon.is_finite() => Ok(geo::from_global(lat, lon, o)),
+            Some(_) => Err("latitude/longitude not finite".into()),
+            None => Err("global positions need [goal_server] origin in the configuration".into()),
+        }
+    }
+
+    fn on_command(
+        &mut self,
+        command: apm::MavCmd,
+        p: [f32; 4],
+        frame: Option<apm::MavFrame>,
+        x: f64,
+        y: f64,
+    ) -> apm::MavResult {
+        use apm::MavCmd::*;
+        use apm::MavResult::*;
+        match command {
+            MAV_CMD_DO_REPOSITION | MAV_CMD_NAV_WAYPOINT => match self.command_position(frame, x, y) {
+                Err(reason) => {
+                    self.stats.goals_denied += 1;
+                    if self.may_report_denial() {
+                        tracing::warn!("goal denied: {reason}");
+                        self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("denied: {reason}"));
+                    }
+                    MAV_RESULT_DENIED
+                }
+                Ok(goal) => match self.drive(vec![goal], 0) {
+                    Ok(()) => {
+                        self.statustext(
+                            apm::MavSeverity::MAV_SEVERITY_INFO,
+                            &format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y),
+                        );
+                        MAV_RESULT_ACCEPTED
+                    }
+                    Err(e) => {
+                        self.deny(&e);
+                        MAV_RESULT_DENIED
+                    }
+                },
+            },
+            MAV_CMD_MISSION_START => {
+                if self.mission.items.is_empty() {
+                    self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "MISSION_START: no mission uploaded");
+                    return MAV_RESULT_DENIED;
+                }
+                let first = (p[0].max(0.0) as usize).min(self.mission.items.len() - 1);
+                match self.drive(self.mission.items.clone(), first) {
+                    Ok(()) => MAV_RESULT_ACCEPTED,
+                    Err(e) => {
+                        self.deny(&e);
+                        MAV_RESULT_DENIED
+                    }
+                }
+            }
+            MAV_CMD_DO_PAUSE_CONTINUE => {
+                if p[0] == 0.0 {
+                    self.request(LoopRequest::Pause);
+                    self.mission.paused = true;
+                    self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, "paused: leader holds");
+                } else {
+                    self.request(LoopRequest::Resume);
+                    self.mission.paused = false;
+                    self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, "continuing");
+                }
+                MAV_RESULT_ACCEPTED
+            }
+            _ => MAV_RESULT_UNSUPPORTED,
+        }
+    }
+
+    fn item_position(&self, frame: apm::MavFrame, x: f64, y: f64, int: bool) -> Result<Vec2, String> {
+        use apm::MavFrame::*;
+        match (frame, int) {
+            (MAV_FRAME_LOCAL_NED, true) => Ok(geo::from_local_ned(x / 1e4, y / 1e4)),
+            (MAV_FRAME_LOCAL_NED, false) => Ok(geo::from_local_ned(x, y)),
+            (
+                MAV_FRAME_GLOBAL_INT
+                | MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+                | MAV_FRAME_GLOBAL
+                | MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                true,
+            ) => self.global(x / 1e7, y / 1e7),
+            (MAV_FRAME_GLOBAL | MAV_FRAME_GLOBAL_RELATIVE_ALT, false) => self.global(x, y),
+            (f, _) => Err(format!("frame {f:?} is not supported")),
+        }
+    }
+
+    fn on_mission_count(&mut self, from: SocketAddr, sys: u8, comp: u8, count: u16) {
+        if count == 0 {
+            self.mission = ActiveMission::default();
+            self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
+            return;
+        }
+        if count > MAX_ITEMS {
+            self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_NO_SPACE, sys, comp));
+            self.statustext(
+                apm::MavSeverity::MAV_SEVERITY_WARNING,
+                &format!("mission of {count} items denied: at most {MAX_ITEMS}"),
+            );
+            return;
+        }
+        self.upload = Some(Upload::new(from, sys, comp, count));
+        self.send(from, request_item(0, sys, comp));
+    }
+
+    fn on_mission_item(&mut self, from: SocketAddr, seq: u16, command: apm::MavCmd, pos: Result<Vec2, String>) {
+        let Some(mut up) = self.upload.take() else { return };
+        if up.client != from {
+            self.upload = Some(up);
+            return;
+        }
+        let (sys, comp) = (up.system_id, up.component_id);
+        if seq != up.next_seq() {
+            // Out of order or a duplicate: ask again for the one we need.
+            self.send(from, request_item(up.next_seq(), sys, comp));
+            self.upload = Some(up);
+            return;
+        }
+        let fail = |s: &mut Self, result: apm::MavMissionResult, why: String| {
+            s.send(from, mission_ack(result, sys, comp));
+            s.stats.goals_denied += 1;
+            if s.may_report_denial() {
+                tracing::warn!("mission item {seq} denied: {why}");
+                s.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("item {seq} denied: {why}"));
+            }
+        };
+        if command != apm::MavCmd::MAV_CMD_NAV_WAYPOINT {
+            return fail(
+                self,
+                apm::MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                format!("{command:?} (only NAV_WAYPOINT)"),
+            );
+        }
+        let p = match pos {
+            Ok(p) => p,
+            Err(why) => return fail(self, apm::MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME, why),
+        };
+        if let Err(e) = check_goals(&self.cfg, &self.geometry, &self.cfg.robots[self.leader], &[p]) {
+            return fail(self, apm::MavMissionResult::MAV_MISSION_INVALID, e.to_string());
+        }
+        up.items.push(p);
+        up.requested_at = Instant::now();
+        up.retries = 0;
+        if up.complete() {
+            let n = up.items.len();
+            self.mission = ActiveMission { items: up.items, ..ActiveMission::default() };
+            self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
+            self.statustext(
+                apm::MavSeverity::MAV_SEVERITY_INFO,
+                &format!("mission of {n} items received; MISSION_START runs it"),
+            );
+        } else {
+            self.send(from, request_item(up.next_seq(), sys, comp));
+            self.upload = Some(up);
+        }
+    }
+
+    fn start_mission(&mut self, first: usize, from: SocketAddr, sys: u8, comp: u8) {
+        match self.drive(self.mission.items.clone(), first) {
+            Ok(()) => {
+                let current = apm::MISSION_CURRENT_DATA {
+                    seq: first as u16,
+                    total: self.mission.items.len() as u16,
+                    ..Default::default()
+                };
+                self.send(from, MavMessage::MISSION_CURRENT(current));
+                let _ = (sys, comp);
+            }
+            Err(e) => self.deny(&e),
+        }
+    }
+
+    fn send_param(&mut self, to: SocketAddr, index: usize) {
+        let (Some(name), Some(value)) = (self.params.name(index).map(str::to_string), self.params.value(index)) else {
+            return;
+        };
+        let msg = apm::PARAM_VALUE_DATA {
+            param_value: value as f32,
+            param_count: self.params.len() as u16,
+            param_index: index as u16,
+            param_id: param_id(&name),
+            param_type: apm::MavParamType::MAV_PARAM_TYPE_REAL32,
+        };
+        self.send(to, MavMessage::PARAM_VALUE(msg));
+    }
+
+    fn on_param_set(&mut self, from: SocketAddr, name: &str, value: f32) {
+        match self.params.set(name, f64::from(value)) {
+            Ok(change) => {
+                self.stats.params_set += 1;
+                for (robot, params) in change.params {
+                    self.request(LoopRequest::SetParams { robot, params });
+                }
+                for (robot, spec) in change.slots {
+                    self.request(LoopRequest::SetFormation { robot, spec });
+                }
+                tracing::info!("parameter {name} = {value}");
+            }
+            Err(why) => {
+                tracing::warn!("PARAM_SET {name} = {value} denied: {why}");
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{name} denied: {why}"));
+            }
+        }
+        // Answer with the value now in force (the old one when denied).
+        if let Some(i) = self.params.index_of(name) {
+            self.send_param(from, i);
+        }
+    }
+
+    fn drain_reports(&mut self) {
+        while let Ok(r) = self.port.reports.pop() {
+            match r {
+                LoopReport::Robot(rep) => {
+                    if rep.robot == self.leader {
+                        self.track_mission(&rep);
+                    }
+                    if let Some(slot) = self.reports.get_mut(rep.robot) {
+                        *slot = Some(rep);
+                    }
+                }
+                LoopReport::Event(LoopEvent::Transition { robot, from, to, fault, .. }) => {
+                    let id = self.cfg.robots.get(robot).map_or("?", |r| r.id.as_str()).to_string();
+                    let (sev, s) = match (to, fault) {
+                        (Mode::Failsafe, Some(f)) => {
+                            (apm::MavSeverity::MAV_SEVERITY_WARNING, format!("{id} FAILSAFE: {f}"))
+                        }
+                        (Mode::Failsafe, None) => {
+                            (apm::MavSeverity::MAV_SEVERITY_WARNING, format!("{id} FAILSAFE: stale data, stopping"))
+                        }
+                        _ => (apm::MavSeverity::MAV_SEVERITY_INFO, format!("{id} {} -> {}", from.name(), to.name())),
+                    };
+                    self.statustext(sev, &s);
+                }
+                LoopReport::Event(LoopEvent::Arrived { .. }) => {}
+            }
+        }
+    }
+
+    fn track_mission(&mut self, rep: &RobotReport) {
+        if !self.mission.started || self.mission.complete {
+            return;
+        }
+        let arrived = rep.mode == Mode::Arrived;
+        let total = self.mission.first + self.mission.item_end.len();
+        while self.mission.reached < total {
+            let k = self.mission.reached - self.mission.first;
+            let passed = rep.subgoal > self.mission.item_end[k];
+            if !(passed || arrived) {
+                break;
+            }
+            let seq = self.mission.reached as u16;
+            self.broadcast(MavMessage::MISSION_ITEM_REACHED(apm::MISSION_ITEM_REACHED_DATA { seq }));
+            self.mission.reached += 1;
+        }
+        if arrived && self.mission.reached >= total {
+            self.mission.complete = true;
+            self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, "mission complete: leader arrived");
+        }
+    }
+
+    fn periodic(&mut self) {
+        let now = Instant::now();
+        if self.last_heartbeat.is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1)) {
+            self.last_heartbeat = Some(now);
+            let hb = apm::HEARTBEAT_DATA {
+                custom_mode: 0,
+                mavtype: apm::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+                autopilot: apm::MavAutopilot::MAV_AUTOPILOT_INVALID,
+                base_mode: apm::MavModeFlag::empty(),
+                system_status: apm::MavState::MAV_STATE_ACTIVE,
+                mavlink_version: 3,
+            };
+            self.broadcast(MavMessage::HEARTBEAT(hb));
+        }
+        if now.duration_since(self.last_telemetry) >= Duration::from_millis(100) {
+            self.last_telemetry = now;
+            let t = self.ms();
+            for i in 0..self.reports.len() {
+                let Some(r) = self.reports[i].filter(|r| r.valid) else { continue };
+                let (n, e) = geo::to_local_ned(r.pose.origin());
+                let (vn, ve) =
+                    geo::to_local_ned(Vec2::new(r.twist.v * r.pose.theta.cos(), r.twist.v * r.pose.theta.sin()));
+                let comp = ROBOT_COMPONENT_BASE.saturating_add(i.min(74) as u8);
+                let lp = apm::LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: t,
+                    x: n as f32,
+                    y: e as f32,
+                    z: 0.0,
+                    vx: vn as f32,
+                    vy: ve as f32,
+                    vz: 0.0,
+                };
+                self.transport.broadcast(self.system_id, comp, &MavMessage::LOCAL_POSITION_NED(lp));
+                if let Some(o) = self.cfg.goal_server.origin {
+                    let (lat, lon) = geo::to_global(r.pose.origin(), o);
+                    let (_, _, yaw) = formation_hal::mavlink::frames::enu_to_ned(0.0, 0.0, r.pose.theta);
+                    let hdg = (yaw.to_degrees().rem_euclid(360.0) * 100.0) as u16;
+                    let gp = apm::GLOBAL_POSITION_INT_DATA {
+                        time_boot_ms: t,
+                        lat: (lat * 1e7) as i32,
+                        lon: (lon * 1e7) as i32,
+                        alt: (o[2] * 1000.0) as i32,
+                        relative_alt: 0,
+                        vx: (vn * 100.0) as i16,
+                        vy: (ve * 100.0) as i16,
+                        vz: 0,
+                        hdg,
+                    };
+                    self.transport.broadcast(self.system_id, comp, &MavMessage::GLOBAL_POSITION_INT(gp));
+                }
+            }
+        }
+        if now.duration_since(self.last_current) >= Duration::from_secs(1) && !self.mission.items.is_empty() {
+            self.last_current = now;
+            let subgoal = self.reports[self.leader].map_or(0, |r| r.subgoal);
+            let seq = if self.mission.started { self.mission.current_item(subgoal) } else { 0 };
+            let state = if self.mission.complete {
+                apm::MissionState::MISSION_STATE_COMPLETE
+            } else if self.mission.paused {
+                apm::MissionState::MISSION_STATE_PAUSED
+            } else if self.mission.started {
+                apm::MissionState::MISSION_STATE_ACTIVE
+            } else {
+                apm::MissionState::MISSION_STATE_NOT_STARTED
+            };
+            let cur = apm::MISSION_CURRENT_DATA {
+                seq: seq as u16,
+                total: self.mission.items.len() as u16,
+                mission_state: state,
+                ..Default::default()
+            };
+            self.broadcast(MavMessage::MISSION_CURRENT(cur));
+        }
+        // Re-request a missing mission item; give up after a few tries.
+        if let Some(up) = self.upload.as_mut() {
+            if up.requested_at.elapsed() >= RETRY_AFTER {
+                if up.retries >= MAX_RETRIES {
+                    let (client, sys, comp) = (up.client, up.system_id, up.component_id);
+                    self.upload = None;
+                    self.send(client, mission_ack(apm::MavMissionResult::MAV_MISSION_OPERATION_CANCELLED, sys, comp));
+                    self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "mission upload timed out");
+                } else {
+                    up.retries += 1;
+                    up.requested_at = Instant::now();
+                    let (client, seq, sys, comp) = (up.client, up.next_seq(), up.system_id, up.component_id);
+                    self.send(client, request_item(seq, sys, comp));
+                }
+            }
+        }
+    }
+}
+
+fn ack(command: apm::MavCmd, result: apm::MavResult, sys: u8, comp: u8) -> MavMessage {
+    MavMessage::COMMAND_ACK(apm::COMMAND_ACK_DATA {
+        command,
+        result,
+        target_system: sys,
+        target_component: comp,
+        ..Default::default()
+    })
+}
+
+fn mission_ack(result: apm::MavMissionResult, sys: u8, comp: u8) -> MavMessage {
+    MavMessage::MISSION_ACK(apm::MISSION_ACK_DATA {
+        target_system: sys,
+        target_component: comp,
+        mavtype: result,
+        ..Default::default()
+    })
+}
+
+fn request_item(seq: u16, sys: u8, comp: u8) -> MavMessage {
+    MavMessage::MISSION_REQUEST_INT(apm::MISSION_REQUEST_INT_DATA {
+        seq,
+        target_system: sys,
+        target_component: comp,
+        ..Default::default()
+    })
+}

@@ -1,0 +1,117 @@
+//! The wait-free link between the goal server thread and the control loop: fixed-size
+//! requests in (goals, pause, parameters), reports out (robot states, events). The loop
+//! services it between ticks at the status rate; nothing crossing it allocates.
+
+use super::events::LoopEvent;
+use formation_control::automaton::{FormationSpec, Mode};
+use formation_control::kinematics::{Pose, Twist};
+use formation_control::params::Params;
+use formation_control::vec2::Vec2;
+
+/// Most sub-goals a leader's mission holds.
+pub const MAX_SUBGOALS: usize = 256;
+
+/// A fixed-capacity list of sub-goals.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GoalList {
+    len: usize,
+    points: [Vec2; MAX_SUBGOALS],
+}
+
+impl GoalList {
+    /// A list of `points`, or `None` if there are more than [`MAX_SUBGOALS`].
+    pub fn new(points: &[Vec2]) -> Option<Self> {
+        if points.len() > MAX_SUBGOALS {
+            return None;
+        }
+        let mut list = Self { len: points.len(), points: [Vec2::zeros(); MAX_SUBGOALS] };
+        list.points[..points.len()].copy_from_slice(points);
+        Some(list)
+    }
+
+    /// The points.
+    pub fn as_slice(&self) -> &[Vec2] {
+        &self.points[..self.len]
+    }
+}
+
+/// What the goal server asks of the loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LoopRequest {
+    /// Replace robot's sub-goals and start them.
+    SetGoals {
+        /// Robot index.
+        robot: usize,
+        /// The sub-goals.
+        goals: GoalList,
+    },
+    /// Hold every leader where it is (followers keep formation).
+    Pause,
+    /// Continue after a pause.
+    Resume,
+    /// Replace a robot's parameters (validated by the sender).
+    SetParams {
+        /// Robot index.
+        robot: usize,
+        /// The parameters.
+        params: Params,
+    },
+    /// Replace a follower's slot.
+    SetFormation {
+        /// Robot index.
+        robot: usize,
+        /// The slot.
+        spec: FormationSpec,
+    },
+}
+
+/// A robot's state as the loop last saw it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotReport {
+    /// Robot index.
+    pub robot: usize,
+    /// Monotonic time, ns.
+    pub t_ns: u64,
+    /// True once a state was received.
+    pub valid: bool,
+    /// Pose (map frame).
+    pub pose: Pose,
+    /// Applied velocity.
+    pub twist: Twist,
+    /// Automaton mode.
+    pub mode: Mode,
+    /// Current sub-goal index (leaders).
+    pub subgoal: usize,
+}
+
+/// What the loop tells the goal server.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LoopReport {
+    /// A robot's state.
+    Robot(RobotReport),
+    /// A mode change or arrival.
+    Event(LoopEvent),
+}
+
+/// The loop's side of the port.
+pub struct LoopSide {
+    /// Requests from the goal server.
+    pub requests: rtrb::Consumer<LoopRequest>,
+    /// Reports to the goal server.
+    pub reports: rtrb::Producer<LoopReport>,
+}
+
+/// The goal server's side of the port.
+pub struct ServerSide {
+    /// Requests to the loop.
+    pub requests: rtrb::Producer<LoopRequest>,
+    /// Reports from the loop.
+    pub reports: rtrb::Consumer<LoopReport>,
+}
+
+/// Creates a connected pair of port sides.
+pub fn port(robots: usize) -> (LoopSide, ServerSide) {
+    let (rq_tx, rq_rx) = rtrb::RingBuffer::new(32);
+    let (rp_tx, rp_rx) = rtrb::RingBuffer::new(robots * 8 + 256);
+    (LoopSide { requests: rq_rx, reports: rp_tx }, ServerSide { requests: rq_tx, reports: rp_rx })
+}

@@ -1,0 +1,3 @@
+//! The MAVLink ground-rover backend (ArduPilot Rover style).
+
+pub mod frames;
