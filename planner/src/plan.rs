@@ -1,0 +1,113 @@
+//! A plan: the sub-goals the leader drives through, from one roadmap query.
+
+use crate::error::PlanError;
+use crate::roadmap::Roadmap;
+use crate::shortcut::{pull_taut, shortcut, slide_back};
+use formation_control::vec2::Vec2;
+
+/// Sweeps of [`pull_taut`] over the sub-goals.
+const PULL_PASSES: usize = 3;
+/// Bisection steps of each pull (the last one moves 1/64 of the way).
+const PULL_DEPTH: usize = 6;
+
+/// Shortest spacing of the points that shortcutting may turn at, m.
+const MIN_STEP: f64 = 0.25;
+
+/// `path` with extra points on every segment longer than `step`, evenly spaced.
+fn densify(path: &[Vec2], step: f64) -> Vec<Vec2> {
+    let mut out = Vec::with_capacity(path.len());
+    for (i, &p) in path.iter().enumerate() {
+        if let Some(&q) = path.get(i + 1) {
+            let k = ((q - p).norm() / step).ceil().min(1e6) as usize;
+            out.extend((0..k.max(1)).map(|j| p + (q - p) * (j as f64 / k.max(1) as f64)));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// The answer to one query.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// Sub-goals in driving order: the turning points left after line-of-sight shortcutting of
+    /// the roadmap path (points on its edges, every `sample_spacing` or 0.25 m at least, may be
+    /// turning points too). Excludes the start, ends with the goal; every one is inside the bounds
+    /// with at least the required clearance. Just `[goal]` when the straight segment is clear
+    /// (including when the start is the goal).
+    pub subgoals: Vec<Vec2>,
+    /// Length of the polyline start, sub-goals, m.
+    pub length_m: f64,
+    /// Smallest clearance along that polyline (exact), m; at least the required clearance.
+    pub min_clearance_m: f64,
+    /// The raw roadmap path before shortcutting, start and goal included.
+    pub path: Vec<Vec2>,
+    /// Search cost of the raw path, µm (its length when `clearance_weight` is 0).
+    pub cost: u64,
+}
+
+impl Roadmap {
+    /// Plans from `start` (for replanning: the leader's current position) to `goal`.
+    ///
+    /// The straight segment is used when it keeps the clearance; otherwise each end is linked
+    /// to up to 8 of its nearest roadmap nodes by clear segments, A* finds the minimum-cost path,
+    /// line-of-sight shortcutting (at the same clearance) leaves the turning points, each turn
+    /// slides back along the path to the earliest point that still sees its neighbours, and
+    /// the turns are pulled towards their neighbours' chords while the segments stay clear.
+    /// A query only reads the roadmap, so queries may run concurrently.
+    ///
+    /// Errors: [`PlanError::InvalidInput`] for a NaN or infinite coordinate,
+    /// [`PlanError::StartOutOfBounds`] / [`PlanError::GoalOutOfBounds`],
+    /// [`PlanError::StartBlocked`] / [`PlanError::GoalBlocked`] when an end is closer than the
+    /// clearance to an obstacle or a side of the bounds, and [`PlanError::NoPath`]. Never panics.
+    pub fn plan(&self, start: Vec2, goal: Vec2) -> Result<Plan, PlanError> {
+        self.check_ends(start, goal)?;
+        if self.segment_is_clear(start, goal) {
+            return Ok(Plan {
+                subgoals: vec![goal],
+                length_m: (goal - start).norm(),
+                min_clearance_m: self.index.segment_clearance(start, goal),
+                path: vec![start, goal],
+                cost: self.segment_cost(start, goal),
+            });
+        }
+        let q = self.query(start, goal);
+        let found = self.search_astar(&q).ok_or_else(|| self.no_path(start, goal))?;
+        let path = found.path;
+        let c = self.cfg.clearance;
+        // Points along the long edges too, so that a shortcut may leave the roadmap mid-edge.
+        let dense = densify(&path, self.cfg.sample_spacing.max(MIN_STEP));
+        let clear = |i: usize, j: usize| self.index.segment_is_clear(dense[i], dense[j], c);
+        let mut keep = shortcut(dense.len(), clear);
+        slide_back(&mut keep, |i| dense[i], clear);
+        let mut subgoals: Vec<Vec2> = keep.iter().map(|&i| dense[i]).collect();
+        pull_taut(start, &mut subgoals, PULL_PASSES, PULL_DEPTH, |a, b| self.index.segment_is_clear(a, b, c));
+        let mut length_m = 0.0;
+        let mut min_clearance_m = f64::INFINITY;
+        let mut prev = start;
+        for &p in &subgoals {
+            length_m += (p - prev).norm();
+            min_clearance_m = min_clearance_m.min(self.index.segment_clearance(prev, p));
+            prev = p;
+        }
+        Ok(Plan { subgoals, length_m, min_clearance_m, path, cost: found.cost })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn densify_keeps_the_corners_and_spacing() {
+        let path = [Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(1.0, 0.1)];
+        let d = densify(&path, 0.25);
+        assert_eq!(d.len(), 4 + 1 + 1);
+        assert_eq!(d[0], path[0]);
+        assert_eq!(d[4], path[1]);
+        assert_eq!(*d.last().unwrap(), path[2]);
+        assert!(d.windows(2).all(|w| (w[1] - w[0]).norm() <= 0.25 + 1e-12));
+        assert_eq!(densify(&path[..1], 0.25), vec![path[0]]);
+        assert!(densify(&[], 0.25).is_empty());
+    }
+}

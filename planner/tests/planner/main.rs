@@ -1,0 +1,6 @@
+//! The planner's integration tests, in one test binary.
+
+mod common;
+mod errors;
+mod known_maps;
+mod random_maps;
