@@ -65,6 +65,24 @@ pub enum Command {
         #[arg(long)]
         no_goal_server: bool,
     },
+    /// Plan a path on a map file with the Voronoi roadmap and A*; print it as JSON.
+    Plan {
+        /// Map file (`[bounds]` and `[[obstacles]]`).
+        #[arg(long)]
+        map: PathBuf,
+        /// Start, as X,Y in metres.
+        #[arg(long, value_parser = crate::plan_cmd::parse_point, allow_hyphen_values = true)]
+        from: formation_control::vec2::Vec2,
+        /// Goal, as X,Y in metres.
+        #[arg(long, value_parser = crate::plan_cmd::parse_point, allow_hyphen_values = true)]
+        to: formation_control::vec2::Vec2,
+        /// Clearance the path keeps from obstacles and the bounds, m.
+        #[arg(long, default_value_t = 0.5)]
+        clearance: f64,
+        /// Draw the map, the roadmap and the path into this SVG file.
+        #[arg(long)]
+        svg: Option<PathBuf>,
+    },
     /// Measure the loop's timing: control loop and simulated HAL in separate processes.
     Jitter {
         /// Control rate, Hz.
@@ -141,6 +159,9 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             let outcome = crate::run_cmd::run(&cfg, args)?;
             println!("{}", outcome.summary);
             Ok(ExitCode::SUCCESS)
+        }
+        Command::Plan { map, from, to, clearance, svg } => {
+            crate::plan_cmd::run(&map, from, to, clearance, svg.as_deref())
         }
         Command::Jitter { rate, robots, duration, json, svg } => {
             let report = crate::jitter_cmd::jitter(rate, robots, duration, json.as_deref(), svg.as_deref())?;

@@ -3,7 +3,9 @@
 
 use formation_config::geometry::MapGeometry;
 use formation_config::{Config, RobotConfig};
+use formation_control::automaton::FormationSpec;
 use formation_control::vec2::Vec2;
+use formation_planner::{PlanError, Roadmap, RoadmapConfig};
 
 /// Why goals cannot be driven to.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -89,23 +91,125 @@ pub fn check_goals(
     Ok(())
 }
 
-/// Sub-goals from `start` through `goals`, and for each goal the index of the sub-goal that
-/// is that goal. Legs are straight (the automaton avoids obstacles on the way).
+/// Half the lateral extent of the formation around its leader (followers' slots plus their
+/// radius), m: the planner keeps this much more clearance so the formation can stay together.
+pub fn formation_half_width(cfg: &Config) -> f64 {
+    cfg.robots
+        .iter()
+        .filter_map(|r| {
+            let f = r.formation?;
+            let lateral = match f.spec {
+                FormationSpec::LPsi(s) => (s.l_d * s.psi_d.sin()).abs(),
+                FormationSpec::Ll(s) => s.l13_d.max(s.l23_d),
+            };
+            Some(lateral + r.params.robot.radius)
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Roadmaps of one map, built once: one that keeps the whole formation clear of obstacles and
+/// one that keeps only the leader clear (used when the first finds no way through).
+pub struct MissionPlanner {
+    tiers: Vec<Roadmap>,
+}
+
+impl std::fmt::Debug for MissionPlanner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MissionPlanner").field("tiers", &self.tiers.len()).finish()
+    }
+}
+
+/// Safety margin of planned paths beyond the robot's own radius, m.
+const PLAN_MARGIN: f64 = 0.1;
+
+impl MissionPlanner {
+    /// Builds the roadmaps for leader `robot` of `cfg`.
+    pub fn new(cfg: &Config, robot: &RobotConfig) -> Result<Self, PlanError> {
+        let radius = robot.params.robot.radius;
+        let mut tiers = Vec::with_capacity(2);
+        let formation = RoadmapConfig::for_robot(radius, PLAN_MARGIN, 2.0 * formation_half_width(cfg));
+        let alone = RoadmapConfig::for_robot(radius, PLAN_MARGIN, 0.0);
+        tiers.push(Roadmap::build(&cfg.map, &formation)?);
+        if formation.clearance > alone.clearance + 1e-9 {
+            tiers.push(Roadmap::build(&cfg.map, &alone)?);
+        }
+        Ok(Self { tiers })
+    }
+
+    /// The roadmap that keeps the formation clear.
+    pub fn roadmap(&self) -> &Roadmap {
+        &self.tiers[0]
+    }
+
+    /// One leg: the formation-wide roadmap first, the leader-only one if that finds nothing.
+    fn leg(&self, from: Vec2, to: Vec2) -> Result<Vec<Vec2>, PlanError> {
+        let mut last = None;
+        for (k, r) in self.tiers.iter().enumerate() {
+            match r.plan(from, to) {
+                Ok(plan) => {
+                    if k > 0 {
+                        tracing::warn!(
+                            "no path keeps the whole formation clear; planned for the leader alone (followers avoid on the way)"
+                        );
+                    }
+                    return Ok(plan.subgoals);
+                }
+                Err(e) => last = Some(e),
+            }
+        }
+        Err(last.expect("at least one roadmap"))
+    }
+
+    /// Sub-goals from `start` through `goals`, and for each goal the index of its sub-goal.
+    pub fn plan_legs(&self, start: Vec2, goals: &[Vec2]) -> Result<(Vec<Vec2>, Vec<usize>), MissionError> {
+        let mut subgoals = Vec::new();
+        let mut ends = Vec::with_capacity(goals.len());
+        let mut from = start;
+        for (leg, g) in goals.iter().enumerate() {
+            let part = self.leg(from, *g).map_err(|e| MissionError::Unreachable {
+                leg,
+                x: g.x,
+                y: g.y,
+                reason: e.to_string(),
+            })?;
+            subgoals.extend(part);
+            ends.push(subgoals.len() - 1);
+            from = *g;
+        }
+        Ok((subgoals, ends))
+    }
+}
+
+/// Sub-goals from `start` through `goals` (checked first), and for each goal the index of the
+/// sub-goal that is that goal: planned on the roadmap when a planner is given, straight legs
+/// otherwise (the automaton still avoids obstacles on the way).
 pub fn plan_legs(
     cfg: &Config,
     geometry: &MapGeometry,
     robot: &RobotConfig,
-    _start: Vec2,
+    planner: Option<&MissionPlanner>,
+    start: Vec2,
     goals: &[Vec2],
 ) -> Result<(Vec<Vec2>, Vec<usize>), MissionError> {
     check_goals(cfg, geometry, robot, goals)?;
-    let subgoals = goals.to_vec();
-    let ends = (0..goals.len()).collect();
-    Ok((subgoals, ends))
+    match planner {
+        Some(p) => p.plan_legs(start, goals),
+        None => Ok((goals.to_vec(), (0..goals.len()).collect())),
+    }
 }
 
-/// The sub-goals of leader `robot` for the configured mission.
+/// The sub-goals of leader `robot` for the configured mission (planned when `[mission] plan`).
 pub fn mission_subgoals(cfg: &Config, robot: &RobotConfig) -> Result<Vec<Vec2>, MissionError> {
     let geometry = MapGeometry::new(&cfg.map);
-    plan_legs(cfg, &geometry, robot, robot.start.origin(), &cfg.mission.goals).map(|(s, _)| s)
+    let planner = if cfg.mission.plan && !cfg.mission.goals.is_empty() {
+        Some(MissionPlanner::new(cfg, robot).map_err(|e| MissionError::Unreachable {
+            leg: 0,
+            x: f64::NAN,
+            y: f64::NAN,
+            reason: format!("roadmap: {e}"),
+        })?)
+    } else {
+        None
+    };
+    plan_legs(cfg, &geometry, robot, planner.as_ref(), robot.start.origin(), &cfg.mission.goals).map(|(s, _)| s)
 }

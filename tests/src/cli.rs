@@ -111,3 +111,49 @@ fn simulate_rejects_a_scenario_that_cannot_start() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("unknown automaton `fuzzy`"), "{err}");
 }
+
+#[test]
+fn plan_prints_json_and_draws_the_roadmap() {
+    let dir = std::env::temp_dir().join(format!("formation-plan-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let svg = dir.join("maze.svg");
+    let maze = workspace().join("config/maps/maze.toml");
+    let (code, out, err) = run(&[
+        "plan",
+        "--map",
+        maze.to_str().unwrap(),
+        "--from",
+        "4,4",
+        "--to",
+        "36,36",
+        "--svg",
+        svg.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let subgoals = v["subgoals"].as_array().unwrap();
+    assert_eq!(subgoals.last().unwrap(), &serde_json::json!([36.0, 36.0]));
+    assert!(v["length_m"].as_f64().unwrap() > 45.0 && v["min_clearance_m"].as_f64().unwrap() >= 0.5);
+    assert!(v["roadmap_nodes"].as_u64().unwrap() > 10 && v["roadmap_edges"].as_u64().unwrap() > 10);
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("Voronoi roadmap"));
+    // Each failure has its own message and a non-zero exit, never a panic.
+    let cases: [(&[&str], &str); 5] = [
+        (&["--from", "-5,4", "--to", "36,36"], "outside"),
+        (&["--from", "4,4", "--to", "36,36", "--clearance", "1.6"], "no path"),
+        (&["--from", "8.1,4", "--to", "36,36"], "is blocked"),
+        (&["--from", "nan,4", "--to", "36,36"], "not a finite point"),
+        (&["--from", "4;4", "--to", "36,36"], "is not x,y"),
+    ];
+    let mut codes = std::collections::HashSet::new();
+    for (args, expect) in cases {
+        let mut all = vec!["plan", "--map", maze.to_str().unwrap()];
+        all.extend_from_slice(args);
+        let (code, _, err) = run(&all);
+        assert!(code != 0 && !err.contains("panicked"), "{args:?}: {code} {err}");
+        assert!(err.to_lowercase().contains(expect), "{args:?}: {err}");
+        codes.insert(code);
+    }
+    assert!(codes.len() >= 4, "distinct exit codes expected: {codes:?}");
+    let (code, _, err) = run(&["plan", "--map", "/nonexistent.toml", "--from", "1,1", "--to", "2,2"]);
+    assert!(code != 0 && err.contains("bad map file"), "{err}");
+}

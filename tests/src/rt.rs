@@ -18,7 +18,10 @@ use std::time::{Duration, Instant};
 /// The demo configuration under a fleet name of its own, written to a temp file.
 fn demo_config(tag: &str) -> (String, PathBuf) {
     let fleet = format!("t{tag}{}", std::process::id());
-    let text = formation_config::EMBEDDED_DEFAULT.replacen("name = \"demo\"", &format!("name = \"{fleet}\""), 1);
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let text = formation_config::EMBEDDED_DEFAULT
+        .replacen("name = \"demo\"", &format!("name = \"{fleet}\""), 1)
+        .replacen("udpin:127.0.0.1:14550", &format!("udpin:127.0.0.1:{port}"), 1);
     let dir = std::env::temp_dir().join(format!("formation-rt-{fleet}"));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("fleet.toml");

@@ -28,7 +28,7 @@ pub mod mission;
 pub mod params;
 pub mod transport;
 
-use crate::planning::{MissionError, check_goals, plan_legs};
+use crate::planning::{MissionError, MissionPlanner, check_goals, plan_legs};
 use crate::rt::events::LoopEvent;
 use crate::rt::goal_port::{GoalList, LoopReport, LoopRequest, RobotReport, ServerSide};
 use formation_config::Config;
@@ -69,6 +69,7 @@ pub struct ServerStats {
 pub struct GoalServer {
     cfg: Arc<Config>,
     geometry: MapGeometry,
+    planner: Option<MissionPlanner>,
     transport: Transport,
     port: ServerSide,
     system_id: u8,
@@ -126,12 +127,20 @@ impl GoalServer {
         let leader = cfg.first_leader().unwrap_or(0);
         let params = ParamTable::new(&cfg);
         let geometry = MapGeometry::new(&cfg.map);
+        let planner = match MissionPlanner::new(&cfg, &cfg.robots[leader]) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                tracing::warn!("no roadmap for this map ({e}): goals will be driven on straight legs");
+                None
+            }
+        };
         let n = cfg.robots.len();
         let now = Instant::now();
         Ok(Self {
             system_id: cfg.goal_server.system_id,
             cfg,
             geometry,
+            planner,
             transport,
             port,
             leader,
@@ -324,7 +333,8 @@ impl GoalServer {
     fn drive(&mut self, items: Vec<Vec2>, first: usize) -> Result<(), MissionError> {
         let robot = &self.cfg.robots[self.leader];
         let start = self.leader_position();
-        let (subgoals, ends) = plan_legs(&self.cfg, &self.geometry, robot, start, &items[first..])?;
+        let (subgoals, ends) =
+            plan_legs(&self.cfg, &self.geometry, robot, self.planner.as_ref(), start, &items[first..])?;
         let Some(list) = GoalList::new(&subgoals) else {
             return Err(MissionError::Unreachable {
                 leg: first,

@@ -39,6 +39,22 @@ fn mode_color(m: Mode) -> RGBColor {
     }
 }
 
+/// Outline of an obstacle as a closed polygon (circles as 48-gons), m.
+pub(crate) fn obstacle_outline(o: &Obstacle) -> Vec<(f64, f64)> {
+    match o {
+        Obstacle::Circle { center, radius } => circle_points(center.x, center.y, *radius),
+        Obstacle::Polygon { vertices } => vertices.iter().map(|v| (v.x, v.y)).collect(),
+    }
+}
+
+/// Canvas size in pixels for bounds `b`, with the plot area at equal aspect.
+pub(crate) fn canvas_size(b: &formation_config::map::Bounds) -> (u32, u32) {
+    let (xr, yr) = (b.max.x - b.min.x, b.max.y - b.min.y);
+    let plot_w = 1100.0;
+    let plot_h = (plot_w * yr / xr).clamp(200.0, 2000.0);
+    (plot_w as u32 + 60 + 20, plot_h as u32 + 50 + 40)
+}
+
 fn circle_points(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
     (0..48)
         .map(|k| {
@@ -83,11 +99,7 @@ pub fn write_svg(
         .draw()?;
     let obstacle_style = RGBColor(150, 150, 150).mix(0.7).filled();
     for (k, o) in cfg.map.obstacles.iter().enumerate() {
-        let pts = match o {
-            Obstacle::Circle { center, radius } => circle_points(center.x, center.y, *radius),
-            Obstacle::Polygon { vertices } => vertices.iter().map(|v| (v.x, v.y)).collect(),
-        };
-        let series = chart.draw_series(std::iter::once(Polygon::new(pts, obstacle_style)))?;
+        let series = chart.draw_series(std::iter::once(Polygon::new(obstacle_outline(o), obstacle_style)))?;
         if k == 0 {
             series
                 .label("obstacle")
