@@ -1,4 +1,5 @@
 //! One evaluation of each control law and of the drive pipeline (issue target: <= 100 ns each).
+#![allow(missing_docs)] // criterion_group! generates undocumented items
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use formation_control::automaton::{

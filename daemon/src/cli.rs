@@ -101,6 +101,22 @@ pub enum Command {
         #[arg(long)]
         svg: Option<PathBuf>,
     },
+    /// Bare iceoryx2 ping between two processes: the reference for state-to-command latency.
+    Ping {
+        /// Round trips to measure.
+        #[arg(long, default_value_t = 10000)]
+        samples: usize,
+    },
+    /// The echo side of `ping` (started by it).
+    #[command(hide = true)]
+    PingEcho {
+        /// Service tag.
+        #[arg(long)]
+        tag: String,
+        /// Seconds to run.
+        #[arg(long)]
+        seconds: f64,
+    },
     /// Run a HAL bridge only (the simulated backend) for some or all robots.
     Hal {
         /// Configuration file; omit for the embedded default.
@@ -166,6 +182,15 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Jitter { rate, robots, duration, json, svg } => {
             let report = crate::jitter_cmd::jitter(rate, robots, duration, json.as_deref(), svg.as_deref())?;
             println!("{}", serde_json::to_string_pretty(&report)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Ping { samples } => {
+            let p = crate::ping_cmd::ping(samples)?;
+            println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "one_way_latency_us": p }))?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::PingEcho { tag, seconds } => {
+            crate::ping_cmd::echo(&tag, seconds)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Hal { config, robots, duration } => {

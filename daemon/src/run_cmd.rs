@@ -138,11 +138,11 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let mut result = Ok(());
     while !term.load(Ordering::Relaxed) {
         let (deadline, wake) = pacer.wait();
-        if let Some(b) = bridge.as_mut() {
-            if let Err(e) = b.step(wake) {
-                result = Err(anyhow::Error::new(e).context("HAL bridge"));
-                break;
-            }
+        if let Some(b) = bridge.as_mut()
+            && let Err(e) = b.step(wake)
+        {
+            result = Err(anyhow::Error::new(e).context("HAL bridge"));
+            break;
         }
         if let Err(e) = control.tick(wake) {
             result = Err(anyhow::Error::new(e).context("control tick"));
@@ -182,10 +182,10 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     }
     health.stopping.store(true, Ordering::Relaxed);
     server_stop.store(true, Ordering::Relaxed);
-    if let Some(s) = server {
-        if let Ok(stats) = s.join() {
-            tracing::info!(?stats, "goal server stopped");
-        }
+    if let Some(s) = server
+        && let Ok(stats) = s.join()
+    {
+        tracing::info!(?stats, "goal server stopped");
     }
     let summary = summary(cfg, &control, pacer.skipped());
     let timing = std::mem::take(&mut control.timing);

@@ -116,10 +116,10 @@ pub fn iceoryx_config() -> &'static Config {
 pub fn cleanup_stale_nodes() -> usize {
     let mut cleaned = 0;
     let _ = Node::<ipc::Service>::list(iceoryx_config(), |state| {
-        if let NodeState::Dead(view) = state {
-            if view.try_remove_stale_resources().is_ok() {
-                cleaned += 1;
-            }
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            cleaned += 1;
         }
         CallbackProgression::Continue
     });

@@ -20,6 +20,7 @@
 
 pub mod backend;
 mod collision;
+pub mod mavlink_rover;
 mod measurement;
 mod world;
 

@@ -758,19 +758,19 @@ impl GoalServer {
             self.broadcast(MavMessage::MISSION_CURRENT(cur));
         }
         // Re-request a missing mission item; give up after a few tries.
-        if let Some(up) = self.upload.as_mut() {
-            if up.requested_at.elapsed() >= RETRY_AFTER {
-                if up.retries >= MAX_RETRIES {
-                    let (client, sys, comp) = (up.client, up.system_id, up.component_id);
-                    self.upload = None;
-                    self.send(client, mission_ack(apm::MavMissionResult::MAV_MISSION_OPERATION_CANCELLED, sys, comp));
-                    self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "mission upload timed out");
-                } else {
-                    up.retries += 1;
-                    up.requested_at = Instant::now();
-                    let (client, seq, sys, comp) = (up.client, up.next_seq(), up.system_id, up.component_id);
-                    self.send(client, request_item(seq, sys, comp));
-                }
+        if let Some(up) = self.upload.as_mut()
+            && up.requested_at.elapsed() >= RETRY_AFTER
+        {
+            if up.retries >= MAX_RETRIES {
+                let (client, sys, comp) = (up.client, up.system_id, up.component_id);
+                self.upload = None;
+                self.send(client, mission_ack(apm::MavMissionResult::MAV_MISSION_OPERATION_CANCELLED, sys, comp));
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "mission upload timed out");
+            } else {
+                up.retries += 1;
+                up.requested_at = Instant::now();
+                let (client, seq, sys, comp) = (up.client, up.next_seq(), up.system_id, up.component_id);
+                self.send(client, request_item(seq, sys, comp));
             }
         }
     }

@@ -165,10 +165,10 @@ impl Transport {
             c.last_seen = now;
             return;
         }
-        if self.clients.len() >= MAX_CLIENTS {
-            if let Some(oldest) = self.clients.iter().enumerate().min_by_key(|(_, c)| c.last_seen).map(|(i, _)| i) {
-                self.clients.swap_remove(oldest);
-            }
+        if self.clients.len() >= MAX_CLIENTS
+            && let Some(oldest) = self.clients.iter().enumerate().min_by_key(|(_, c)| c.last_seen).map(|(i, _)| i)
+        {
+            self.clients.swap_remove(oldest);
         }
         self.clients.push(Client { addr, last_seen: now });
     }

@@ -36,6 +36,10 @@ impl GoalList {
 }
 
 /// What the goal server asks of the loop.
+///
+/// Goal lists are carried by value (4 KiB) on purpose: the ring holds fixed-size values, so
+/// nothing crossing it allocates or frees in the loop thread.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LoopRequest {
     /// Replace robot's sub-goals and start them.

@@ -1,0 +1,82 @@
+//! `formationd ping`: a bare iceoryx2 ping between two processes (the reference for the
+//! state-to-command latency in BENCHMARKS.md). The parent publishes a `StateMsg` stamped with
+//! the monotonic clock; a child process busy-polls for it and publishes it back at once; the
+//! parent busy-polls for the echo. One-way latency is half the round trip.
+
+use crate::rt::timing::{Percentiles, Timing};
+use anyhow::{Context, Result, bail};
+use formation_hal::channels::Channels;
+use formation_hal::clock::now_ns;
+use formation_hal::wire::StateMsg;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn names(tag: &str) -> (String, String) {
+    (format!("ping{tag}-a"), format!("ping{tag}-b"))
+}
+
+/// The echo side: returns every sample on `b` that arrives on `a`, for `seconds`.
+pub fn echo(tag: &str, seconds: f64) -> Result<()> {
+    let (a, b) = names(tag);
+    let ch = Channels::open(&format!("ping{tag}"), &format!("ping-echo-{}", std::process::id()))?;
+    let sub = ch.state_subscriber(&a)?;
+    let publisher = ch.state_publisher(&b)?;
+    let end = Instant::now() + Duration::from_secs_f64(seconds);
+    while Instant::now() < end {
+        if let Some(m) = sub.newest()? {
+            publisher.send(m)?;
+        }
+        std::hint::spin_loop();
+    }
+    Ok(())
+}
+
+/// Runs `samples` round trips; returns the one-way latency percentiles in microseconds.
+pub fn ping(samples: usize) -> Result<Percentiles> {
+    let tag = format!("{}", std::process::id());
+    let exe = std::env::current_exe()?;
+    let mut child = Command::new(exe)
+        .args(["ping-echo", "--tag", &tag, "--seconds", "120"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("starting the echo process")?;
+    let (a, b) = names(&tag);
+    let ch = Channels::open(&format!("ping{tag}"), &format!("ping-{tag}"))?;
+    let publisher = ch.state_publisher(&a)?;
+    let sub = ch.state_subscriber(&b)?;
+    let mut timing = Timing::new();
+    let t0 = Instant::now();
+    let mut seq = 0u64;
+    let mut done = 0;
+    while done < samples {
+        if t0.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            bail!("ping: only {done} of {samples} echoes within 60 s");
+        }
+        seq += 1;
+        let sent = now_ns();
+        publisher.send(StateMsg { seq, publish_ns: sent, ..StateMsg::default() })?;
+        let wait = Instant::now();
+        loop {
+            if let Some(m) = sub.newest()?
+                && m.seq == seq
+            {
+                // Skip the first echoes while the connection settles.
+                if seq > 100 {
+                    timing.record_state_to_command((now_ns() - m.publish_ns) / 2);
+                    done += 1;
+                }
+                break;
+            }
+            if wait.elapsed() > Duration::from_millis(100) {
+                break;
+            }
+            std::hint::spin_loop();
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    Ok(Timing::percentiles(&timing.state_to_command))
+}
