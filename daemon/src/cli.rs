@@ -101,6 +101,25 @@ pub enum Command {
         #[arg(long)]
         svg: Option<PathBuf>,
     },
+    /// A simulated ArduPilot Rover speaking MAVLink (HEARTBEAT, modes, arming, EKF status,
+    /// message intervals, GUIDED velocity set-points), moved by the simulator's physics.
+    SimRover {
+        /// Where to listen, e.g. udpin:127.0.0.1:14551.
+        #[arg(long)]
+        url: String,
+        /// Its MAVLink system id.
+        #[arg(long)]
+        sysid: u8,
+        /// Start pose and body of this robot of --config (default: origin, default body).
+        #[arg(long)]
+        robot: Option<String>,
+        /// Configuration with the robot.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Seconds after boot until the EKF reports ready.
+        #[arg(long, default_value_t = 2.0)]
+        ekf_delay: f64,
+    },
     /// Bare iceoryx2 ping between two processes: the reference for state-to-command latency.
     Ping {
         /// Round trips to measure.
@@ -182,6 +201,32 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Jitter { rate, robots, duration, json, svg } => {
             let report = crate::jitter_cmd::jitter(rate, robots, duration, json.as_deref(), svg.as_deref())?;
             println!("{}", serde_json::to_string_pretty(&report)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::SimRover { url, sysid, robot, config, ekf_delay } => {
+            if let Err(m) = formation_config::check_mavlink_url(&url) {
+                eprintln!("formationd: --url: {m}");
+                return Ok(ExitCode::from(EXIT_BAD_INPUT));
+            }
+            let (start, params) = match robot {
+                Some(id) => {
+                    let cfg = match load_config(config.as_deref()) {
+                        Ok(c) => c,
+                        Err(e) => return bad_config(&e),
+                    };
+                    let Some(i) = cfg.robot_index(&id) else {
+                        eprintln!("formationd: no robot `{id}` in {}", cfg.source);
+                        return Ok(ExitCode::from(EXIT_BAD_INPUT));
+                    };
+                    (cfg.robots[i].start, cfg.robots[i].params.robot)
+                }
+                None => (Default::default(), Default::default()),
+            };
+            let mut opts = formation_sim::mavlink_rover::SimRoverOptions::new(url, sysid, start, params);
+            opts.ekf_ready_after_s = ekf_delay;
+            let stop = crate::run_cmd::termination_flag()?;
+            tracing::info!(url = opts.url.as_str(), sysid, "simulated ArduPilot Rover running; Ctrl-C stops");
+            formation_sim::mavlink_rover::run_sim_rover(&opts, &stop)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Ping { samples } => {

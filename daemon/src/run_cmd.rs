@@ -10,11 +10,12 @@ use crate::rt::pacing::Pacer;
 use crate::rt::realtime;
 use crate::rt::systemd::{self, LoopHealth};
 use crate::rt::timing::Timing;
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use formation_config::{Config, HalConfig};
 use formation_hal::bridge::{Bridge, BridgeEvent};
 use formation_hal::channels::Channels;
 use formation_hal::clock::{now_ns, secs_to_ns};
+use formation_hal::mavlink::MavlinkBackend;
 use formation_sim::SimBackend;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -41,16 +42,70 @@ pub fn termination_flag() -> Result<Arc<AtomicBool>> {
     Ok(flag)
 }
 
-fn sim_only(cfg: &Config, robots: &[usize]) -> Result<()> {
-    for &i in robots {
-        if let HalConfig::Mavlink(_) = cfg.robots[i].hal {
-            bail!("robot `{}` uses the MAVLink backend, which this build does not drive yet", cfg.robots[i].id);
-        }
-    }
-    Ok(())
+/// The bridges of a HAL process: one per kind of backend, chosen once at start-up.
+struct Bridges {
+    sim: Option<(Bridge<SimBackend>, Vec<String>)>,
+    mavlink: Option<(Bridge<MavlinkBackend>, Vec<String>)>,
 }
 
-fn log_bridge_events(events: impl Iterator<Item = BridgeEvent>, ids: &[&str]) {
+impl Bridges {
+    /// Bridges for `robots` of `cfg`: the simulated ones in one world, the MAVLink ones behind
+    /// their links (our system id is the goal server's).
+    fn open(cfg: &Config, channels: &Channels, robots: &[usize]) -> Result<Self> {
+        let timeout = secs_to_ns(cfg.control.command_timeout);
+        let (sim, mav): (Vec<usize>, Vec<usize>) =
+            robots.iter().partition(|&&i| matches!(cfg.robots[i].hal, HalConfig::Sim));
+        let ids = |v: &[usize]| v.iter().map(|&i| cfg.robots[i].id.clone()).collect::<Vec<_>>();
+        let sim = if sim.is_empty() {
+            None
+        } else {
+            let backend = SimBackend::new(cfg, Some(&sim)).context("starting the simulated backend")?;
+            let names = ids(&sim);
+            let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+            Some((Bridge::new(channels, backend, &refs, timeout).context("opening the HAL channels")?, names))
+        };
+        let mavlink = if mav.is_empty() {
+            None
+        } else {
+            let backend = MavlinkBackend::from_config(cfg, &mav, cfg.goal_server.system_id)
+                .context("starting the MAVLink backend")?;
+            let names = ids(&mav);
+            let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+            Some((Bridge::new(channels, backend, &refs, timeout).context("opening the HAL channels")?, names))
+        };
+        Ok(Self { sim, mavlink })
+    }
+
+    fn step(&mut self, now: u64) -> Result<(), formation_hal::channels::ChannelError> {
+        if let Some((b, _)) = self.sim.as_mut() {
+            b.step(now)?;
+        }
+        if let Some((b, _)) = self.mavlink.as_mut() {
+            b.step(now)?;
+        }
+        Ok(())
+    }
+
+    fn log_events(&mut self) {
+        if let Some((b, ids)) = self.sim.as_mut() {
+            log_bridge_events(b.drain_events(), ids);
+        }
+        if let Some((b, ids)) = self.mavlink.as_mut() {
+            log_bridge_events(b.drain_events(), ids);
+        }
+    }
+
+    fn stop_all(&mut self) {
+        if let Some((b, _)) = self.sim.as_mut() {
+            let _ = b.stop_all();
+        }
+        if let Some((b, _)) = self.mavlink.as_mut() {
+            let _ = b.stop_all();
+        }
+    }
+}
+
+fn log_bridge_events(events: impl Iterator<Item = BridgeEvent>, ids: &[String]) {
     for e in events {
         match e {
             BridgeEvent::CommandTimeout { robot } => {
@@ -79,26 +134,14 @@ pub struct RunOutcome {
 /// Runs the control loop until a signal (or the demo's end).
 pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let all: Vec<usize> = (0..cfg.robots.len()).collect();
-    if !args.no_hal {
-        sim_only(cfg, &all)?;
-    }
     let goals = crate::simulate::runner_subgoals(cfg).context("planning the mission")?;
     let term = termination_flag()?;
     let rt = realtime::setup(&cfg.control.realtime);
     let pid = std::process::id();
     let channels =
         Channels::open(&cfg.fleet_name, &format!("formationd-{pid}")).context("opening the iceoryx2 node")?;
-    let ids: Vec<&str> = cfg.robots.iter().map(|r| r.id.as_str()).collect();
     let period = secs_to_ns(cfg.control.period());
-    let mut bridge = if args.no_hal {
-        None
-    } else {
-        let backend = SimBackend::new(cfg, None).context("starting the simulated backend")?;
-        Some(
-            Bridge::new(&channels, backend, &ids, secs_to_ns(cfg.control.command_timeout))
-                .context("opening the HAL channels")?,
-        )
-    };
+    let mut bridge = if args.no_hal { None } else { Some(Bridges::open(cfg, &channels, &all)?) };
     let (tx, rx) = ring();
     let logger = spawn_logger(rx, cfg.robots.iter().map(|r| r.id.clone()).collect());
     let health = LoopHealth::new(cfg.robots.len());
@@ -159,7 +202,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
             let _ = control.publish_status(end, max_compute, max_wakeup);
             (max_compute, max_wakeup) = (0, 0);
             if let Some(b) = bridge.as_mut() {
-                log_bridge_events(b.drain_events(), &ids);
+                b.log_events();
             }
         }
         if control.all_arrived() {
@@ -178,7 +221,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let _ = control.stop_all(stop_at);
     if let Some(b) = bridge.as_mut() {
         let _ = b.step(stop_at);
-        let _ = b.stop_all();
+        b.stop_all();
     }
     health.stopping.store(true, Ordering::Relaxed);
     server_stop.store(true, Ordering::Relaxed);
@@ -222,29 +265,26 @@ pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>) -> Result<
             .map(|id| cfg.robot_index(id).with_context(|| format!("unknown robot id `{id}` (see check-config)")))
             .collect::<Result<_>>()?
     };
-    sim_only(cfg, &robots)?;
     let term = termination_flag()?;
     let channels = Channels::open(&cfg.fleet_name, &format!("formationd-hal-{}", std::process::id()))
         .context("opening the iceoryx2 node")?;
     let ids: Vec<&str> = robots.iter().map(|&i| cfg.robots[i].id.as_str()).collect();
-    let backend = SimBackend::new(cfg, Some(&robots)).context("starting the simulated backend")?;
-    let mut bridge = Bridge::new(&channels, backend, &ids, secs_to_ns(cfg.control.command_timeout))
-        .context("opening the HAL channels")?;
+    let mut bridge = Bridges::open(cfg, &channels, &robots)?;
     systemd::ready(&format!("HAL bridge for {} robots", ids.len()));
-    tracing::info!(robots = ?ids, "HAL bridge running (simulated backend); Ctrl-C stops");
+    tracing::info!(robots = ?ids, "HAL bridge running; Ctrl-C stops");
     let period = secs_to_ns(cfg.control.period());
     let mut pacer = Pacer::with_phase(period, period / 4);
     let started = now_ns();
     while !term.load(Ordering::Relaxed) {
         let (_, wake) = pacer.wait();
         bridge.step(wake).context("HAL bridge")?;
-        log_bridge_events(bridge.drain_events(), &ids);
+        bridge.log_events();
         if duration.is_some_and(|d| wake - started >= secs_to_ns(d)) {
             break;
         }
     }
     systemd::stopping();
-    bridge.stop_all().context("stopping the robots")?;
+    bridge.stop_all();
     tracing::info!("HAL bridge stopped; robots commanded to zero");
     Ok(())
 }

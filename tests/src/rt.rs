@@ -301,3 +301,44 @@ fn control_tick_allocates_nothing() {
     // iceoryx2 0.10 allocates one Rc per loaned sample; nothing else in publish may allocate.
     assert!(publish_allocs <= 2900 * 4, "publish allocated {publish_allocs} times for {} samples", 2900 * 4);
 }
+
+#[test]
+fn mavlink_rover_link_loss_stops_the_followers_and_they_resume() {
+    let (fleet, path) = demo_config("m");
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    // The leader is an ArduPilot-style rover behind MAVLink; the followers are simulated.
+    let text = std::fs::read_to_string(&path).unwrap().replacen(
+        "id = \"leader\"\nrole = \"leader\"\nstart = [3.0, 8.0, 0.0]",
+        &format!("id = \"leader\"\nrole = \"leader\"\nstart = [3.0, 8.0, 0.0]\nhal = {{ kind = \"mavlink\", url = \"udpout:127.0.0.1:{port}\", system_id = 1 }}"),
+        1,
+    );
+    std::fs::write(&path, text).unwrap();
+    let cfg = path.to_str().unwrap();
+    let rover_args = [
+        "sim-rover",
+        "--url",
+        &format!("udpin:127.0.0.1:{port}"),
+        "--sysid",
+        "1",
+        "--config",
+        cfg,
+        "--robot",
+        "leader",
+        "--ekf-delay",
+        "0.5",
+    ];
+    let mut rover = Proc::spawn(&rover_args);
+    let mut control = Proc::spawn(&["run", "--config", cfg]);
+    let observer = Channels::open(&fleet, "test-observer-m").unwrap();
+    let status = observer.status_subscriber().unwrap();
+    wait_status(&status, Duration::from_secs(30), "the fleet driving behind the MAVLink leader", driving);
+    // Link loss: the leader's autopilot goes silent; the leader and its followers stop.
+    rover.kill9();
+    wait_status(&status, Duration::from_secs(8), "every robot in FAILSAFE", |s| {
+        modes(s).iter().all(|m| *m == Mode::Failsafe)
+    });
+    // The autopilot comes back on the same port: the link reconnects by itself.
+    let _rover2 = Proc::spawn(&rover_args);
+    wait_status(&status, Duration::from_secs(30), "recovery after the link came back", driving);
+    assert_eq!(control.term(), Some(0));
+}
