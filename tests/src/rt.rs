@@ -332,6 +332,29 @@ fn mavlink_rover_link_loss_stops_the_followers_and_they_resume() {
     let observer = Channels::open(&fleet, "test-observer-m").unwrap();
     let status = observer.status_subscriber().unwrap();
     wait_status(&status, Duration::from_secs(30), "the fleet driving behind the MAVLink leader", driving);
+    // The pymavlink examples work the same with a MAVLink leader: telemetry and a goal.
+    let gs_port = std::fs::read_to_string(&path)
+        .unwrap()
+        .split("udpin:127.0.0.1:")
+        .nth(1)
+        .unwrap()
+        .split('"')
+        .next()
+        .unwrap()
+        .to_string();
+    let py = |script: &str, args: &[&str]| {
+        let out = Command::new(workspace().join(".venv/bin/python"))
+            .arg(workspace().join("examples/pymavlink").join(script))
+            .args(["--url", &format!("udpout:127.0.0.1:{gs_port}")])
+            .args(args)
+            .output()
+            .expect("pymavlink in .venv (bash .ci/provision)");
+        (out.status.code(), format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+    };
+    let (code, out) = py("telemetry.py", &["--seconds", "2", "--robots", "4"]);
+    assert_eq!(code, Some(0), "{out}");
+    let (code, out) = py("goto.py", &["--x", "5.5", "--y", "8.5", "--timeout", "60"]);
+    assert_eq!(code, Some(0), "{out}");
     // Link loss: the leader's autopilot goes silent; the leader and its followers stop.
     rover.kill9();
     wait_status(&status, Duration::from_secs(8), "every robot in FAILSAFE", |s| {
