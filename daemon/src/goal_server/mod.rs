@@ -35,6 +35,7 @@ use formation_config::Config;
 use formation_config::geometry::MapGeometry;
 use formation_control::automaton::Mode;
 use formation_control::vec2::Vec2;
+use formation_hal::mavlink::messages;
 use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
 use mavlink::types::CharArray;
 use mission::{ActiveMission, MAX_ITEMS, MAX_RETRIES, RETRY_AFTER, Upload};
@@ -248,7 +249,7 @@ impl GoalServer {
                     d.param5 as f64,
                     d.param6 as f64,
                 );
-                self.send(from, ack(d.command, result, sys, comp));
+                self.send(from, messages::command_ack(d.command, result, sys, comp));
             }
             MavMessage::COMMAND_INT(d) if self.for_us(d.target_system) => {
                 let result = self.on_command(
@@ -258,7 +259,7 @@ impl GoalServer {
                     d.x as f64,
                     d.y as f64,
                 );
-                self.send(from, ack(d.command, result, sys, comp));
+                self.send(from, messages::command_ack(d.command, result, sys, comp));
             }
             MavMessage::MISSION_COUNT(d) if self.for_us(d.target_system) => {
                 self.on_mission_count(from, sys, comp, d.count)
@@ -688,15 +689,7 @@ impl GoalServer {
         let now = Instant::now();
         if self.last_heartbeat.is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1)) {
             self.last_heartbeat = Some(now);
-            let hb = apm::HEARTBEAT_DATA {
-                custom_mode: 0,
-                mavtype: apm::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
-                autopilot: apm::MavAutopilot::MAV_AUTOPILOT_INVALID,
-                base_mode: apm::MavModeFlag::empty(),
-                system_status: apm::MavState::MAV_STATE_ACTIVE,
-                mavlink_version: 3,
-            };
-            self.broadcast(MavMessage::HEARTBEAT(hb));
+            self.broadcast(messages::companion_heartbeat());
         }
         if now.duration_since(self.last_telemetry) >= Duration::from_millis(100) {
             self.last_telemetry = now;
@@ -774,16 +767,6 @@ impl GoalServer {
             }
         }
     }
-}
-
-fn ack(command: apm::MavCmd, result: apm::MavResult, sys: u8, comp: u8) -> MavMessage {
-    MavMessage::COMMAND_ACK(apm::COMMAND_ACK_DATA {
-        command,
-        result,
-        target_system: sys,
-        target_component: comp,
-        ..Default::default()
-    })
 }
 
 fn mission_ack(result: apm::MavMissionResult, sys: u8, comp: u8) -> MavMessage {

@@ -143,7 +143,10 @@ impl ControlLoop {
             self.observations[i].is_new = false;
             self.fresh_state[i] = false;
             let Some(s) = self.states[i].newest()? else { continue };
-            if s.seq <= self.state_seq[i] && self.state_seq[i] != 0 && s.seq != 1 {
+            // `newest` only returns samples that arrived since the last call; a replay of the one
+            // already used (history on reconnect) is skipped. A restarted HAL counts from 1
+            // again, so sequence numbers are compared for equality, not order.
+            if s.seq == self.state_seq[i] && s.publish_ns == self.state_publish_ns[i] {
                 continue;
             }
             self.state_seq[i] = s.seq;
