@@ -120,6 +120,21 @@ pub enum Command {
         #[arg(long, default_value_t = 2.0)]
         ekf_delay: f64,
     },
+    /// Benchmark the MAVLink backend: N simulated rovers, each on its own UDP link.
+    MavlinkBench {
+        /// Rovers.
+        #[arg(long, default_value_t = 16)]
+        rovers: usize,
+        /// Telemetry rate per message type, Hz.
+        #[arg(long, default_value_t = 50.0)]
+        rate: f64,
+        /// Rate of the polling loop, Hz.
+        #[arg(long, default_value_t = 100.0)]
+        loop_rate: f64,
+        /// Seconds to measure.
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+    },
     /// Bare iceoryx2 ping between two processes: the reference for state-to-command latency.
     Ping {
         /// Round trips to measure.
@@ -227,6 +242,11 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             let stop = crate::run_cmd::termination_flag()?;
             tracing::info!(url = opts.url.as_str(), sysid, "simulated ArduPilot Rover running; Ctrl-C stops");
             formation_sim::mavlink_rover::run_sim_rover(&opts, &stop)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::MavlinkBench { rovers, rate, loop_rate, duration } => {
+            let r = crate::mavbench_cmd::run(rovers, rate, loop_rate, duration)?;
+            println!("{}", serde_json::to_string_pretty(&r)?);
             Ok(ExitCode::SUCCESS)
         }
         Command::Ping { samples } => {

@@ -9,6 +9,7 @@ pub mod cli;
 pub mod goal_server;
 pub mod jitter_cmd;
 pub mod logging;
+pub mod mavbench_cmd;
 pub mod ping_cmd;
 pub mod plan_cmd;
 pub mod planning;

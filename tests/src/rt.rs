@@ -365,3 +365,60 @@ fn mavlink_rover_link_loss_stops_the_followers_and_they_resume() {
     wait_status(&status, Duration::from_secs(30), "recovery after the link came back", driving);
     assert_eq!(control.term(), Some(0));
 }
+
+#[test]
+fn mavlink_rover_over_a_serial_link() {
+    // Two linked pseudo-terminals stand in for a telemetry radio pair.
+    let dir = std::env::temp_dir().join(format!("formation-serial-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (a, b) = (dir.join("ttyA"), dir.join("ttyB"));
+    let mut socat = Proc(
+        Command::new("socat")
+            .args([format!("pty,raw,echo=0,link={}", a.display()), format!("pty,raw,echo=0,link={}", b.display())])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("socat (installed by .ci/provision)"),
+    );
+    let t0 = Instant::now();
+    while !(a.exists() && b.exists()) {
+        assert!(t0.elapsed() < Duration::from_secs(5), "socat made no pty pair");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (fleet, path) = demo_config("s");
+    let text = std::fs::read_to_string(&path).unwrap().replacen(
+        "id = \"leader\"\nrole = \"leader\"\nstart = [3.0, 8.0, 0.0]",
+        &format!("id = \"leader\"\nrole = \"leader\"\nstart = [3.0, 8.0, 0.0]\nhal = {{ kind = \"mavlink\", url = \"serial:{}:57600\", system_id = 1 }}", b.display()),
+        1,
+    );
+    std::fs::write(&path, text).unwrap();
+    let cfg = path.to_str().unwrap();
+    let _rover = Proc::spawn(&[
+        "sim-rover",
+        "--url",
+        &format!("serial:{}:57600", a.display()),
+        "--sysid",
+        "1",
+        "--config",
+        cfg,
+        "--robot",
+        "leader",
+        "--ekf-delay",
+        "0.5",
+    ]);
+    let mut control = Proc::spawn(&["run", "--config", cfg]);
+    let observer = Channels::open(&fleet, "test-observer-s").unwrap();
+    let status = observer.status_subscriber().unwrap();
+    let leader = observer.state_subscriber("leader").unwrap();
+    wait_status(&status, Duration::from_secs(30), "the fleet driving behind a leader on a serial link", driving);
+    let t0 = Instant::now();
+    let mut moving = false;
+    while !moving && t0.elapsed() < Duration::from_secs(10) {
+        moving = leader.newest().unwrap().is_some_and(|s| s.v > 0.1);
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(moving, "the serial-linked leader does not drive");
+    assert_eq!(control.term(), Some(0));
+    socat.kill9();
+}

@@ -21,6 +21,10 @@ pub(crate) struct RobotShared {
     pub command: CommandCell,
     pub state: StateCell,
     pub health: HealthCell,
+    /// Messages received from the vehicle.
+    pub received: AtomicU64,
+    /// Messages the vehicle sent that never arrived (gaps in its MAVLink sequence numbers).
+    pub lost: AtomicU64,
 }
 
 /// What the backend and one link thread share.
@@ -42,6 +46,7 @@ struct Member {
     vehicle: Vehicle,
     shared: Arc<RobotShared>,
     health: Health,
+    last_sequence: Option<u8>,
 }
 
 /// One link thread's state.
@@ -73,7 +78,7 @@ impl Link {
     ) -> Self {
         let members = vehicles
             .into_iter()
-            .map(|(vehicle, shared)| Member { vehicle, shared, health: Health::NotReady })
+            .map(|(vehicle, shared)| Member { vehicle, shared, health: Health::NotReady, last_sequence: None })
             .collect();
         Self {
             url,
@@ -155,6 +160,14 @@ impl Link {
                 for m in &mut self.members {
                     if m.vehicle.accepts(&r.header) {
                         self.alive_since_ns = now;
+                        // A gap in the sender's sequence numbers is a lost message (a jump of
+                        // 128 or more is taken as a restart, not as loss).
+                        let gap = m.last_sequence.map_or(0, |s| r.header.sequence.wrapping_sub(s.wrapping_add(1)));
+                        if gap < 128 {
+                            m.shared.lost.fetch_add(u64::from(gap), Ordering::Relaxed);
+                        }
+                        m.last_sequence = Some(r.header.sequence);
+                        m.shared.received.fetch_add(1, Ordering::Relaxed);
                         if let Some(s) = m.vehicle.handle(now, &r.message, self.map.as_deref()) {
                             m.shared.state.write(&s);
                         }

@@ -217,6 +217,13 @@ impl MavlinkBackend {
         Self::new(specs, Some(map), LinkOptions::with_system_id(our_system_id))
     }
 
+    /// Messages received from robot `i`'s vehicle, and messages it sent that never arrived
+    /// (gaps in its MAVLink sequence numbers).
+    pub fn message_counts(&self, i: usize) -> Option<(u64, u64)> {
+        let p = self.ports.get(i)?;
+        Some((p.shared.received.load(Ordering::Relaxed), p.shared.lost.load(Ordering::Relaxed)))
+    }
+
     /// Number of link threads (distinct URLs).
     pub fn links(&self) -> usize {
         self.links.len()
