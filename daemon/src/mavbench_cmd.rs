@@ -42,7 +42,8 @@ pub struct MavBenchReport {
 
 /// Runs the benchmark.
 pub fn run(rovers: usize, telemetry_hz: f64, loop_hz: f64, duration: f64) -> Result<MavBenchReport> {
-    if rovers == 0 || rovers > 64 || !(telemetry_hz > 0.0 && telemetry_hz <= 200.0) || !(duration > 0.0) {
+    let rate_ok = telemetry_hz > 0.0 && telemetry_hz <= 200.0;
+    if rovers == 0 || rovers > 64 || !rate_ok || duration.is_nan() || duration <= 0.0 {
         bail!("--rovers 1..=64, --rate (0, 200] Hz and --duration > 0 please");
     }
     let params = RobotParams::default();
