@@ -1,7 +1,7 @@
 //! `formationd plan`: one roadmap query on a map file, as JSON, with an optional SVG of the map,
 //! the Voronoi roadmap and the path.
 
-use crate::simulate::plot::{canvas_size, obstacle_outline};
+use crate::simulate::plot::{canvas_size, map_chart};
 use anyhow::Result;
 use formation_config::map::Map;
 use formation_control::vec2::Vec2;
@@ -83,26 +83,7 @@ fn draw(
         Some(p) => format!("roadmap and path: {:.1} m, min clearance {:.2} m", p.length_m, p.min_clearance_m),
         None => "roadmap (no path)".to_string(),
     };
-    let mut chart = ChartBuilder::on(&root)
-        .caption(caption, ("sans-serif", 18))
-        .margin_left(5)
-        .margin_right(20)
-        .x_label_area_size(40)
-        .y_label_area_size(55)
-        .build_cartesian_2d(b.min.x..b.max.x, b.min.y..b.max.y)?;
-    chart
-        .configure_mesh()
-        .x_desc("x east [m]")
-        .y_desc("y north [m]")
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()?;
-    let grey = RGBColor(150, 150, 150).mix(0.7).filled();
-    for (k, o) in map.obstacles.iter().enumerate() {
-        let s = chart.draw_series(std::iter::once(Polygon::new(obstacle_outline(o), grey)))?;
-        if k == 0 {
-            s.label("obstacle").legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], grey));
-        }
-    }
+    let mut chart = map_chart(&root, caption, map)?;
     let edge = RGBColor(120, 170, 230);
     chart
         .draw_series(

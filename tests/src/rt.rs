@@ -29,6 +29,15 @@ fn demo_config(tag: &str) -> (String, PathBuf) {
     (fleet, path)
 }
 
+/// Puts the demo leader of the configuration at `path` behind a MAVLink link at `url`.
+fn mavlink_leader(path: &std::path::Path, url: &str) {
+    let leader = "id = \"leader\"\nrole = \"leader\"\nstart = [3.0, 8.0, 0.0]";
+    let text = std::fs::read_to_string(path).unwrap();
+    assert!(text.contains(leader), "the demo leader changed");
+    let with_link = format!("{leader}\nhal = {{ kind = \"mavlink\", url = \"{url}\", system_id = 1 }}");
+    std::fs::write(path, text.replacen(leader, &with_link, 1)).unwrap();
+}
+
 struct Proc(Child);
 
 impl Proc {
@@ -307,12 +316,7 @@ fn mavlink_rover_link_loss_stops_the_followers_and_they_resume() {
     let (fleet, path) = demo_config("m");
     let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     // The leader is an ArduPilot-style rover behind MAVLink; the followers are simulated.
-    let text = std::fs::read_to_string(&path).unwrap().replacen(
-        "id = \"leader\"\nrole = \"leader\"\nstart = [3.0, 8.0, 0.0]",
-        &format!("id = \"leader\"\nrole = \"leader\"\nstart = [3.0, 8.0, 0.0]\nhal = {{ kind = \"mavlink\", url = \"udpout:127.0.0.1:{port}\", system_id = 1 }}"),
-        1,
-    );
-    std::fs::write(&path, text).unwrap();
+    mavlink_leader(&path, &format!("udpout:127.0.0.1:{port}"));
     let cfg = path.to_str().unwrap();
     let rover_args = [
         "sim-rover",
@@ -387,12 +391,7 @@ fn mavlink_rover_over_a_serial_link() {
         std::thread::sleep(Duration::from_millis(20));
     }
     let (fleet, path) = demo_config("s");
-    let text = std::fs::read_to_string(&path).unwrap().replacen(
-        "id = \"leader\"\nrole = \"leader\"\nstart = [3.0, 8.0, 0.0]",
-        &format!("id = \"leader\"\nrole = \"leader\"\nstart = [3.0, 8.0, 0.0]\nhal = {{ kind = \"mavlink\", url = \"serial:{}:57600\", system_id = 1 }}", b.display()),
-        1,
-    );
-    std::fs::write(&path, text).unwrap();
+    mavlink_leader(&path, &format!("serial:{}:57600", b.display()));
     let cfg = path.to_str().unwrap();
     let _rover = Proc::spawn(&[
         "sim-rover",

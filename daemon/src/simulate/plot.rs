@@ -5,6 +5,7 @@ use super::RunResult;
 use formation_config::map::Obstacle;
 use formation_config::{Config, Role};
 use formation_control::automaton::Mode;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -55,6 +56,40 @@ pub(crate) fn canvas_size(b: &formation_config::map::Bounds) -> (u32, u32) {
     (plot_w as u32 + 60 + 20, plot_h as u32 + 50 + 40)
 }
 
+/// The chart both plots draw on: `title`, axes in metres at equal aspect, light mesh, and the
+/// map's obstacles (with a legend entry).
+pub(crate) type MapChart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Builds the [`MapChart`] of `map` on `root`.
+pub(crate) fn map_chart<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, plotters::coord::Shift>,
+    title: String,
+    map: &formation_config::map::Map,
+) -> Result<MapChart<'a, 'b>, Box<dyn std::error::Error + Send + Sync>> {
+    let b = map.bounds;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 18))
+        .margin_left(5)
+        .margin_right(20)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(b.min.x..b.max.x, b.min.y..b.max.y)?;
+    chart
+        .configure_mesh()
+        .x_desc("x east [m]")
+        .y_desc("y north [m]")
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()?;
+    let grey = RGBColor(150, 150, 150).mix(0.7).filled();
+    for (k, o) in map.obstacles.iter().enumerate() {
+        let series = chart.draw_series(std::iter::once(Polygon::new(obstacle_outline(o), grey)))?;
+        if k == 0 {
+            series.label("obstacle").legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], grey));
+        }
+    }
+    Ok(chart)
+}
+
 fn circle_points(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
     (0..48)
         .map(|k| {
@@ -84,28 +119,7 @@ pub fn write_svg(
         result.metrics.automaton,
         if result.metrics.goal_reached { "goal reached" } else { "goal NOT reached" }
     );
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 18))
-        .margin_left(5)
-        .margin_right(right)
-        .x_label_area_size(bottom - 10)
-        .y_label_area_size(left - 5)
-        .build_cartesian_2d(b.min.x..b.max.x, b.min.y..b.max.y)?;
-    chart
-        .configure_mesh()
-        .x_desc("x east [m]")
-        .y_desc("y north [m]")
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()?;
-    let obstacle_style = RGBColor(150, 150, 150).mix(0.7).filled();
-    for (k, o) in cfg.map.obstacles.iter().enumerate() {
-        let series = chart.draw_series(std::iter::once(Polygon::new(obstacle_outline(o), obstacle_style)))?;
-        if k == 0 {
-            series
-                .label("obstacle")
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], obstacle_style));
-        }
-    }
+    let mut chart = map_chart(&root, title, &cfg.map)?;
     // Followers first, so the leaders' lines stay on top.
     let mut order: Vec<usize> = (0..cfg.robots.len()).collect();
     order.sort_by_key(|&i| cfg.robots[i].role == Role::Leader);
