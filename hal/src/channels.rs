@@ -17,7 +17,7 @@ const MAX_PUBLISHERS: usize = 2;
 const MAX_SUBSCRIBERS: usize = 4;
 /// Nodes per service.
 const MAX_NODES: usize = 8;
-/// Samples a subscriber buffers; older ones are overwritten (safe overflow).
+/// Samples a subscriber may buffer (ours take 1: the newest overwrites an unread one).
 const BUFFER: usize = 4;
 
 /// Why a channel could not be opened or used.
@@ -82,14 +82,12 @@ pub struct Subscriber<T: Debug + ZeroCopySend + Copy + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
-    /// Drains the buffer and returns the newest sample, if any arrived.
+    /// The newest sample, if one arrived since the last call.
     #[inline]
     pub fn newest(&self) -> Result<Option<T>, ChannelError> {
-        let mut latest = None;
-        while let Some(s) = self.inner.receive().map_err(|e| ChannelError::Receive(e.to_string()))? {
-            latest = Some(*s);
-        }
-        Ok(latest)
+        // The subscriber buffers one sample with safe overflow, so a new sample replaces an
+        // unread one: one receive is the newest.
+        Ok(self.inner.receive().map_err(|e| ChannelError::Receive(e.to_string()))?.map(|s| *s))
     }
 }
 
@@ -180,7 +178,7 @@ impl Channels {
         let f = self.service::<T>(name)?;
         let inner = f
             .subscriber_builder()
-            .buffer_size(BUFFER)
+            .buffer_size(1)
             .create()
             .map_err(|e| ChannelError::Port { service: name.to_string(), reason: e.to_string() })?;
         Ok(Subscriber { inner })
