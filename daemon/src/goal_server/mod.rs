@@ -696,21 +696,11 @@ impl GoalServer {
             let t = self.ms();
             for i in 0..self.reports.len() {
                 let Some(r) = self.reports[i].filter(|r| r.valid) else { continue };
-                let (n, e) = geo::to_local_ned(r.pose.origin());
-                let (vn, ve) =
-                    geo::to_local_ned(Vec2::new(r.twist.v * r.pose.theta.cos(), r.twist.v * r.pose.theta.sin()));
                 let comp = ROBOT_COMPONENT_BASE.saturating_add(i.min(74) as u8);
-                let lp = apm::LOCAL_POSITION_NED_DATA {
-                    time_boot_ms: t,
-                    x: n as f32,
-                    y: e as f32,
-                    z: 0.0,
-                    vx: vn as f32,
-                    vy: ve as f32,
-                    vz: 0.0,
-                };
-                self.transport.broadcast(self.system_id, comp, &MavMessage::LOCAL_POSITION_NED(lp));
+                self.transport.broadcast(self.system_id, comp, &messages::local_position_ned(t, &r.pose, r.twist));
                 if let Some(o) = self.cfg.goal_server.origin {
+                    let (sin, cos) = r.pose.theta.sin_cos();
+                    let (vn, ve) = geo::to_local_ned(Vec2::new(r.twist.v * cos, r.twist.v * sin));
                     let (lat, lon) = geo::to_global(r.pose.origin(), o);
                     let (_, _, yaw) = formation_hal::mavlink::frames::enu_to_ned(0.0, 0.0, r.pose.theta);
                     let hdg = (yaw.to_degrees().rem_euclid(360.0) * 100.0) as u16;

@@ -3,7 +3,7 @@
 //! bitflag field is set explicitly (the dialect's defaults are not zero: `base_mode` defaults
 //! to SAFETY_ARMED, `type_mask` to X_IGNORE).
 
-use formation_control::kinematics::Twist;
+use formation_control::kinematics::{Pose, Twist};
 use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
 
 /// ArduPilot Rover `custom_mode` numbers.
@@ -184,6 +184,22 @@ pub fn command_ack(command: apm::MavCmd, result: apm::MavResult, to_system: u8, 
         target_system: to_system,
         target_component: to_component,
         ..Default::default()
+    })
+}
+
+/// LOCAL_POSITION_NED of a robot at `pose` moving with `twist` (map ENU in, NED out, z = 0).
+pub fn local_position_ned(time_boot_ms: u32, pose: &Pose, twist: Twist) -> MavMessage {
+    let (n, e, _) = super::frames::enu_to_ned(pose.x, pose.y, pose.theta);
+    let (sin, cos) = pose.theta.sin_cos();
+    let (vn, ve) = super::frames::enu_velocity_to_ned(twist.v * cos, twist.v * sin);
+    MavMessage::LOCAL_POSITION_NED(apm::LOCAL_POSITION_NED_DATA {
+        time_boot_ms,
+        x: n as f32,
+        y: e as f32,
+        z: 0.0,
+        vx: vn as f32,
+        vy: ve as f32,
+        vz: 0.0,
     })
 }
 

@@ -323,20 +323,7 @@ impl SimVehicle {
             }
             s.next_ns = if now - s.next_ns > interval { now + interval } else { s.next_ns + interval };
             match s.id {
-                msg_id::LOCAL_POSITION_NED if ready => {
-                    let (n, e, _) = frames::enu_to_ned(pose.x, pose.y, pose.theta);
-                    let (sin, cos) = pose.theta.sin_cos();
-                    let (vn, ve) = frames::enu_velocity_to_ned(twist.v * cos, twist.v * sin);
-                    out.push(MavMessage::LOCAL_POSITION_NED(apm::LOCAL_POSITION_NED_DATA {
-                        time_boot_ms: ms,
-                        x: n as f32,
-                        y: e as f32,
-                        z: 0.0,
-                        vx: vn as f32,
-                        vy: ve as f32,
-                        vz: 0.0,
-                    }));
-                }
+                msg_id::LOCAL_POSITION_NED if ready => out.push(messages::local_position_ned(ms, &pose, twist)),
                 msg_id::ATTITUDE => {
                     let (_, _, yaw) = frames::enu_to_ned(pose.x, pose.y, pose.theta);
                     out.push(MavMessage::ATTITUDE(apm::ATTITUDE_DATA {
