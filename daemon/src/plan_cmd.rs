@@ -1,7 +1,7 @@
 //! `formationd plan`: one roadmap query on a map file, as JSON, with an optional SVG of the map,
 //! the Voronoi roadmap and the path.
 
-use crate::simulate::plot::{canvas_size, map_chart};
+use crate::simulate::plot::{canvas_size, finish, map_chart};
 use anyhow::Result;
 use formation_config::map::Map;
 use formation_control::vec2::Vec2;
@@ -104,12 +104,5 @@ fn draw(
             .legend(|(x, y)| Cross::new((x + 8, y), 5, BLACK.stroke_width(2)));
     }
     chart.draw_series([(from, GREEN), (to, RED)].iter().map(|(p, c)| Circle::new((p.x, p.y), 6, c.filled())))?;
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
-    root.present()?;
-    Ok(())
+    finish(&mut chart, &root)
 }

@@ -38,6 +38,23 @@ fn mavlink_leader(path: &std::path::Path, url: &str) {
     std::fs::write(path, text.replacen(leader, &with_link, 1)).unwrap();
 }
 
+/// A simulated ArduPilot Rover (system id 1) for the demo leader of `cfg`, listening on `url`.
+fn sim_rover(url: &str, cfg: &str) -> Proc {
+    Proc::spawn(&[
+        "sim-rover",
+        "--url",
+        url,
+        "--sysid",
+        "1",
+        "--config",
+        cfg,
+        "--robot",
+        "leader",
+        "--ekf-delay",
+        "0.5",
+    ])
+}
+
 struct Proc(Child);
 
 impl Proc {
@@ -318,20 +335,8 @@ fn mavlink_rover_link_loss_stops_the_followers_and_they_resume() {
     // The leader is an ArduPilot-style rover behind MAVLink; the followers are simulated.
     mavlink_leader(&path, &format!("udpout:127.0.0.1:{port}"));
     let cfg = path.to_str().unwrap();
-    let rover_args = [
-        "sim-rover",
-        "--url",
-        &format!("udpin:127.0.0.1:{port}"),
-        "--sysid",
-        "1",
-        "--config",
-        cfg,
-        "--robot",
-        "leader",
-        "--ekf-delay",
-        "0.5",
-    ];
-    let mut rover = Proc::spawn(&rover_args);
+    let rover_url = format!("udpin:127.0.0.1:{port}");
+    let mut rover = sim_rover(&rover_url, cfg);
     let mut control = Proc::spawn(&["run", "--config", cfg]);
     let observer = Channels::open(&fleet, "test-observer-m").unwrap();
     let status = observer.status_subscriber().unwrap();
@@ -365,7 +370,7 @@ fn mavlink_rover_link_loss_stops_the_followers_and_they_resume() {
         modes(s).iter().all(|m| *m == Mode::Failsafe)
     });
     // The autopilot comes back on the same port: the link reconnects by itself.
-    let _rover2 = Proc::spawn(&rover_args);
+    let _rover2 = sim_rover(&rover_url, cfg);
     wait_status(&status, Duration::from_secs(30), "recovery after the link came back", driving);
     assert_eq!(control.term(), Some(0));
 }
@@ -393,19 +398,7 @@ fn mavlink_rover_over_a_serial_link() {
     let (fleet, path) = demo_config("s");
     mavlink_leader(&path, &format!("serial:{}:57600", b.display()));
     let cfg = path.to_str().unwrap();
-    let _rover = Proc::spawn(&[
-        "sim-rover",
-        "--url",
-        &format!("serial:{}:57600", a.display()),
-        "--sysid",
-        "1",
-        "--config",
-        cfg,
-        "--robot",
-        "leader",
-        "--ekf-delay",
-        "0.5",
-    ]);
+    let _rover = sim_rover(&format!("serial:{}:57600", a.display()), cfg);
     let mut control = Proc::spawn(&["run", "--config", cfg]);
     let observer = Channels::open(&fleet, "test-observer-s").unwrap();
     let status = observer.status_subscriber().unwrap();

@@ -90,6 +90,21 @@ pub(crate) fn map_chart<'a, 'b>(
     Ok(chart)
 }
 
+/// Draws the legend of `chart` and writes the file.
+pub(crate) fn finish<'a, 'b>(
+    chart: &mut MapChart<'a, 'b>,
+    root: &'a DrawingArea<SVGBackend<'b>, plotters::coord::Shift>,
+) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
 fn circle_points(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
     (0..48)
         .map(|k| {
@@ -167,12 +182,5 @@ pub fn write_svg(
             .label(format!("-> {}", mode.name()))
             .legend(move |(x, y)| Circle::new((x + 8, y), 4, c.filled()));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
-    root.present()?;
-    Ok(())
+    finish(&mut chart, &root)
 }
