@@ -22,6 +22,7 @@ pub mod backend;
 mod collision;
 pub mod mavlink_rover;
 mod measurement;
+pub mod nearest;
 mod world;
 
 pub use backend::SimBackend;

@@ -2,12 +2,14 @@
 
 use crate::collision::{Collision, CollisionKind};
 use crate::measurement::{Measurement, RangeReading};
+use crate::nearest::{NearestRobots, Neighbour};
 use formation_config::geometry::MapGeometry;
 use formation_config::map::Bounds;
 use formation_config::{Config, SimConfig};
 use formation_control::drive::{WheelSpeeds, limit_wheel_accel, saturate_wheels, twist_from_wheels};
 use formation_control::kinematics::{Pose, Twist, integrate};
 use formation_control::params::RobotParams;
+use formation_control::vec2::Vec2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -55,6 +57,9 @@ struct Rover {
     path_length: f64,
 }
 
+/// Side of the neighbour-search cells, in robot radii.
+const NEIGHBOUR_CELL_RADII: f64 = 8.0;
+
 /// The simulated rovers and their site.
 pub struct SimWorld {
     rovers: Vec<Rover>,
@@ -68,6 +73,11 @@ pub struct SimWorld {
     pose_noise: Option<Normal<f64>>,
     heading_noise: Option<Normal<f64>>,
     collisions: Vec<Collision>,
+    /// Centre and radius of every robot, refreshed each step for the neighbour search.
+    discs: Vec<(Vec2, f64)>,
+    neighbours: NearestRobots,
+    /// The nearest other robot of every robot after the last step.
+    nearest: Vec<Option<Neighbour>>,
 }
 
 impl std::fmt::Debug for SimWorld {
@@ -86,6 +96,7 @@ fn normal(sd: f64, what: &str) -> Result<Option<Normal<f64>>, SimError> {
 impl SimWorld {
     /// Builds the world of a validated configuration, every robot at its start pose and at rest.
     pub fn new(cfg: &Config) -> Result<Self, SimError> {
+        let max_radius = cfg.robots.iter().map(|r| r.params.robot.radius).fold(0.05, f64::max);
         let geometry = MapGeometry::new(&cfg.map);
         let history_len = (cfg.sim.state_delay / cfg.sim.step).ceil() as usize + 2;
         let rovers: Vec<Rover> = cfg
@@ -117,7 +128,11 @@ impl SimWorld {
             pose_noise: normal(cfg.sim.pose_noise, "pose noise")?,
             heading_noise: normal(cfg.sim.heading_noise, "heading noise")?,
             collisions: Vec::new(),
+            discs: Vec::with_capacity(cfg.robots.len()),
+            neighbours: NearestRobots::new(NEIGHBOUR_CELL_RADII * max_radius),
+            nearest: Vec::with_capacity(cfg.robots.len()),
         };
+        world.find_neighbours();
         for i in 0..world.rovers.len() {
             if let Some((kind, depth)) = world.contact_of(i) {
                 let r = &cfg.robots[i];
@@ -195,6 +210,7 @@ impl SimWorld {
                 r.pose = next;
             }
             self.time += h;
+            self.find_neighbours();
             self.detect_collisions();
             self.update_clearances();
             for i in 0..self.rovers.len() {
@@ -238,18 +254,17 @@ impl SimWorld {
             .geometry
             .nearest(p, self.sensing_range)
             .map(|n| RangeReading::from_observation(&n.observation(p), &truth, a));
-        let nearest_robot = self.robot_clearance(i);
+        let nearest_robot = self.nearest[i].map(|n| n.clearance);
         Some(Measurement { stamp: sample.time, pose, twist: sample.twist, obstacle, nearest_robot })
     }
 
-    fn robot_clearance(&self, i: usize) -> Option<f64> {
-        let me = &self.rovers[i];
-        self.rovers
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != i)
-            .map(|(_, o)| (o.pose.origin() - me.pose.origin()).norm() - o.params.radius - me.params.radius)
-            .reduce(f64::min)
+    /// Refreshes [`SimWorld::nearest`] from the current poses.
+    fn find_neighbours(&mut self) {
+        self.discs.clear();
+        self.discs.extend(self.rovers.iter().map(|r| (r.pose.origin(), r.params.radius)));
+        let found = self.neighbours.update(&self.discs);
+        self.nearest.clear();
+        self.nearest.extend_from_slice(found);
     }
 
     /// The worst contact of robot `i` now: what and how deep.
@@ -266,13 +281,8 @@ impl SimWorld {
             consider(CollisionKind::Obstacle(n.id), n.distance - r.params.radius);
         }
         consider(CollisionKind::Bounds, self.bounds.inner_distance(o) - r.params.radius);
-        for (j, other) in self.rovers.iter().enumerate() {
-            if j != i {
-                consider(
-                    CollisionKind::Robot(j),
-                    (other.pose.origin() - o).norm() - other.params.radius - r.params.radius,
-                );
-            }
+        if let Some(n) = self.nearest[i] {
+            consider(CollisionKind::Robot(n.index), n.clearance);
         }
         worst
     }
@@ -298,7 +308,7 @@ impl SimWorld {
             let o = self.rovers[i].pose.origin();
             let body = self.rovers[i].params.radius;
             let obstacle = self.geometry.clearance(o) - body;
-            let robot = self.robot_clearance(i).unwrap_or(f64::INFINITY);
+            let robot = self.nearest[i].map_or(f64::INFINITY, |n| n.clearance);
             let bounds = self.bounds.inner_distance(o) - body;
             let r = &mut self.rovers[i];
             r.min_obstacle_clearance = r.min_obstacle_clearance.min(obstacle);
