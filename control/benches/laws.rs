@@ -6,6 +6,7 @@ use formation_control::automaton::{
     FollowerAutomaton, FollowerInput, FormationSpec, LeaderAutomaton, LeaderInput, LeaderView,
 };
 use formation_control::drive::DriveLimiter;
+use formation_control::fleet::{FleetController, Observation, RobotCommand, RobotRole, RobotSetup};
 use formation_control::kinematics::{Pose, Twist};
 use formation_control::laws::LeaderState;
 use formation_control::laws::ll::{LlSlot, ll_control};
@@ -60,7 +61,7 @@ fn laws(c: &mut Criterion) {
     });
     c.bench_function("follower_automaton_step", |b| {
         let mut a = FollowerAutomaton::in_formation(FormationSpec::LPsi(slot));
-        let view = LeaderView { state: leader, age: 0.01, is_new: true };
+        let view = LeaderView::new(leader, 0.01, true);
         b.iter(|| {
             a.step(
                 black_box(&FollowerInput { pose, data_age: 0.0, obstacle: Some(ob), leaders: [Some(view), None] }),
@@ -70,5 +71,44 @@ fn laws(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, laws);
+/// One tick of a 1024-robot fleet (one leader, 1023 l-psi followers in a grid behind it, as
+/// `formationd jitter` builds it): the control loop's compute without the channels.
+fn fleet_tick(c: &mut Criterion) {
+    let n = 1024;
+    let p = Params::default();
+    let mut setups = vec![RobotSetup { params: p, role: RobotRole::Leader }];
+    let mut observations = vec![Observation {
+        valid: true,
+        stamp: 0.0,
+        pose: Pose::new(0.0, 0.0, 0.0),
+        twist: Twist::new(0.3, 0.0),
+        obstacle: None,
+        is_new: true,
+        unhealthy: false,
+    }];
+    for k in 1..n {
+        let (row, col) = ((k - 1) / 32, (k - 1) % 32);
+        let (dx, dy) = (-1.0 - row as f64, col as f64 - 15.5);
+        let spec = FormationSpec::LPsi(LPsiSlot { l_d: dx.hypot(dy), psi_d: dy.atan2(dx) });
+        setups.push(RobotSetup { params: p, role: RobotRole::Follower { spec, leaders: [Some(0), None] } });
+        observations.push(Observation { pose: Pose::new(dx - 0.1, dy, 0.0), ..observations[0] });
+    }
+    let order: Vec<usize> = (0..n).collect();
+    let mut fleet = FleetController::new(&setups, &order);
+    let goals: Vec<Vec<Vec2>> = (0..n).map(|i| if i == 0 { vec![Vec2::new(1000.0, 0.0)] } else { vec![] }).collect();
+    let mut out = vec![RobotCommand::default(); n];
+    fleet.start_mission();
+    let mut now = 0.0;
+    c.bench_function("fleet_tick_1024", |b| {
+        b.iter(|| {
+            now += 1e-3;
+            for o in &mut observations {
+                o.stamp = now - 1e-3;
+            }
+            fleet.tick(now, 1e-3, black_box(&observations), &goals, &mut out);
+        })
+    });
+}
+
+criterion_group!(benches, laws, fleet_tick);
 criterion_main!(benches);

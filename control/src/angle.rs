@@ -4,10 +4,24 @@ use core::f64::consts::{PI, TAU};
 
 /// Wraps an angle to (-pi, pi]: `wrap(pi) = wrap(-pi) = pi`.
 ///
-/// `rem_euclid` can return exactly `2 pi` for tiny negative arguments, hence the guard.
+/// Angles already in range come back unchanged; one turn off is one addition; farther ones take
+/// the remainder (`rem_euclid` can return exactly `2 pi` for tiny negative arguments, hence the
+/// guard).
 #[inline]
 pub fn wrap(x: f64) -> f64 {
-    let mut r = PI - (PI - x).rem_euclid(TAU);
+    if x > -PI && x <= PI {
+        return x;
+    }
+    let mut r = if x > PI && x <= 3.0 * PI {
+        x - TAU
+    } else if x <= -PI && x > -3.0 * PI {
+        x + TAU
+    } else {
+        PI - (PI - x).rem_euclid(TAU)
+    };
+    if r > PI {
+        r -= TAU;
+    }
     if r <= -PI {
         r += TAU;
     }
@@ -51,6 +65,16 @@ mod tests {
             prop_assert!(w > -PI && w <= PI);
             let k = ((x - w) / TAU).round();
             prop_assert!((x - w - k * TAU).abs() < 1e-9);
+        }
+
+        #[test]
+        fn b1_wrap_keeps_angles_in_range_and_is_idempotent(x in -PI..=PI, turns in -3i32..=3) {
+            let x = if x == -PI { PI } else { x };
+            prop_assert_eq!(wrap(x), x);
+            let w = wrap(x + f64::from(turns) * TAU);
+            prop_assert!(w > -PI && w <= PI);
+            prop_assert_eq!(wrap(w), w);
+            prop_assert!((w - x).abs() < 1e-12 || ((w - x).abs() - TAU).abs() < 1e-12, "{} vs {}", w, x);
         }
     }
 }

@@ -89,6 +89,10 @@ struct Slot {
 pub struct FleetController {
     slots: Vec<Slot>,
     order: Vec<usize>,
+    /// Robots some follower keeps its slot relative to.
+    leaders: Vec<usize>,
+    /// Per robot: how its followers see it this tick (filled for `leaders` only).
+    views: Vec<Option<LeaderView>>,
 }
 
 impl FleetController {
@@ -107,8 +111,20 @@ impl FleetController {
                 },
                 limiter: DriveLimiter::new(),
             })
+            .collect::<Vec<_>>();
+        let mut leaders: Vec<usize> = setups
+            .iter()
+            .filter_map(|s| match s.role {
+                RobotRole::Follower { leaders, .. } => Some(leaders),
+                RobotRole::Leader => None,
+            })
+            .flatten()
+            .flatten()
             .collect();
-        Self { slots, order: order.to_vec() }
+        leaders.sort_unstable();
+        leaders.dedup();
+        let views = vec![None; slots.len()];
+        Self { slots, order: order.to_vec(), leaders, views }
     }
 
     /// Number of robots.
@@ -175,6 +191,14 @@ impl FleetController {
         goals: &[G],
         out: &mut [RobotCommand],
     ) {
+        // Every follower of a leader sees the same dead-reckoned view: compute it once.
+        for &j in &self.leaders {
+            let lo = &observations[j];
+            self.views[j] = lo.valid.then(|| {
+                let age = if lo.unhealthy { f64::INFINITY } else { (now - lo.stamp).max(0.0) };
+                LeaderView::new(LeaderState { pose: lo.pose, twist: lo.twist }, age, lo.is_new)
+            });
+        }
         for k in 0..self.order.len() {
             let i = self.order[k];
             let ob = &observations[i];
@@ -187,18 +211,7 @@ impl FleetController {
                     l.step(&input, &slot.params)
                 }
                 Automaton::Follower { automaton, leaders } => {
-                    let view = |j: Option<usize>| {
-                        let lo = &observations[j?];
-                        if !lo.valid {
-                            return None;
-                        }
-                        let age = if lo.unhealthy { f64::INFINITY } else { (now - lo.stamp).max(0.0) };
-                        Some(LeaderView {
-                            state: LeaderState { pose: lo.pose, twist: lo.twist },
-                            age,
-                            is_new: lo.is_new,
-                        })
-                    };
+                    let view = |j: Option<usize>| self.views[j?];
                     let input = FollowerInput {
                         pose: ob.pose,
                         data_age: age,

@@ -487,7 +487,7 @@ fn dropout(gap: f64) -> (Option<f64>, Option<f64>, f64, bool, f64) {
         if is_new {
             last_msg = (t, leader.state());
         }
-        let view = LeaderView { state: last_msg.1, age: t - last_msg.0, is_new };
+        let view = LeaderView::new(last_msg.1, t - last_msg.0, is_new);
         let out = aut.step(&FollowerInput { pose: f, data_age: 0.0, obstacle: None, leaders: [Some(view), None] }, &fp);
         if out.mode == Mode::Failsafe && failsafe_at.is_none() {
             failsafe_at = Some(t);

@@ -47,12 +47,20 @@ pub struct LeaderView {
     pub age: f64,
     /// The message arrived since the previous tick.
     pub is_new: bool,
+    /// `state` dead-reckoned over `age` (computed once, shared by every follower of the leader).
+    predicted: LeaderState,
 }
 
 impl LeaderView {
+    /// The view of a message `state` that is `age` s old.
+    pub fn new(state: LeaderState, age: f64, is_new: bool) -> Self {
+        let predicted = LeaderState { pose: integrate(&state.pose, state.twist, age), twist: state.twist };
+        Self { state, age, is_new, predicted }
+    }
+
     /// The leader state dead-reckoned with its last (v, omega) to now.
     pub fn now(&self) -> LeaderState {
-        LeaderState { pose: integrate(&self.state.pose, self.state.twist, self.age), twist: self.state.twist }
+        self.predicted
     }
 }
 

@@ -25,6 +25,8 @@ pub struct LPsiGeometry {
     pub l: f64,
     /// World bearing of P from the leader origin, rad.
     pub beta: f64,
+    /// `(cos beta, sin beta)`: the unit vector leader origin -> P.
+    pub radial: Vec2,
     /// Bearing of P in the leader frame, `wrap(beta - theta_L)`.
     pub psi: f64,
     /// `wrap(beta - theta_F)`.
@@ -38,9 +40,13 @@ impl LPsiGeometry {
     pub fn new(follower: &Pose, leader: &Pose, a: f64) -> Self {
         let r = follower.offset_point(a) - leader.origin();
         let beta = bearing(&r);
+        let l = r.norm();
+        // r / l is (cos beta, sin beta) without the trigonometry; at l = 0 beta = atan2(0, 0) = 0.
+        let radial = if l > 0.0 { r * (1.0 / l) } else { Vec2::new(1.0, 0.0) };
         Self {
-            l: r.norm(),
+            l,
             beta,
+            radial,
             psi: wrap(beta - leader.theta),
             gamma: wrap(beta - follower.theta),
             theta_ls: wrap(leader.theta - follower.theta),
@@ -92,8 +98,7 @@ pub fn lpsi_point_velocity(
     let e_l = slot.l_d - g.l;
     let e_psi = wrap(slot.psi_d - g.psi);
     let (s_psi, c_psi) = g.psi.sin_cos();
-    let (s_beta, c_beta) = g.beta.sin_cos();
-    let (radial, tangential) = (Vec2::new(c_beta, s_beta), Vec2::new(-s_beta, c_beta));
+    let (radial, tangential) = (g.radial, Vec2::new(-g.radial.y, g.radial.x));
     let q =
         radial * (gains.k_l * e_l + v_l * c_psi) + tangential * (g.l * gains.k_psi * e_psi + g.l * w_l - v_l * s_psi);
     Ok((q, false))
