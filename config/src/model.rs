@@ -100,6 +100,29 @@ pub struct RealtimeConfig {
     pub cpu: Option<usize>,
 }
 
+/// How the states and commands of a fleet travel over iceoryx2.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ChannelLayout {
+    /// One state and one command service per robot (`formation/<fleet>/robot/<id>/...`):
+    /// robots can be served by different HAL processes. Two IPC operations per robot and tick.
+    #[default]
+    PerRobot,
+    /// One state and one command service for the whole fleet (`formation/<fleet>/states`,
+    /// `.../commands`), each sample an array of every robot in configuration order: one HAL
+    /// process serves every robot. Two IPC operations per tick, for large fleets.
+    Fleet,
+}
+
+impl ChannelLayout {
+    /// The name used in the configuration.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::PerRobot => "per-robot",
+            Self::Fleet => "fleet",
+        }
+    }
+}
+
 /// Loop-wide control settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlConfig {
@@ -107,6 +130,8 @@ pub struct ControlConfig {
     pub rate_hz: f64,
     /// Sliding or naive automaton.
     pub automaton: AutomatonKind,
+    /// Channel layout of states and commands.
+    pub channel_layout: ChannelLayout,
     /// Range of the obstacle sensor, m.
     pub sensing_range: f64,
     /// The HAL stops a robot that got no command for this long, s.

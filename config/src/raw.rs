@@ -88,6 +88,7 @@ pub enum RawHal {
 pub struct RawControl {
     pub rate_hz: Option<f64>,
     pub automaton: Option<String>,
+    pub channel_layout: Option<String>,
     pub nav: Option<RawNav>,
     pub formation: Option<RawFormation>,
     pub obstacle: Option<RawObstacleGains>,

@@ -158,6 +158,12 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "control.automaton",
         ),
         (
+            "unknown channel layout",
+            patched("channel_layout = \"per-robot\"", "channel_layout = \"shared\""),
+            "unknown channel layout `shared`",
+            "control.channel_layout",
+        ),
+        (
             "goal in obstacle",
             patched("goals = [[27.0, 8.0]]", "goals = [[20.0, 8.4]]"),
             "inside an obstacle",

@@ -119,6 +119,7 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
     let mut control = ControlConfig {
         rate_hz: 100.0,
         automaton: AutomatonKind::Sliding,
+        channel_layout: ChannelLayout::PerRobot,
         sensing_range: 3.0,
         command_timeout: 0.5,
         realtime: RealtimeConfig::default(),
@@ -141,6 +142,14 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
             src.invalid(
                 &[Seg::Key("control"), Seg::Key("automaton")],
                 format!("unknown automaton `{a}`, expected `sliding` or `naive`"),
+            )
+        })?;
+    }
+    if let Some(l) = &raw.channel_layout {
+        control.channel_layout = parse_channel_layout(l).ok_or_else(|| {
+            src.invalid(
+                &[Seg::Key("control"), Seg::Key("channel_layout")],
+                format!("unknown channel layout `{l}`, expected `per-robot` or `fleet`"),
             )
         })?;
     }
@@ -232,6 +241,11 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
     }
     params.automaton = control.automaton;
     Ok(Gains { params, leader_speed, follower_speed, d_safe_set, control })
+}
+
+/// `per-robot` or `fleet`.
+pub fn parse_channel_layout(s: &str) -> Option<ChannelLayout> {
+    [ChannelLayout::PerRobot, ChannelLayout::Fleet].into_iter().find(|l| l.name() == s)
 }
 
 /// `sliding` or `naive`.

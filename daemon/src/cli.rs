@@ -3,7 +3,7 @@
 use crate::check_config;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use formation_config::{Config, ConfigError};
+use formation_config::{ChannelLayout, Config, ConfigError};
 use formation_control::params::AutomatonKind;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -94,6 +94,16 @@ pub enum Command {
         /// Seconds to measure.
         #[arg(long, default_value_t = 5.0)]
         duration: f64,
+        /// Channel layout: `per-robot` (a state and a command service per robot) or `fleet`
+        /// (one of each for the whole fleet).
+        #[arg(long, default_value = "per-robot", value_parser = parse_layout)]
+        layout: ChannelLayout,
+        /// Pin the control loop to this CPU (warns and goes on if not allowed).
+        #[arg(long)]
+        cpu: Option<usize>,
+        /// Pin the HAL process to this CPU (another than the loop's, for a clean measurement).
+        #[arg(long)]
+        hal_cpu: Option<usize>,
         /// Write the report here as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -165,6 +175,10 @@ pub enum Command {
     },
 }
 
+fn parse_layout(s: &str) -> Result<ChannelLayout, String> {
+    formation_config::parse_channel_layout(s).ok_or_else(|| format!("expected `per-robot` or `fleet`, got `{s}`"))
+}
+
 fn parse_automaton_arg(s: &str) -> Result<AutomatonKind, String> {
     formation_config::parse_automaton(s).ok_or_else(|| format!("unknown automaton `{s}`: use `sliding` or `naive`"))
 }
@@ -213,8 +227,10 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Plan { map, from, to, clearance, svg } => {
             crate::plan_cmd::run(&map, from, to, clearance, svg.as_deref())
         }
-        Command::Jitter { rate, robots, duration, json, svg } => {
-            let report = crate::jitter_cmd::jitter(rate, robots, duration, json.as_deref(), svg.as_deref())?;
+        Command::Jitter { rate, robots, duration, layout, cpu, hal_cpu, json, svg } => {
+            let args =
+                crate::jitter_cmd::JitterArgs { rate_hz: rate, robots, duration, layout, loop_cpu: cpu, hal_cpu };
+            let report = crate::jitter_cmd::jitter(args, json.as_deref(), svg.as_deref())?;
             println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(ExitCode::SUCCESS)
         }

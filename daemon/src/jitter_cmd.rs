@@ -4,9 +4,12 @@
 use crate::rt::timing::{Percentiles, Timing};
 use crate::run_cmd::{RunArgs, run};
 use anyhow::{Context, Result, bail};
-use formation_hal::channels::Channels;
+use formation_config::ChannelLayout;
+use formation_hal::channels::{ChannelError, Channels, SliceSubscriber, Subscriber};
+use formation_hal::wire::StateMsg;
 use plotters::prelude::*;
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -19,12 +22,21 @@ pub struct JitterReport {
     pub rate_hz: f64,
     /// Robots.
     pub robots: usize,
+    /// `per-robot` or `fleet`.
+    pub channel_layout: &'static str,
+    /// CPU the control loop was pinned to, if any.
+    pub loop_cpu: Option<usize>,
+    /// CPU the HAL process was pinned to, if any.
+    pub hal_cpu: Option<usize>,
     /// Ticks run.
     pub ticks: u64,
     /// Ticks that finished after the next deadline.
     pub deadline_misses: u64,
     /// Ticks skipped because the loop fell a whole period behind.
     pub skipped_ticks: u64,
+    /// How many robots were in each mode when the loop stopped (all driving unless the HAL fell
+    /// behind and robots went to FAILSAFE).
+    pub modes_at_end: BTreeMap<&'static str, usize>,
     /// Wake-up minus deadline.
     pub wakeup_latency_us: Percentiles,
     /// |period - nominal period|.
@@ -54,9 +66,13 @@ impl From<Percentiles> for Compute {
 
 /// A synthetic fleet for timing runs: one leader driving east and `robots - 1` l-psi followers
 /// in a grid behind it, each starting in its slot, on an empty map.
-pub fn synthetic_config(fleet: &str, robots: usize, rate_hz: f64) -> String {
+pub fn synthetic_config(fleet: &str, robots: usize, rate_hz: f64, layout: ChannelLayout) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "[fleet]\nname = \"{fleet}\"\n\n[control]\nrate_hz = {rate_hz:?}\n");
+    let _ = writeln!(
+        s,
+        "[fleet]\nname = \"{fleet}\"\n\n[control]\nrate_hz = {rate_hz:?}\nchannel_layout = \"{}\"\n",
+        layout.name()
+    );
     let _ = writeln!(s, "[control.failsafe]\nstale_after = 0.25\ncommand_timeout = 0.5\n");
     let _ = writeln!(s, "[[robots]]\nid = \"r0\"\nrole = \"leader\"\nstart = [0.0, 0.0, 0.0]\n");
     for k in 1..robots {
@@ -76,16 +92,28 @@ pub fn synthetic_config(fleet: &str, robots: usize, rate_hz: f64) -> String {
     s
 }
 
-fn spawn_hal(config: &Path) -> Result<Child> {
+fn spawn_hal(config: &Path, cpu: Option<usize>) -> Result<Child> {
     let exe = std::env::current_exe().context("locating the formationd binary")?;
-    Command::new(exe)
-        .args(["hal", "--config"])
-        .arg(config)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .context("starting the HAL process")
+    let mut command = Command::new(exe);
+    command.args(["hal", "--config"]).arg(config).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
+    if let Some(cpu) = cpu {
+        use std::os::unix::process::CommandExt as _;
+        // SAFETY: the hook only makes one system call (sched_setaffinity), which is
+        // async-signal-safe, and allocates nothing.
+        unsafe {
+            command.pre_exec(move || {
+                if crate::rt::realtime::pin_to_cpu(cpu) {
+                    Ok(())
+                } else {
+                    Err(std::io::Error::other("cannot pin the HAL process"))
+                }
+            })
+        };
+    }
+    command.spawn().with_context(|| match cpu {
+        Some(c) => format!("starting the HAL process on CPU {c} (does the CPU exist?)"),
+        None => "starting the HAL process".to_string(),
+    })
 }
 
 fn stop_child(child: &mut Child) {
@@ -102,14 +130,49 @@ fn stop_child(child: &mut Child) {
     let _ = child.wait();
 }
 
+/// What `formationd jitter` measures.
+#[derive(Debug, Clone, Copy)]
+pub struct JitterArgs {
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Robots in the synthetic fleet.
+    pub robots: usize,
+    /// Seconds to measure.
+    pub duration: f64,
+    /// Channel layout of states and commands.
+    pub layout: ChannelLayout,
+    /// Pin the control loop to this CPU.
+    pub loop_cpu: Option<usize>,
+    /// Pin the HAL process to this CPU.
+    pub hal_cpu: Option<usize>,
+}
+
+/// Watches the first robot's state, to see when the HAL publishes.
+enum Probe {
+    PerRobot(Subscriber<StateMsg>),
+    Fleet(SliceSubscriber<StateMsg>),
+}
+
+impl Probe {
+    fn open(channels: &Channels, layout: ChannelLayout, robots: usize) -> Result<Self, ChannelError> {
+        Ok(match layout {
+            ChannelLayout::PerRobot => Self::PerRobot(channels.state_subscriber("r0")?),
+            ChannelLayout::Fleet => Self::Fleet(channels.fleet_state_subscriber(robots)?),
+        })
+    }
+
+    /// True once a state of the first robot arrived.
+    fn seen(&self) -> Result<bool, ChannelError> {
+        Ok(match self {
+            Self::PerRobot(s) => s.newest()?.is_some(),
+            Self::Fleet(s) => s.newest()?.is_some_and(|s| s.payload()[0].seq > 0),
+        })
+    }
+}
+
 /// Runs the measurement.
-pub fn jitter(
-    rate_hz: f64,
-    robots: usize,
-    duration: f64,
-    json: Option<&Path>,
-    svg: Option<&Path>,
-) -> Result<JitterReport> {
+pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Result<JitterReport> {
+    let JitterArgs { rate_hz, robots, duration, layout, loop_cpu, hal_cpu } = args;
     if !(1.0..=2000.0).contains(&rate_hz) {
         bail!("--rate must be 1 to 2000 Hz, got {rate_hz}");
     }
@@ -120,19 +183,20 @@ pub fn jitter(
         bail!("--duration must be in (0, 3600] s, got {duration}");
     }
     let fleet = format!("jitter{}", std::process::id());
-    let text = synthetic_config(&fleet, robots, rate_hz);
-    let cfg = formation_config::load_str(&text, "<jitter fleet>", None).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let text = synthetic_config(&fleet, robots, rate_hz, layout);
+    let mut cfg = formation_config::load_str(&text, "<jitter fleet>", None).map_err(|e| anyhow::anyhow!("{e}"))?;
+    cfg.control.realtime.cpu = loop_cpu;
     let dir = std::env::temp_dir().join(format!("formationd-{fleet}"));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("fleet.toml");
     std::fs::write(&path, &text)?;
-    let mut child = spawn_hal(&path)?;
+    let mut child = spawn_hal(&path, hal_cpu)?;
     // Wait until the HAL publishes, so the measurement starts with data flowing.
     let probe = Channels::open(&fleet, &format!("jitter-probe-{}", std::process::id()))?;
-    let sub = probe.state_subscriber("r0")?;
+    let watch = Probe::open(&probe, layout, robots)?;
     let t0 = Instant::now();
     loop {
-        if sub.newest()?.is_some() {
+        if watch.seen()? {
             break;
         }
         if let Ok(Some(status)) = child.try_wait() {
@@ -144,7 +208,7 @@ pub fn jitter(
         }
         std::thread::sleep(Duration::from_millis(10));
     }
-    drop(sub);
+    drop(watch);
     drop(probe);
     let outcome =
         run(&cfg, RunArgs { no_hal: true, exit_after_arrival: None, duration: Some(duration), goal_server: false });
@@ -155,9 +219,16 @@ pub fn jitter(
     let report = JitterReport {
         rate_hz,
         robots,
+        channel_layout: layout.name(),
+        loop_cpu: outcome.loop_cpu,
+        hal_cpu,
         ticks: t.ticks,
         deadline_misses: t.deadline_misses,
         skipped_ticks: outcome.skipped,
+        modes_at_end: outcome.modes.iter().fold(BTreeMap::new(), |mut m, mode| {
+            *m.entry(mode.name()).or_default() += 1;
+            m
+        }),
         wakeup_latency_us: Timing::percentiles(&t.wakeup),
         period_jitter_us: Timing::percentiles(&t.jitter),
         compute_us: Timing::percentiles(&t.compute).into(),

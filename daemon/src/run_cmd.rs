@@ -16,6 +16,7 @@ use formation_hal::bridge::{Bridge, BridgeEvent};
 use formation_hal::channels::Channels;
 use formation_hal::clock::{now_ns, secs_to_ns};
 use formation_hal::mavlink::MavlinkBackend;
+use formation_hal::ports::HalPorts;
 use formation_sim::SimBackend;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -42,8 +43,10 @@ pub fn termination_flag() -> Result<Arc<AtomicBool>> {
     Ok(flag)
 }
 
-/// The bridges of a HAL process: one per kind of backend, chosen once at start-up.
+/// The bridges of a HAL process: one per kind of backend, chosen once at start-up, sharing the
+/// process's HAL ports (so either channel layout works with mixed backends).
 struct Bridges {
+    ports: HalPorts,
     sim: Option<(Bridge<SimBackend>, Vec<String>)>,
     mavlink: Option<(Bridge<MavlinkBackend>, Vec<String>)>,
 }
@@ -53,6 +56,9 @@ impl Bridges {
     /// their links (our system id is the goal server's).
     fn open(cfg: &Config, channels: &Channels, robots: &[usize]) -> Result<Self> {
         let timeout = secs_to_ns(cfg.control.command_timeout);
+        let fleet_ids: Vec<&str> = cfg.robots.iter().map(|r| r.id.as_str()).collect();
+        let ports = HalPorts::open(channels, cfg.control.channel_layout, &fleet_ids, robots)
+            .context("opening the HAL channels")?;
         let (sim, mav): (Vec<usize>, Vec<usize>) =
             robots.iter().partition(|&&i| matches!(cfg.robots[i].hal, HalConfig::Sim));
         let ids = |v: &[usize]| v.iter().map(|&i| cfg.robots[i].id.clone()).collect::<Vec<_>>();
@@ -60,30 +66,27 @@ impl Bridges {
             None
         } else {
             let backend = SimBackend::new(cfg, Some(&sim)).context("starting the simulated backend")?;
-            let names = ids(&sim);
-            let refs: Vec<&str> = names.iter().map(String::as_str).collect();
-            Some((Bridge::new(channels, backend, &refs, timeout).context("opening the HAL channels")?, names))
+            Some((Bridge::new(backend, &sim, timeout), ids(&sim)))
         };
         let mavlink = if mav.is_empty() {
             None
         } else {
             let backend = MavlinkBackend::from_config(cfg, &mav, cfg.goal_server.system_id)
                 .context("starting the MAVLink backend")?;
-            let names = ids(&mav);
-            let refs: Vec<&str> = names.iter().map(String::as_str).collect();
-            Some((Bridge::new(channels, backend, &refs, timeout).context("opening the HAL channels")?, names))
+            Some((Bridge::new(backend, &mav, timeout), ids(&mav)))
         };
-        Ok(Self { sim, mavlink })
+        Ok(Self { ports, sim, mavlink })
     }
 
     fn step(&mut self, now: u64) -> Result<(), formation_hal::channels::ChannelError> {
+        self.ports.receive_commands()?;
         if let Some((b, _)) = self.sim.as_mut() {
-            b.step(now)?;
+            b.step(now, &mut self.ports)?;
         }
         if let Some((b, _)) = self.mavlink.as_mut() {
-            b.step(now)?;
+            b.step(now, &mut self.ports)?;
         }
-        Ok(())
+        self.ports.flush_states()
     }
 
     fn log_events(&mut self) {
@@ -127,6 +130,10 @@ pub struct RunOutcome {
     pub timing: Timing,
     /// Ticks skipped because the loop fell a whole period behind.
     pub skipped: u64,
+    /// The CPU the loop ran pinned to, if pinning was asked for and allowed.
+    pub loop_cpu: Option<usize>,
+    /// Every robot's mode when the loop stopped (before the final zero commands).
+    pub modes: Vec<formation_control::automaton::Mode>,
     /// The human-readable summary.
     pub summary: String,
 }
@@ -217,6 +224,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         }
     }
     systemd::stopping();
+    let modes: Vec<_> = (0..control.len()).map(|i| control.mode(i)).collect();
     let stop_at = now_ns();
     let _ = control.stop_all(stop_at);
     if let Some(b) = bridge.as_mut() {
@@ -235,7 +243,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     drop(control);
     let _ = logger.join();
     let _ = watchdog.join();
-    result.map(|()| RunOutcome { timing, skipped: pacer.skipped(), summary })
+    result.map(|()| RunOutcome { timing, skipped: pacer.skipped(), loop_cpu: rt.cpu, modes, summary })
 }
 
 fn summary(cfg: &Config, control: &ControlLoop, skipped: u64) -> String {

@@ -1,11 +1,12 @@
-//! The HAL bridge: backend states to the state channels, command channels to the backend, and
-//! the HAL-side failsafe: a robot that gets no command for `command_timeout` is stopped by the
+//! The HAL bridge: backend states to the state channels, command channels to the backend (through
+//! [`HalPorts`], whichever the channel layout), and the HAL-side failsafe: a robot that gets no command for `command_timeout` is stopped by the
 //! bridge itself, so a dead control loop never leaves rovers driving.
 
 use crate::backend::{Backend, BackendError, Health, WheelCommand};
-use crate::channels::{ChannelError, Channels, Publisher, Subscriber};
+use crate::channels::ChannelError;
 use crate::clock::now_ns;
-use crate::wire::{CommandMsg, StateMsg, command_flags, state_flags};
+use crate::ports::HalPorts;
+use crate::wire::{StateMsg, command_flags, state_flags};
 use formation_control::drive::WheelSpeeds;
 use formation_control::kinematics::Twist;
 
@@ -38,8 +39,8 @@ pub enum BridgeEvent {
 }
 
 struct Port {
-    state: Publisher<StateMsg>,
-    command: Subscriber<CommandMsg>,
+    /// Slot of the robot in the [`HalPorts`] (its configuration index).
+    slot: usize,
     last_command_ns: u64,
     timed_out: bool,
     stopped_by_command: bool,
@@ -47,7 +48,8 @@ struct Port {
     seq: u64,
 }
 
-/// Moves data between one backend and the channels of the robots it serves.
+/// Moves data between one backend and the channels of the robots it serves. Several bridges
+/// (one per kind of backend) may share one [`HalPorts`].
 pub struct Bridge<B: Backend> {
     backend: B,
     ports: Vec<Port>,
@@ -56,25 +58,22 @@ pub struct Bridge<B: Backend> {
 }
 
 impl<B: Backend> Bridge<B> {
-    /// A bridge for `backend`, whose robot `i` has id `ids[i]`.
-    pub fn new(channels: &Channels, backend: B, ids: &[&str], command_timeout_ns: u64) -> Result<Self, ChannelError> {
+    /// A bridge for `backend`, whose robot `i` is slot `slots[i]` of the ports.
+    pub fn new(backend: B, slots: &[usize], command_timeout_ns: u64) -> Self {
         let start = now_ns();
-        let ports = ids
+        let ports = slots
             .iter()
-            .map(|id| {
-                Ok(Port {
-                    state: channels.state_publisher(id)?,
-                    command: channels.command_subscriber(id)?,
-                    last_command_ns: start,
-                    timed_out: false,
-                    stopped_by_command: false,
-                    health: Health::NotReady,
-                    seq: 0,
-                })
+            .map(|&slot| Port {
+                slot,
+                last_command_ns: start,
+                timed_out: false,
+                stopped_by_command: false,
+                health: Health::NotReady,
+                seq: 0,
             })
-            .collect::<Result<Vec<_>, ChannelError>>()?;
-        let events = Vec::with_capacity(ids.len() * 4 + 4);
-        Ok(Self { backend, ports, command_timeout_ns, events })
+            .collect();
+        let events = Vec::with_capacity(slots.len() * 4 + 4);
+        Self { backend, ports, command_timeout_ns, events }
     }
 
     /// The backend.
@@ -93,11 +92,12 @@ impl<B: Backend> Bridge<B> {
         }
     }
 
-    /// One bridge step at monotonic time `now_ns`: apply new commands (or stop robots whose
-    /// commands timed out), advance the backend, publish new states.
-    pub fn step(&mut self, now_ns: u64) -> Result<(), ChannelError> {
+    /// One bridge step at monotonic time `now_ns`: apply the commands `ports` received (or
+    /// stop robots whose commands timed out), advance the backend, put new states. The caller
+    /// receives before and flushes after the steps of every bridge on `ports`.
+    pub fn step(&mut self, now_ns: u64, channels: &mut HalPorts) -> Result<(), ChannelError> {
         for i in 0..self.ports.len() {
-            let newest = self.ports[i].command.newest()?;
+            let newest = channels.take_command(self.ports[i].slot);
             let port = &mut self.ports[i];
             match newest {
                 Some(c) => {
@@ -167,7 +167,7 @@ impl<B: Backend> Bridge<B> {
                     msg.flags |= state_flags::OBSTACLE;
                 }
                 msg.publish_ns = now_ns.max(crate::clock::now_ns());
-                port.state.send(msg)?;
+                channels.put_state(port.slot, msg)?;
             }
         }
         Ok(())

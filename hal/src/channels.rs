@@ -56,6 +56,22 @@ pub enum ChannelError {
     /// Receiving failed.
     #[error("receive failed: {0}")]
     Receive(String),
+    /// A fleet-wide sample does not hold one entry per robot: the processes run different
+    /// fleet configurations.
+    #[error(
+        "`{service}` carries {got} robots, this configuration has {expected}: both processes must use the same fleet"
+    )]
+    FleetSize {
+        /// Service name.
+        service: String,
+        /// Robots in this process's configuration.
+        expected: usize,
+        /// Entries in the sample.
+        got: usize,
+    },
+    /// The channel layout does not allow what was asked.
+    #[error("{0}")]
+    Layout(String),
 }
 
 /// A typed publisher of one service.
@@ -82,12 +98,66 @@ pub struct Subscriber<T: Debug + ZeroCopySend + Copy + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
-    /// The newest sample, if one arrived since the last call.
+    /// The newest sample, if one arrived since the last call. (After a publisher restart one
+    /// last sample of the dead publisher may still come first, once.)
     #[inline]
     pub fn newest(&self) -> Result<Option<T>, ChannelError> {
         // The subscriber buffers one sample with safe overflow, so a new sample replaces an
         // unread one: one receive is the newest.
         Ok(self.inner.receive().map_err(|e| ChannelError::Receive(e.to_string()))?.map(|s| *s))
+    }
+}
+
+/// A publisher of a fleet-wide service: each sample is one `T` per robot.
+pub struct SlicePublisher<T: Debug + ZeroCopySend + Copy + 'static> {
+    inner: iceoryx2::port::publisher::Publisher<ipc::Service, [T], ()>,
+    len: usize,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> SlicePublisher<T> {
+    /// Loans a sample of one entry per robot, fills entry `i` with `entry(i)` in shared memory
+    /// and publishes it; returns how many subscribers it reached.
+    #[inline]
+    pub fn send_with(&self, entry: impl FnMut(usize) -> T) -> Result<usize, ChannelError> {
+        let sample = self.inner.loan_slice_uninit(self.len).map_err(|e| ChannelError::Send(e.to_string()))?;
+        sample.write_from_fn(entry).send().map_err(|e| ChannelError::Send(e.to_string()))
+    }
+
+    /// Publishes a copy of `entries` (one per robot).
+    #[inline]
+    pub fn send_slice(&self, entries: &[T]) -> Result<usize, ChannelError> {
+        debug_assert_eq!(entries.len(), self.len);
+        let sample = self.inner.loan_slice_uninit(entries.len()).map_err(|e| ChannelError::Send(e.to_string()))?;
+        sample.write_from_slice(entries).send().map_err(|e| ChannelError::Send(e.to_string()))
+    }
+}
+
+/// A received fleet-wide sample, read in place in shared memory.
+pub type SliceSample<T> = iceoryx2::sample::Sample<ipc::Service, [T], ()>;
+
+/// A subscriber of a fleet-wide service.
+pub struct SliceSubscriber<T: Debug + ZeroCopySend + Copy + 'static> {
+    inner: iceoryx2::port::subscriber::Subscriber<ipc::Service, [T], ()>,
+    service: String,
+    len: usize,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> SliceSubscriber<T> {
+    /// The newest sample, if one arrived since the last call; an error if it does not hold one
+    /// entry per robot.
+    #[inline]
+    pub fn newest(&self) -> Result<Option<SliceSample<T>>, ChannelError> {
+        let Some(sample) = self.inner.receive().map_err(|e| ChannelError::Receive(e.to_string()))? else {
+            return Ok(None);
+        };
+        if sample.payload().len() != self.len {
+            return Err(ChannelError::FleetSize {
+                service: self.service.clone(),
+                expected: self.len,
+                got: sample.payload().len(),
+            });
+        }
+        Ok(Some(sample))
     }
 }
 
@@ -184,6 +254,73 @@ impl Channels {
         Ok(Subscriber { inner })
     }
 
+    fn slice_service<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+    ) -> Result<PortFactory<ipc::Service, [T], ()>, ChannelError> {
+        let sname = ServiceName::new(name).map_err(|_| ChannelError::Name(name.to_string()))?;
+        self.node
+            .service_builder(&sname)
+            .publish_subscribe::<[T]>()
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(BUFFER)
+            .history_size(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| ChannelError::Service { service: name.to_string(), reason: e.to_string() })
+    }
+
+    fn slice_publisher<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+        len: usize,
+    ) -> Result<SlicePublisher<T>, ChannelError> {
+        let inner = self
+            .slice_service::<T>(name)?
+            .publisher_builder()
+            .initial_max_slice_len(len)
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| ChannelError::Port { service: name.to_string(), reason: e.to_string() })?;
+        Ok(SlicePublisher { inner, len })
+    }
+
+    fn slice_subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+        len: usize,
+    ) -> Result<SliceSubscriber<T>, ChannelError> {
+        let inner = self
+            .slice_service::<T>(name)?
+            .subscriber_builder()
+            .buffer_size(1)
+            .create()
+            .map_err(|e| ChannelError::Port { service: name.to_string(), reason: e.to_string() })?;
+        Ok(SliceSubscriber { inner, service: name.to_string(), len })
+    }
+
+    /// Publisher of every robot's state, `robots` entries per sample (fleet layout, HAL side).
+    pub fn fleet_state_publisher(&self, robots: usize) -> Result<SlicePublisher<StateMsg>, ChannelError> {
+        self.slice_publisher(&services::fleet_states(&self.fleet), robots)
+    }
+
+    /// Subscriber of every robot's state (fleet layout, control side).
+    pub fn fleet_state_subscriber(&self, robots: usize) -> Result<SliceSubscriber<StateMsg>, ChannelError> {
+        self.slice_subscriber(&services::fleet_states(&self.fleet), robots)
+    }
+
+    /// Publisher of every robot's command (fleet layout, control side).
+    pub fn fleet_command_publisher(&self, robots: usize) -> Result<SlicePublisher<CommandMsg>, ChannelError> {
+        self.slice_publisher(&services::fleet_commands(&self.fleet), robots)
+    }
+
+    /// Subscriber of every robot's command (fleet layout, HAL side).
+    pub fn fleet_command_subscriber(&self, robots: usize) -> Result<SliceSubscriber<CommandMsg>, ChannelError> {
+        self.slice_subscriber(&services::fleet_commands(&self.fleet), robots)
+    }
+
     /// Publisher of a robot's state (HAL side).
     pub fn state_publisher(&self, robot: &str) -> Result<Publisher<StateMsg>, ChannelError> {
         self.publisher(&services::state(&self.fleet, robot))
@@ -234,5 +371,25 @@ mod tests {
         let got = subscriber.newest().unwrap().unwrap();
         assert_eq!((got.seq, got.x), (9, 9.0));
         assert_eq!(subscriber.newest().unwrap(), None);
+    }
+
+    #[test]
+    fn fleet_samples_round_trip_and_reject_another_fleet_size() {
+        let fleet = format!("f{}", std::process::id());
+        let a = Channels::open(&fleet, "hal-fleet-test").unwrap();
+        let b = Channels::open(&fleet, "ctl-fleet-test").unwrap();
+        let publisher = a.fleet_state_publisher(3).unwrap();
+        let subscriber = b.fleet_state_subscriber(3).unwrap();
+        assert!(subscriber.newest().unwrap().is_none());
+        publisher.send_with(|i| StateMsg { seq: 1, x: i as f64, ..Default::default() }).unwrap();
+        publisher.send_slice(&[StateMsg { seq: 2, ..Default::default() }; 3]).unwrap();
+        let got = subscriber.newest().unwrap().unwrap();
+        assert_eq!(got.payload().iter().map(|s| s.seq).collect::<Vec<_>>(), [2, 2, 2]);
+        assert!(subscriber.newest().unwrap().is_none());
+        // A process configured for 4 robots gets a clear error, not a misread slot.
+        let wrong = b.fleet_state_subscriber(4).unwrap();
+        publisher.send_with(|_| StateMsg::default()).unwrap();
+        let err = wrong.newest().expect_err("size mismatch");
+        assert!(matches!(err, ChannelError::FleetSize { expected: 4, got: 3, .. }), "{err}");
     }
 }

@@ -3,10 +3,12 @@
 
 use crate::alloc_count::allocations;
 use crate::{formationd, workspace};
+use formation_config::ChannelLayout;
 use formation_control::automaton::Mode;
 use formation_hal::bridge::Bridge;
 use formation_hal::channels::Channels;
 use formation_hal::clock::secs_to_ns;
+use formation_hal::ports::HalPorts;
 use formation_hal::wire::StatusMsg;
 use formationd::rt::control_loop::ControlLoop;
 use formationd::rt::events::ring;
@@ -17,11 +19,19 @@ use std::time::{Duration, Instant};
 
 /// The demo configuration under a fleet name of its own, written to a temp file.
 fn demo_config(tag: &str) -> (String, PathBuf) {
+    demo_config_with(tag, ChannelLayout::PerRobot)
+}
+
+/// [`demo_config`] with the given channel layout.
+fn demo_config_with(tag: &str, layout: ChannelLayout) -> (String, PathBuf) {
     let fleet = format!("t{tag}{}", std::process::id());
     let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let layout_line = "channel_layout = \"per-robot\"";
+    assert!(formation_config::EMBEDDED_DEFAULT.contains(layout_line), "the demo's layout line changed");
     let text = formation_config::EMBEDDED_DEFAULT
         .replacen("name = \"demo\"", &format!("name = \"{fleet}\""), 1)
-        .replacen("udpin:127.0.0.1:14550", &format!("udpin:127.0.0.1:{port}"), 1);
+        .replacen("udpin:127.0.0.1:14550", &format!("udpin:127.0.0.1:{port}"), 1)
+        .replacen(layout_line, &format!("channel_layout = \"{}\"", layout.name()), 1);
     let dir = std::env::temp_dir().join(format!("formation-rt-{fleet}"));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("fleet.toml");
@@ -169,6 +179,49 @@ fn processes_talk_through_channels_and_survive_kill_9() {
 }
 
 #[test]
+fn fleet_layout_across_processes_survives_kill_9() {
+    let (fleet, cfg) = demo_config_with("fl", ChannelLayout::Fleet);
+    let cfg = cfg.to_str().unwrap();
+    // One HAL process serves the whole fleet: serving a part is refused with a clear error.
+    let out = Command::new(formationd()).args(["hal", "--config", cfg, "--robot", "leader"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("serves every robot of the fleet"), "{err}");
+
+    let mut hal = Proc::spawn(&["hal", "--config", cfg]);
+    let mut control = Proc::spawn(&["run", "--no-hal", "--config", cfg]);
+    let observer = Channels::open(&fleet, "test-fleet-observer").unwrap();
+    let status = observer.status_subscriber().unwrap();
+    let states = observer.fleet_state_subscriber(4).unwrap();
+    wait_status(&status, Duration::from_secs(20), "the fleet driving", driving);
+
+    // The HAL dies: every robot goes to FAILSAFE; a new HAL process works at once.
+    hal.kill9();
+    wait_status(&status, Duration::from_secs(5), "every robot in FAILSAFE", |s| {
+        modes(s).iter().all(|m| *m == Mode::Failsafe)
+    });
+    let mut hal2 = Proc::spawn(&["hal", "--config", cfg]);
+    wait_status(&status, Duration::from_secs(20), "recovery after the HAL restart", driving);
+
+    // The loop dies: the HAL stops every robot by itself within command_timeout.
+    control.kill9();
+    std::thread::sleep(Duration::from_millis(2500));
+    // The subscriber still holds one sample of the killed HAL's publisher: keep the newest.
+    let mut newest: Option<Vec<formation_hal::wire::StateMsg>> = None;
+    while let Some(sample) = states.newest().unwrap() {
+        if newest.as_ref().is_none_or(|n| n[0].publish_ns < sample.payload()[0].publish_ns) {
+            newest = Some(sample.payload().to_vec());
+        }
+    }
+    for (i, s) in newest.expect("the HAL keeps publishing").iter().enumerate() {
+        assert!(s.seq > 0 && s.v.abs() < 1e-6 && s.omega.abs() < 1e-6, "robot {i} moving after the loop died: {s:?}");
+    }
+    let mut control2 = Proc::spawn(&["run", "--no-hal", "--config", cfg]);
+    wait_status(&status, Duration::from_secs(20), "a new loop driving", driving);
+    assert_eq!(control2.term(), Some(0));
+    assert_eq!(hal2.term(), Some(0));
+}
+
+#[test]
 fn systemd_notify_ready_watchdog_stopping_in_order() {
     use std::os::unix::net::UnixDatagram;
     let (_fleet, cfg) = demo_config("n");
@@ -244,9 +297,9 @@ fn systemd_unit_verifies() {
     assert!(out.status.success() && !err.contains("formationd.service:"), "systemd-analyze verify: {err}");
 }
 
-#[test]
-fn jitter_report_is_complete_and_consistent() {
-    let dir = std::env::temp_dir().join(format!("formation-jitter-{}", std::process::id()));
+/// Runs a short `formationd jitter` in `layout` and checks the report.
+fn check_jitter_report(layout: ChannelLayout) {
+    let dir = std::env::temp_dir().join(format!("formation-jitter-{}-{}", layout.name(), std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (json, svg) = (dir.join("j.json"), dir.join("j.svg"));
     let out = Command::new(formationd())
@@ -258,6 +311,8 @@ fn jitter_report_is_complete_and_consistent() {
             "6",
             "--duration",
             "2",
+            "--layout",
+            layout.name(),
             "--json",
             json.to_str().unwrap(),
             "--svg",
@@ -269,6 +324,9 @@ fn jitter_report_is_complete_and_consistent() {
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(r["rate_hz"], 200.0);
     assert_eq!(r["robots"], 6);
+    assert_eq!(r["channel_layout"], layout.name());
+    let modes = r["modes_at_end"].as_object().unwrap();
+    assert_eq!(modes.values().map(|n| n.as_u64().unwrap()).sum::<u64>(), 6, "{modes:?}");
     let ticks = r["ticks"].as_u64().unwrap();
     let skipped = r["skipped_ticks"].as_u64().unwrap();
     // 2 s at 200 Hz: every deadline is either run or counted as skipped.
@@ -295,13 +353,22 @@ fn jitter_report_is_complete_and_consistent() {
 }
 
 #[test]
-fn control_tick_allocates_nothing() {
-    let (fleet, path) = demo_config("a");
+fn jitter_report_is_complete_and_consistent() {
+    check_jitter_report(ChannelLayout::PerRobot);
+    check_jitter_report(ChannelLayout::Fleet);
+}
+
+/// Runs 3000 ticks of the demo fleet with the simulated HAL in process; returns the allocations
+/// of ingest + compute and of publish over the last 2900 ticks.
+fn tick_allocations(layout: ChannelLayout, tag: &str) -> (u64, u64) {
+    let (fleet, path) = demo_config_with(tag, layout);
     let cfg = formation_config::load_file(&path).unwrap();
-    let channels = Channels::open(&fleet, "alloc-test").unwrap();
+    let channels = Channels::open(&fleet, &format!("alloc-test-{tag}")).unwrap();
     let ids: Vec<&str> = cfg.robots.iter().map(|r| r.id.as_str()).collect();
+    let all: Vec<usize> = (0..ids.len()).collect();
+    let mut ports = HalPorts::open(&channels, layout, &ids, &all).unwrap();
     let backend = formation_sim::SimBackend::new(&cfg, None).unwrap();
-    let mut bridge = Bridge::new(&channels, backend, &ids, secs_to_ns(0.5)).unwrap();
+    let mut bridge = Bridge::new(backend, &all, secs_to_ns(0.5));
     let goals = formationd::simulate::runner_subgoals(&cfg).unwrap();
     let (tx, _rx) = ring();
     let mut control = ControlLoop::new(&cfg, &channels, goals, tx, LoopHealth::new(cfg.robots.len()), 0).unwrap();
@@ -310,7 +377,9 @@ fn control_tick_allocates_nothing() {
     let (mut compute_allocs, mut publish_allocs) = (0, 0);
     for k in 0..3000 {
         now += period;
-        bridge.step(now).unwrap();
+        ports.receive_commands().unwrap();
+        bridge.step(now, &mut ports).unwrap();
+        ports.flush_states().unwrap();
         let a0 = allocations();
         control.ingest().unwrap();
         control.compute(now);
@@ -322,10 +391,20 @@ fn control_tick_allocates_nothing() {
             publish_allocs += a2 - a1;
         }
     }
-    assert!((0..4).all(|i| control.mode(i) != Mode::Failsafe), "the fleet should be driving");
-    assert_eq!(compute_allocs, 0, "ingest + compute allocated");
-    // iceoryx2 0.10 allocates one Rc per loaned sample; nothing else in publish may allocate.
-    assert!(publish_allocs <= 2900 * 4, "publish allocated {publish_allocs} times for {} samples", 2900 * 4);
+    assert!((0..4).all(|i| control.mode(i) != Mode::Failsafe), "{layout:?}: the fleet should be driving");
+    (compute_allocs, publish_allocs)
+}
+
+#[test]
+fn control_tick_allocates_nothing() {
+    // iceoryx2 0.10 allocates one Rc per loaned sample; nothing else in a tick may allocate:
+    // one per robot and tick with per-robot services, one per tick with the fleet layout.
+    let (compute, publish) = tick_allocations(ChannelLayout::PerRobot, "a");
+    assert_eq!(compute, 0, "per-robot: ingest + compute allocated");
+    assert!(publish <= 2900 * 4, "per-robot: publish allocated {publish} times for {} samples", 2900 * 4);
+    let (compute, publish) = tick_allocations(ChannelLayout::Fleet, "af");
+    assert_eq!(compute, 0, "fleet: ingest + compute allocated");
+    assert!(publish <= 2900, "fleet: publish allocated {publish} times for 2900 samples");
 }
 
 #[test]

@@ -3,7 +3,8 @@
 //! Everything is allocated in [`ControlLoop::new`]; [`ControlLoop::ingest`] and
 //! [`ControlLoop::compute`] allocate nothing (tested with a counting allocator). Publishing
 //! loans one iceoryx2 sample per robot, which in iceoryx2 0.10 costs one small allocation per
-//! sample inside iceoryx2 (see ARCHITECTURE.md).
+//! sample inside iceoryx2 (see ARCHITECTURE.md): one per robot in the per-robot channel layout,
+//! one per tick in the fleet layout.
 
 use super::events::LoopEvent;
 use super::goal_port::{LoopReport, LoopRequest, LoopSide, MAX_SUBGOALS, RobotReport};
@@ -15,15 +16,15 @@ use formation_control::fleet::{FleetController, Observation, RobotCommand};
 use formation_control::kinematics::{Pose, Twist};
 use formation_control::laws::obstacle::ObstacleObs;
 use formation_control::vec2::Vec2;
-use formation_hal::channels::{ChannelError, Channels, Publisher, Subscriber};
-use formation_hal::wire::{CommandMsg, MAX_STATUS_ROBOTS, StateMsg, StatusMsg, command_flags, state_flags};
+use formation_hal::channels::{ChannelError, Channels, Publisher};
+use formation_hal::ports::LoopPorts;
+use formation_hal::wire::{CommandMsg, MAX_STATUS_ROBOTS, StatusMsg, command_flags, state_flags};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 /// The control loop of a fleet.
 pub struct ControlLoop {
-    states: Vec<Subscriber<StateMsg>>,
-    commands: Vec<Publisher<CommandMsg>>,
+    ports: LoopPorts,
     status: Publisher<StatusMsg>,
     controller: FleetController,
     offsets: Vec<f64>,
@@ -60,8 +61,8 @@ impl ControlLoop {
         epoch_ns: u64,
     ) -> Result<Self, ChannelError> {
         let n = cfg.robots.len();
-        let states = cfg.robots.iter().map(|r| channels.state_subscriber(&r.id)).collect::<Result<Vec<_>, _>>()?;
-        let commands = cfg.robots.iter().map(|r| channels.command_publisher(&r.id)).collect::<Result<Vec<_>, _>>()?;
+        let ids: Vec<&str> = cfg.robots.iter().map(|r| r.id.as_str()).collect();
+        let ports = LoopPorts::open(channels, cfg.control.channel_layout, &ids)?;
         let status = channels.status_publisher()?;
         let leaders = (0..n).filter(|&i| cfg.robots[i].formation.is_none()).collect();
         let mut goals = goals;
@@ -70,8 +71,7 @@ impl ControlLoop {
             g.reserve(MAX_SUBGOALS.saturating_sub(g.len()));
         }
         Ok(Self {
-            states,
-            commands,
+            ports,
             status,
             controller: FleetController::new(&cfg.robot_setups(), &cfg.control_order()),
             offsets: cfg.robots.iter().map(|r| r.params.robot.a).collect(),
@@ -133,47 +133,49 @@ impl ControlLoop {
     }
 
     fn secs(&self, ns: u64) -> f64 {
-        (ns as i128 - self.epoch_ns as i128) as f64 * 1e-9
+        secs_since(self.epoch_ns, ns)
     }
 
     /// Takes the newest state of every robot from the channels.
     #[inline]
     pub fn ingest(&mut self) -> Result<(), ChannelError> {
-        for i in 0..self.states.len() {
-            self.observations[i].is_new = false;
-            self.fresh_state[i] = false;
-            let Some(s) = self.states[i].newest()? else { continue };
-            // `newest` only returns samples that arrived since the last call; a replay of the one
-            // already used (history on reconnect) is skipped. A restarted HAL counts from 1
-            // again, so sequence numbers are compared for equality, not order.
-            if s.seq == self.state_seq[i] && s.publish_ns == self.state_publish_ns[i] {
-                continue;
+        let Self { ports, observations, fresh_state, state_seq, state_publish_ns, offsets, epoch_ns, .. } = self;
+        for (o, fresh) in observations.iter_mut().zip(fresh_state.iter_mut()) {
+            o.is_new = false;
+            *fresh = false;
+        }
+        ports.receive_states(|i, s| {
+            // Only samples that arrived since the last call come here, but a replay of the one
+            // already used (history on reconnect, or an unchanged entry of a fleet sample) is
+            // skipped. A restarted HAL counts from 1 again, so sequence numbers are compared
+            // for equality, not order.
+            if s.seq == state_seq[i] && s.publish_ns == state_publish_ns[i] {
+                return;
             }
-            self.state_seq[i] = s.seq;
-            self.state_publish_ns[i] = s.publish_ns;
-            self.fresh_state[i] = true;
+            state_seq[i] = s.seq;
+            state_publish_ns[i] = s.publish_ns;
+            fresh_state[i] = true;
             let pose = Pose::new(s.x, s.y, s.theta);
             let obstacle = (s.flags & state_flags::OBSTACLE != 0).then(|| {
                 ObstacleObs::from_range(
                     s.obstacle_id,
                     &pose,
-                    self.offsets[i],
+                    offsets[i],
                     s.obstacle_distance,
                     s.obstacle_bearing,
                     s.obstacle_radius,
                 )
             });
-            self.observations[i] = Observation {
+            observations[i] = Observation {
                 valid: true,
-                stamp: self.secs(s.stamp_ns),
+                stamp: secs_since(*epoch_ns, s.stamp_ns),
                 pose,
                 twist: Twist::new(s.v, s.omega),
                 obstacle,
                 is_new: true,
                 unhealthy: s.flags & state_flags::HEALTHY == 0,
             };
-        }
-        Ok(())
+        })
     }
 
     /// Runs the fleet tick at `now_ns` and queues the mode changes for the logger.
@@ -204,31 +206,32 @@ impl ControlLoop {
     /// Publishes every robot's command; robots in a stopping mode get the STOP flag.
     #[inline]
     pub fn publish(&mut self, now_ns: u64) -> Result<(), ChannelError> {
-        for i in 0..self.commands.len() {
-            let c = &self.commands_out[i];
-            let mode = c.mode();
-            self.command_seq[i] += 1;
+        let Self { ports, commands_out, command_seq, state_seq, state_publish_ns, .. } = self;
+        ports.publish_commands(|i| {
+            let c = &commands_out[i];
+            command_seq[i] += 1;
             let mut flags = 0;
             if let Some(s) = c.step {
                 flags |= if s.guarded { command_flags::GUARDED } else { 0 };
             }
             flags |= if c.drive.limited { command_flags::LIMITED } else { 0 };
-            let msg = CommandMsg {
+            CommandMsg {
                 stamp_ns: now_ns,
-                seq: self.command_seq[i],
-                state_seq: self.state_seq[i],
-                state_publish_ns: self.state_publish_ns[i],
+                seq: command_seq[i],
+                state_seq: state_seq[i],
+                state_publish_ns: state_publish_ns[i],
                 left: c.drive.wheels.left,
                 right: c.drive.wheels.right,
                 v: c.drive.twist.v,
                 omega: c.drive.twist.omega,
-                mode: mode as u8,
+                mode: c.mode() as u8,
                 flags,
                 reserved: [0; 6],
-            };
-            self.commands[i].send(msg)?;
+            }
+        })?;
+        let sent = formation_hal::clock::now_ns();
+        for i in 0..self.fresh_state.len() {
             if self.fresh_state[i] {
-                let sent = formation_hal::clock::now_ns();
                 self.timing.record_state_to_command(sent.saturating_sub(self.state_publish_ns[i]));
             }
         }
@@ -322,18 +325,22 @@ impl ControlLoop {
 
     /// Publishes a STOP (zero wheels) command to every robot.
     pub fn stop_all(&mut self, now_ns: u64) -> Result<(), ChannelError> {
-        for i in 0..self.commands.len() {
-            self.command_seq[i] += 1;
-            let msg = CommandMsg {
+        let Self { ports, command_seq, state_seq, .. } = self;
+        ports.publish_commands(|i| {
+            command_seq[i] += 1;
+            CommandMsg {
                 stamp_ns: now_ns,
-                seq: self.command_seq[i],
-                state_seq: self.state_seq[i],
+                seq: command_seq[i],
+                state_seq: state_seq[i],
                 mode: Mode::Failsafe as u8,
                 flags: command_flags::STOP,
                 ..CommandMsg::default()
-            };
-            self.commands[i].send(msg)?;
-        }
-        Ok(())
+            }
+        })
     }
+}
+
+/// Seconds from `epoch_ns` to `ns` (negative before the epoch).
+fn secs_since(epoch_ns: u64, ns: u64) -> f64 {
+    (ns as i128 - epoch_ns as i128) as f64 * 1e-9
 }

@@ -21,6 +21,21 @@ fn warn(what: &str) {
     tracing::warn!("{what}: {err}; running without it");
 }
 
+/// Pins the calling thread to `cpu`; false when the CPU does not exist or is not allowed.
+/// Async-signal-safe (one system call), so it may run between fork and exec.
+pub fn pin_to_cpu(cpu: usize) -> bool {
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return false;
+    }
+    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes within it for cpu < CPU_SETSIZE;
+    // pid 0 is the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+    }
+}
+
 /// Applies `cfg` to the calling thread (and the process for memory locking).
 pub fn setup(cfg: &RealtimeConfig) -> RealtimeStatus {
     let mut status = RealtimeStatus::default();
@@ -33,17 +48,7 @@ pub fn setup(cfg: &RealtimeConfig) -> RealtimeStatus {
         }
     }
     if let Some(cpu) = cfg.cpu {
-        // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes within it for cpu < CPU_SETSIZE.
-        let ok = unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            if cpu < libc::CPU_SETSIZE as usize {
-                libc::CPU_SET(cpu, &mut set);
-                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
-            } else {
-                false
-            }
-        };
-        if ok {
+        if pin_to_cpu(cpu) {
             status.cpu = Some(cpu);
         } else {
             warn(&format!("cannot pin the control loop to CPU {cpu}"));

@@ -1,0 +1,270 @@
+//! The ports of one process in either channel layout, so the bridge and the control loop do not
+//! care which one the configuration chose.
+//!
+//! - [`ChannelLayout::PerRobot`]: a state and a command service per robot; a HAL process may
+//!   serve any subset of the fleet.
+//! - [`ChannelLayout::Fleet`]: one state and one command service for the fleet; a sample holds
+//!   one entry per robot in configuration order, each entry with its own sequence number. One
+//!   HAL process serves every robot (two publishers of one fleet sample would overwrite each
+//!   other's robots).
+//!
+//! Slots are robot indices in configuration order in both layouts. Nothing here allocates after
+//! `open` (iceoryx2's per-loan allocation aside, see [`crate::channels::Publisher::send`]).
+
+use crate::channels::{ChannelError, Channels, Publisher, SlicePublisher, SliceSubscriber, Subscriber};
+use crate::wire::{CommandMsg, StateMsg};
+use formation_config::ChannelLayout;
+
+enum HalKind {
+    PerRobot {
+        /// Indexed by slot; `None` for robots another HAL process serves.
+        ports: Vec<Option<(Publisher<StateMsg>, Subscriber<CommandMsg>)>>,
+    },
+    Fleet {
+        states: SlicePublisher<StateMsg>,
+        staged: Vec<StateMsg>,
+        dirty: bool,
+        commands: SliceSubscriber<CommandMsg>,
+        /// `(seq, stamp_ns)` of the last command taken per slot.
+        last: Vec<(u64, u64)>,
+    },
+}
+
+/// The HAL side: commands in, states out.
+pub struct HalPorts {
+    kind: HalKind,
+    pending: Vec<Option<CommandMsg>>,
+}
+
+impl HalPorts {
+    /// Opens the ports of the robots `served` (slots into `fleet_ids`, the whole fleet in
+    /// configuration order). The fleet layout requires `served` to be the whole fleet.
+    pub fn open(
+        channels: &Channels,
+        layout: ChannelLayout,
+        fleet_ids: &[&str],
+        served: &[usize],
+    ) -> Result<Self, ChannelError> {
+        let n = fleet_ids.len();
+        if let Some(&bad) = served.iter().find(|&&s| s >= n) {
+            return Err(ChannelError::Layout(format!("robot slot {bad} is outside the fleet of {n}")));
+        }
+        let kind = match layout {
+            ChannelLayout::PerRobot => {
+                let mut ports: Vec<Option<_>> = (0..n).map(|_| None).collect();
+                for &slot in served {
+                    let id = fleet_ids[slot];
+                    ports[slot] = Some((channels.state_publisher(id)?, channels.command_subscriber(id)?));
+                }
+                HalKind::PerRobot { ports }
+            }
+            ChannelLayout::Fleet => {
+                let mut all = served.to_vec();
+                all.sort_unstable();
+                all.dedup();
+                if all.len() != n {
+                    return Err(ChannelError::Layout(format!(
+                        "channel_layout = \"fleet\": one HAL process serves every robot of the fleet ({n}), not {}",
+                        all.len()
+                    )));
+                }
+                HalKind::Fleet {
+                    states: channels.fleet_state_publisher(n)?,
+                    staged: vec![StateMsg::default(); n],
+                    dirty: false,
+                    commands: channels.fleet_command_subscriber(n)?,
+                    last: vec![(0, 0); n],
+                }
+            }
+        };
+        Ok(Self { kind, pending: vec![None; n] })
+    }
+
+    /// Takes the commands that arrived since the last call; [`HalPorts::take_command`] hands
+    /// them out.
+    pub fn receive_commands(&mut self) -> Result<(), ChannelError> {
+        match &mut self.kind {
+            HalKind::PerRobot { ports } => {
+                for (slot, port) in ports.iter().enumerate() {
+                    if let Some((_, commands)) = port
+                        && let Some(c) = commands.newest()?
+                    {
+                        self.pending[slot] = Some(c);
+                    }
+                }
+            }
+            HalKind::Fleet { commands, last, .. } => {
+                let Some(sample) = commands.newest()? else { return Ok(()) };
+                for (slot, c) in sample.payload().iter().enumerate() {
+                    // A never-written entry has seq 0; a restarted loop counts from 1 again,
+                    // so (seq, stamp) is compared for equality, not order.
+                    if c.seq != 0 && (c.seq, c.stamp_ns) != last[slot] {
+                        last[slot] = (c.seq, c.stamp_ns);
+                        self.pending[slot] = Some(*c);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The newest command of `slot` received and not yet taken.
+    pub fn take_command(&mut self, slot: usize) -> Option<CommandMsg> {
+        self.pending.get_mut(slot)?.take()
+    }
+
+    /// Publishes (per-robot layout) or stages (fleet layout) the state of `slot`.
+    pub fn put_state(&mut self, slot: usize, state: StateMsg) -> Result<(), ChannelError> {
+        match &mut self.kind {
+            HalKind::PerRobot { ports } => {
+                if let Some(Some((publisher, _))) = ports.get(slot) {
+                    publisher.send(state)?;
+                }
+            }
+            HalKind::Fleet { staged, dirty, .. } => {
+                if let Some(s) = staged.get_mut(slot) {
+                    *s = state;
+                    *dirty = true;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Publishes the staged fleet sample if any state changed (fleet layout; a no-op per robot).
+    pub fn flush_states(&mut self) -> Result<(), ChannelError> {
+        if let HalKind::Fleet { states, staged, dirty, .. } = &mut self.kind
+            && std::mem::take(dirty)
+        {
+            states.send_slice(staged)?;
+        }
+        Ok(())
+    }
+}
+
+enum LoopKind {
+    PerRobot { states: Vec<Subscriber<StateMsg>>, commands: Vec<Publisher<CommandMsg>> },
+    Fleet { states: SliceSubscriber<StateMsg>, commands: SlicePublisher<CommandMsg> },
+}
+
+/// The control side: states in, commands out, for every robot of the fleet.
+pub struct LoopPorts {
+    kind: LoopKind,
+}
+
+impl LoopPorts {
+    /// Opens the ports of every robot (`ids` in configuration order).
+    pub fn open(channels: &Channels, layout: ChannelLayout, ids: &[&str]) -> Result<Self, ChannelError> {
+        let kind = match layout {
+            ChannelLayout::PerRobot => LoopKind::PerRobot {
+                states: ids.iter().map(|id| channels.state_subscriber(id)).collect::<Result<_, _>>()?,
+                commands: ids.iter().map(|id| channels.command_publisher(id)).collect::<Result<_, _>>()?,
+            },
+            ChannelLayout::Fleet => LoopKind::Fleet {
+                states: channels.fleet_state_subscriber(ids.len())?,
+                commands: channels.fleet_command_publisher(ids.len())?,
+            },
+        };
+        Ok(Self { kind })
+    }
+
+    /// Calls `f(slot, state)` with the states that arrived since the last call. Per robot these
+    /// are only new samples; with the fleet layout every entry of a new sample is passed (each
+    /// with its own sequence number: the caller skips the ones it has seen).
+    #[inline]
+    pub fn receive_states(&mut self, mut f: impl FnMut(usize, &StateMsg)) -> Result<(), ChannelError> {
+        match &self.kind {
+            LoopKind::PerRobot { states, .. } => {
+                for (slot, subscriber) in states.iter().enumerate() {
+                    if let Some(s) = subscriber.newest()? {
+                        f(slot, &s);
+                    }
+                }
+            }
+            LoopKind::Fleet { states, .. } => {
+                if let Some(sample) = states.newest()? {
+                    for (slot, s) in sample.payload().iter().enumerate() {
+                        f(slot, s);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Publishes one command per robot, `command(slot)` written straight into shared memory.
+    #[inline]
+    pub fn publish_commands(&mut self, mut command: impl FnMut(usize) -> CommandMsg) -> Result<(), ChannelError> {
+        match &self.kind {
+            LoopKind::PerRobot { commands, .. } => {
+                for (slot, publisher) in commands.iter().enumerate() {
+                    publisher.send(command(slot))?;
+                }
+            }
+            LoopKind::Fleet { commands, .. } => {
+                commands.send_with(command)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(seq: u64, x: f64) -> StateMsg {
+        StateMsg { seq, publish_ns: seq, x, ..Default::default() }
+    }
+
+    fn command(seq: u64, left: f64) -> CommandMsg {
+        CommandMsg { seq, stamp_ns: seq, left, ..Default::default() }
+    }
+
+    fn round_trip(layout: ChannelLayout, tag: &str) {
+        let fleet = format!("{tag}{}", std::process::id());
+        let ids = ["a", "b", "c"];
+        let hal_ch = Channels::open(&fleet, &format!("{tag}-hal")).unwrap();
+        let loop_ch = Channels::open(&fleet, &format!("{tag}-loop")).unwrap();
+        let mut hal = HalPorts::open(&hal_ch, layout, &ids, &[0, 1, 2]).unwrap();
+        let mut ctl = LoopPorts::open(&loop_ch, layout, &ids).unwrap();
+
+        // States of robots 0 and 2 only: robot 1 must not appear as new (per robot) or must
+        // keep seq 0 (fleet).
+        hal.put_state(0, state(1, 10.0)).unwrap();
+        hal.put_state(2, state(1, 12.0)).unwrap();
+        hal.flush_states().unwrap();
+        let mut seen = Vec::new();
+        ctl.receive_states(|slot, s| seen.push((slot, s.seq, s.x))).unwrap();
+        seen.retain(|&(_, seq, _)| seq != 0);
+        assert_eq!(seen, [(0, 1, 10.0), (2, 1, 12.0)]);
+
+        ctl.publish_commands(|slot| command(1, slot as f64)).unwrap();
+        hal.receive_commands().unwrap();
+        let got: Vec<_> = (0..3).map(|s| hal.take_command(s).map(|c| c.left)).collect();
+        assert_eq!(got, [Some(0.0), Some(1.0), Some(2.0)]);
+        // Taken once; nothing new arrives without a new sample.
+        hal.receive_commands().unwrap();
+        assert!((0..3).all(|s| hal.take_command(s).is_none()));
+    }
+
+    #[test]
+    fn per_robot_layout_round_trip() {
+        round_trip(ChannelLayout::PerRobot, "pr");
+    }
+
+    #[test]
+    fn fleet_layout_round_trip() {
+        round_trip(ChannelLayout::Fleet, "fl");
+    }
+
+    #[test]
+    fn fleet_layout_needs_one_hal_for_every_robot() {
+        let fleet = format!("fs{}", std::process::id());
+        let ch = Channels::open(&fleet, "fs-hal").unwrap();
+        let err = HalPorts::open(&ch, ChannelLayout::Fleet, &["a", "b"], &[1]).err().expect("partial fleet HAL");
+        assert!(err.to_string().contains("serves every robot"), "{err}");
+        // The per-robot layout serves any subset.
+        assert!(HalPorts::open(&ch, ChannelLayout::PerRobot, &["a", "b"], &[1]).is_ok());
+    }
+}
