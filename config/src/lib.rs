@@ -25,7 +25,7 @@ mod validate;
 
 pub use error::{ConfigError, ConfigErrorKind};
 pub use model::*;
-pub use validate::{check_mavlink_url, parse_automaton, parse_channel_layout};
+pub use validate::{check_mavlink_url, parse_automaton, parse_channel_layout, parse_loop_sync};
 
 use std::path::{Path, PathBuf};
 use validate::Source;

@@ -123,6 +123,30 @@ impl ChannelLayout {
     }
 }
 
+/// What starts a control tick's computation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LoopSync {
+    /// The tick computes at its deadline with the newest states; the HAL publishes a quarter
+    /// period earlier, so states are about a quarter period old.
+    #[default]
+    Clock,
+    /// The HAL publishes at the tick's deadline; the loop wakes half the sync window earlier
+    /// and polls (spinning) until every robot's new state is in, at most for the window, then
+    /// computes: the command follows the state within microseconds, at the price of a CPU
+    /// spinning for up to the window each tick.
+    State,
+}
+
+impl LoopSync {
+    /// The name used in the configuration.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Clock => "clock",
+            Self::State => "state",
+        }
+    }
+}
+
 /// Loop-wide control settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlConfig {
@@ -132,6 +156,10 @@ pub struct ControlConfig {
     pub automaton: AutomatonKind,
     /// Channel layout of states and commands.
     pub channel_layout: ChannelLayout,
+    /// What starts a tick's computation.
+    pub sync: LoopSync,
+    /// With [`LoopSync::State`]: longest wait for the states in one tick, s.
+    pub sync_window: f64,
     /// Range of the obstacle sensor, m.
     pub sensing_range: f64,
     /// The HAL stops a robot that got no command for this long, s.
@@ -144,6 +172,16 @@ impl ControlConfig {
     /// Control period, s.
     pub fn period(&self) -> f64 {
         1.0 / self.rate_hz
+    }
+
+    /// How far ahead of the control loop's deadlines the HAL publishes, s: a quarter period
+    /// with [`LoopSync::Clock`]; with [`LoopSync::State`] the loop is the one ahead, by half
+    /// the sync window, so the HAL has no lead of its own.
+    pub fn hal_lead(&self) -> f64 {
+        match self.sync {
+            LoopSync::Clock => self.period() / 4.0,
+            LoopSync::State => 0.0,
+        }
     }
 }
 

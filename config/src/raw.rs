@@ -89,6 +89,8 @@ pub struct RawControl {
     pub rate_hz: Option<f64>,
     pub automaton: Option<String>,
     pub channel_layout: Option<String>,
+    pub sync: Option<String>,
+    pub sync_window: Option<f64>,
     pub nav: Option<RawNav>,
     pub formation: Option<RawFormation>,
     pub obstacle: Option<RawObstacleGains>,

@@ -163,6 +163,13 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "unknown channel layout `shared`",
             "control.channel_layout",
         ),
+        ("unknown sync", patched("sync = \"clock\"", "sync = \"data\""), "unknown sync `data`", "control.sync"),
+        (
+            "sync window over half the period",
+            patched("sync = \"clock\"", "sync = \"state\"\nsync_window = 0.006"),
+            "sync_window must be in (0, 0.005] s",
+            "control.sync_window",
+        ),
         (
             "goal in obstacle",
             patched("goals = [[27.0, 8.0]]", "goals = [[20.0, 8.4]]"),

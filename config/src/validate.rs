@@ -120,6 +120,8 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
         rate_hz: 100.0,
         automaton: AutomatonKind::Sliding,
         channel_layout: ChannelLayout::PerRobot,
+        sync: LoopSync::Clock,
+        sync_window: 0.25 / 100.0,
         sensing_range: 3.0,
         command_timeout: 0.5,
         realtime: RealtimeConfig::default(),
@@ -129,6 +131,7 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
     let Some(raw) = raw else {
         return Ok(Gains { params, leader_speed, follower_speed, d_safe_set, control });
     };
+    let top = |k: &'static str| [Seg::Key("control"), Seg::Key(k)];
     let c = |k: &'static str, j: &'static str| vec![Seg::Key("control"), Seg::Key(k), Seg::Key(j)];
     if let Some(rate) = raw.rate_hz {
         let path = [Seg::Key("control"), Seg::Key("rate_hz")];
@@ -144,6 +147,21 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
                 format!("unknown automaton `{a}`, expected `sliding` or `naive`"),
             )
         })?;
+    }
+    control.sync_window = control.period() / 4.0;
+    if let Some(m) = &raw.sync {
+        control.sync = parse_loop_sync(m)
+            .ok_or_else(|| src.invalid(&top("sync"), format!("unknown sync `{m}`, expected `clock` or `state`")))?;
+    }
+    if let Some(w) = raw.sync_window {
+        let half = control.period() / 2.0;
+        if !(w.is_finite() && w > 0.0 && w <= half) {
+            return Err(src.invalid(
+                &top("sync_window"),
+                format!("sync_window must be in (0, {half}] s (half the control period), got {w}"),
+            ));
+        }
+        control.sync_window = w;
     }
     if let Some(l) = &raw.channel_layout {
         control.channel_layout = parse_channel_layout(l).ok_or_else(|| {
@@ -241,6 +259,11 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
     }
     params.automaton = control.automaton;
     Ok(Gains { params, leader_speed, follower_speed, d_safe_set, control })
+}
+
+/// `clock` or `state`.
+pub fn parse_loop_sync(s: &str) -> Option<LoopSync> {
+    [LoopSync::Clock, LoopSync::State].into_iter().find(|l| l.name() == s)
 }
 
 /// `per-robot` or `fleet`.

@@ -3,7 +3,7 @@
 use crate::check_config;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use formation_config::{ChannelLayout, Config, ConfigError};
+use formation_config::{ChannelLayout, Config, ConfigError, LoopSync};
 use formation_control::params::AutomatonKind;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -98,6 +98,9 @@ pub enum Command {
         /// (one of each for the whole fleet).
         #[arg(long, default_value = "per-robot", value_parser = parse_layout)]
         layout: ChannelLayout,
+        /// `clock` (compute at each deadline) or `state` (wait for every robot's new state).
+        #[arg(long, default_value = "clock", value_parser = parse_sync)]
+        sync: LoopSync,
         /// Pin the control loop to this CPU (warns and goes on if not allowed).
         #[arg(long)]
         cpu: Option<usize>,
@@ -175,6 +178,10 @@ pub enum Command {
     },
 }
 
+fn parse_sync(s: &str) -> Result<LoopSync, String> {
+    formation_config::parse_loop_sync(s).ok_or_else(|| format!("expected `clock` or `state`, got `{s}`"))
+}
+
 fn parse_layout(s: &str) -> Result<ChannelLayout, String> {
     formation_config::parse_channel_layout(s).ok_or_else(|| format!("expected `per-robot` or `fleet`, got `{s}`"))
 }
@@ -227,9 +234,9 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Plan { map, from, to, clearance, svg } => {
             crate::plan_cmd::run(&map, from, to, clearance, svg.as_deref())
         }
-        Command::Jitter { rate, robots, duration, layout, cpu, hal_cpu, json, svg } => {
+        Command::Jitter { rate, robots, duration, layout, sync, cpu, hal_cpu, json, svg } => {
             let args =
-                crate::jitter_cmd::JitterArgs { rate_hz: rate, robots, duration, layout, loop_cpu: cpu, hal_cpu };
+                crate::jitter_cmd::JitterArgs { rate_hz: rate, robots, duration, layout, sync, loop_cpu: cpu, hal_cpu };
             let report = crate::jitter_cmd::jitter(args, json.as_deref(), svg.as_deref())?;
             println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(ExitCode::SUCCESS)

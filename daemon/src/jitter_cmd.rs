@@ -4,7 +4,7 @@
 use crate::rt::timing::{Percentiles, Timing};
 use crate::run_cmd::{RunArgs, run};
 use anyhow::{Context, Result, bail};
-use formation_config::ChannelLayout;
+use formation_config::{ChannelLayout, LoopSync};
 use formation_hal::channels::{ChannelError, Channels, SliceSubscriber, Subscriber};
 use formation_hal::wire::StateMsg;
 use plotters::prelude::*;
@@ -24,6 +24,8 @@ pub struct JitterReport {
     pub robots: usize,
     /// `per-robot` or `fleet`.
     pub channel_layout: &'static str,
+    /// `clock` or `state`.
+    pub sync: &'static str,
     /// CPU the control loop was pinned to, if any.
     pub loop_cpu: Option<usize>,
     /// CPU the HAL process was pinned to, if any.
@@ -41,8 +43,10 @@ pub struct JitterReport {
     pub wakeup_latency_us: Percentiles,
     /// |period - nominal period|.
     pub period_jitter_us: Percentiles,
-    /// Wake-up to commands published.
+    /// Start of the computation to commands published.
     pub compute_us: Compute,
+    /// Wake-up to the start of the computation (the wait for the states with state sync).
+    pub sync_wait_us: Compute,
     /// HAL publish of a state to publish of the command computed from it.
     pub state_to_command_us: Compute,
 }
@@ -66,12 +70,13 @@ impl From<Percentiles> for Compute {
 
 /// A synthetic fleet for timing runs: one leader driving east and `robots - 1` l-psi followers
 /// in a grid behind it, each starting in its slot, on an empty map.
-pub fn synthetic_config(fleet: &str, robots: usize, rate_hz: f64, layout: ChannelLayout) -> String {
+pub fn synthetic_config(fleet: &str, robots: usize, rate_hz: f64, layout: ChannelLayout, sync: LoopSync) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "[fleet]\nname = \"{fleet}\"\n\n[control]\nrate_hz = {rate_hz:?}\nchannel_layout = \"{}\"\n",
-        layout.name()
+        "[fleet]\nname = \"{fleet}\"\n\n[control]\nrate_hz = {rate_hz:?}\nchannel_layout = \"{}\"\nsync = \"{}\"\n",
+        layout.name(),
+        sync.name()
     );
     let _ = writeln!(s, "[control.failsafe]\nstale_after = 0.25\ncommand_timeout = 0.5\n");
     let _ = writeln!(s, "[[robots]]\nid = \"r0\"\nrole = \"leader\"\nstart = [0.0, 0.0, 0.0]\n");
@@ -141,6 +146,8 @@ pub struct JitterArgs {
     pub duration: f64,
     /// Channel layout of states and commands.
     pub layout: ChannelLayout,
+    /// What starts a tick's computation.
+    pub sync: LoopSync,
     /// Pin the control loop to this CPU.
     pub loop_cpu: Option<usize>,
     /// Pin the HAL process to this CPU.
@@ -172,7 +179,7 @@ impl Probe {
 
 /// Runs the measurement.
 pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Result<JitterReport> {
-    let JitterArgs { rate_hz, robots, duration, layout, loop_cpu, hal_cpu } = args;
+    let JitterArgs { rate_hz, robots, duration, layout, sync, loop_cpu, hal_cpu } = args;
     if !(1.0..=2000.0).contains(&rate_hz) {
         bail!("--rate must be 1 to 2000 Hz, got {rate_hz}");
     }
@@ -183,7 +190,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
         bail!("--duration must be in (0, 3600] s, got {duration}");
     }
     let fleet = format!("jitter{}", std::process::id());
-    let text = synthetic_config(&fleet, robots, rate_hz, layout);
+    let text = synthetic_config(&fleet, robots, rate_hz, layout, sync);
     let mut cfg = formation_config::load_str(&text, "<jitter fleet>", None).map_err(|e| anyhow::anyhow!("{e}"))?;
     cfg.control.realtime.cpu = loop_cpu;
     let dir = std::env::temp_dir().join(format!("formationd-{fleet}"));
@@ -220,6 +227,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
         rate_hz,
         robots,
         channel_layout: layout.name(),
+        sync: sync.name(),
         loop_cpu: outcome.loop_cpu,
         hal_cpu,
         ticks: t.ticks,
@@ -232,6 +240,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
         wakeup_latency_us: Timing::percentiles(&t.wakeup),
         period_jitter_us: Timing::percentiles(&t.jitter),
         compute_us: Timing::percentiles(&t.compute).into(),
+        sync_wait_us: Timing::percentiles(&t.sync_wait).into(),
         state_to_command_us: Timing::percentiles(&t.state_to_command).into(),
     };
     if let Some(p) = json {

@@ -94,7 +94,7 @@ pub fn run(rovers: usize, telemetry_hz: f64, loop_hz: f64, duration: f64) -> Res
             let _ = backend.write_command(i, &cmd);
         }
         let end = now_ns();
-        timing.record_tick(deadline, wake, end, period);
+        timing.record_tick(deadline, wake, wake, end, period);
         if end - start >= secs_to_ns(duration) {
             break;
         }

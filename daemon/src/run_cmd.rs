@@ -11,7 +11,7 @@ use crate::rt::realtime;
 use crate::rt::systemd::{self, LoopHealth};
 use crate::rt::timing::Timing;
 use anyhow::{Context, Result};
-use formation_config::{Config, HalConfig};
+use formation_config::{Config, HalConfig, LoopSync};
 use formation_hal::bridge::{Bridge, BridgeEvent};
 use formation_hal::channels::Channels;
 use formation_hal::clock::{now_ns, secs_to_ns};
@@ -152,7 +152,10 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let (tx, rx) = ring();
     let logger = spawn_logger(rx, cfg.robots.iter().map(|r| r.id.clone()).collect());
     let health = LoopHealth::new(cfg.robots.len());
-    let mut pacer = Pacer::new(period);
+    let sync_window = secs_to_ns(cfg.control.sync_window);
+    let sync_state = cfg.control.sync == LoopSync::State;
+    // With state sync the loop wakes half the window before the HAL publishes.
+    let mut pacer = Pacer::with_phase(period, if sync_state { sync_window / 2 } else { 0 });
     let mut control = ControlLoop::new(cfg, &channels, goals, tx, Arc::clone(&health), pacer.start())
         .context("opening the control channels")?;
     let server_stop = Arc::new(AtomicBool::new(false));
@@ -194,12 +197,19 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
             result = Err(anyhow::Error::new(e).context("HAL bridge"));
             break;
         }
-        if let Err(e) = control.tick(wake) {
-            result = Err(anyhow::Error::new(e).context("control tick"));
-            break;
-        }
+        // With state sync: wait for the states the HAL publishes from its deadline of this
+        // tick (`deadline + sync_window / 2`) on, until the window closes.
+        let sync =
+            sync_state.then(|| StateSync { published_after: deadline + sync_window / 2, until: wake + sync_window });
+        let ready = match sync_and_tick(&mut control, sync, wake) {
+            Ok(ready) => ready,
+            Err(e) => {
+                result = Err(anyhow::Error::new(e).context("control tick"));
+                break;
+            }
+        };
         let end = now_ns();
-        let on_time = control.timing.record_tick(deadline, wake, end, period);
+        let on_time = control.timing.record_tick(deadline, wake, ready, end, period);
         let counter = if on_time { &health.on_time_ticks } else { &health.missed_ticks };
         counter.fetch_add(1, Ordering::Relaxed);
         max_compute = max_compute.max(end - wake);
@@ -246,6 +256,42 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     result.map(|()| RunOutcome { timing, skipped: pacer.skipped(), loop_cpu: rt.cpu, modes, summary })
 }
 
+/// What a state-synchronous tick waits for.
+#[derive(Debug, Clone, Copy)]
+struct StateSync {
+    /// States published at or after this time (ns) are this tick's.
+    published_after: u64,
+    /// Give up waiting at this time (ns) and compute with what is in.
+    until: u64,
+}
+
+/// One tick: the states (with state sync: polling until every robot's state of this tick is in,
+/// or the window closed), the automata and laws, the commands. Returns when the computation
+/// started.
+#[inline]
+fn sync_and_tick(
+    control: &mut ControlLoop,
+    sync: Option<StateSync>,
+    wake: u64,
+) -> Result<u64, formation_hal::channels::ChannelError> {
+    control.begin_tick(sync.map_or(0, |s| s.published_after));
+    control.poll_states()?;
+    let mut ready = wake;
+    if let Some(StateSync { until, .. }) = sync {
+        while control.fresh_count() < control.len() {
+            ready = now_ns();
+            if ready >= until {
+                break;
+            }
+            std::hint::spin_loop();
+            control.poll_states()?;
+        }
+    }
+    control.compute(ready);
+    control.publish(ready)?;
+    Ok(ready)
+}
+
 fn summary(cfg: &Config, control: &ControlLoop, skipped: u64) -> String {
     let t = &control.timing;
     let w = Timing::percentiles(&t.wakeup);
@@ -281,7 +327,7 @@ pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>) -> Result<
     systemd::ready(&format!("HAL bridge for {} robots", ids.len()));
     tracing::info!(robots = ?ids, "HAL bridge running; Ctrl-C stops");
     let period = secs_to_ns(cfg.control.period());
-    let mut pacer = Pacer::with_phase(period, period / 4);
+    let mut pacer = Pacer::with_phase(period, secs_to_ns(cfg.control.hal_lead()));
     let started = now_ns();
     while !term.load(Ordering::Relaxed) {
         let (_, wake) = pacer.wait();

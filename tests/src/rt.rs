@@ -3,7 +3,7 @@
 
 use crate::alloc_count::allocations;
 use crate::{formationd, workspace};
-use formation_config::ChannelLayout;
+use formation_config::{ChannelLayout, LoopSync};
 use formation_control::automaton::Mode;
 use formation_hal::bridge::Bridge;
 use formation_hal::channels::Channels;
@@ -298,7 +298,7 @@ fn systemd_unit_verifies() {
 }
 
 /// Runs a short `formationd jitter` in `layout` and checks the report.
-fn check_jitter_report(layout: ChannelLayout) {
+fn check_jitter_report(layout: ChannelLayout, sync: LoopSync) {
     let dir = std::env::temp_dir().join(format!("formation-jitter-{}-{}", layout.name(), std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (json, svg) = (dir.join("j.json"), dir.join("j.svg"));
@@ -313,6 +313,8 @@ fn check_jitter_report(layout: ChannelLayout) {
             "2",
             "--layout",
             layout.name(),
+            "--sync",
+            sync.name(),
             "--json",
             json.to_str().unwrap(),
             "--svg",
@@ -325,6 +327,7 @@ fn check_jitter_report(layout: ChannelLayout) {
     assert_eq!(r["rate_hz"], 200.0);
     assert_eq!(r["robots"], 6);
     assert_eq!(r["channel_layout"], layout.name());
+    assert_eq!(r["sync"], sync.name());
     let modes = r["modes_at_end"].as_object().unwrap();
     assert_eq!(modes.values().map(|n| n.as_u64().unwrap()).sum::<u64>(), 6, "{modes:?}");
     let ticks = r["ticks"].as_u64().unwrap();
@@ -342,20 +345,34 @@ fn check_jitter_report(layout: ChannelLayout) {
         );
         assert!(0.0 <= a && a <= b && b <= c && c <= d, "{key}: {p}");
     }
-    for key in ["compute_us", "state_to_command_us"] {
+    for key in ["compute_us", "sync_wait_us", "state_to_command_us"] {
         let p = &r[key];
         let (a, b, d) = (p["p50"].as_f64().unwrap(), p["p99"].as_f64().unwrap(), p["max"].as_f64().unwrap());
         assert!(0.0 < a && a <= b && b <= d, "{key}: {p}");
         // Loose sanity bound only: this machine is shared.
         assert!(a < 100_000.0, "{key} median {a} us");
     }
+    let (wait_p50, wait_max) = (r["sync_wait_us"]["p50"].as_f64().unwrap(), r["sync_wait_us"]["max"].as_f64().unwrap());
+    let s2c = r["state_to_command_us"]["p50"].as_f64().unwrap();
+    match sync {
+        // Clock sync never waits for data.
+        LoopSync::Clock => assert!(wait_max < 1.0, "clock sync waited {wait_max} us"),
+        // State sync waits at most the window (a quarter period, 1250 us; the median, as a
+        // preempted spin can take longer in wall time), and the command follows the state of its
+        // own tick instead of one published a quarter period before the deadline. The bound is
+        // loose on purpose: half the clock mode's lead.
+        LoopSync::State => {
+            assert!(wait_p50 < 1250.0 + 500.0, "state sync waited {wait_p50} us (median)");
+            assert!(s2c < 625.0, "state sync: state-to-command median {s2c} us");
+        }
+    }
     assert!(std::fs::read_to_string(&svg).unwrap().contains("wake-up latency"));
 }
 
 #[test]
 fn jitter_report_is_complete_and_consistent() {
-    check_jitter_report(ChannelLayout::PerRobot);
-    check_jitter_report(ChannelLayout::Fleet);
+    check_jitter_report(ChannelLayout::PerRobot, LoopSync::Clock);
+    check_jitter_report(ChannelLayout::Fleet, LoopSync::State);
 }
 
 /// Runs 3000 ticks of the demo fleet with the simulated HAL in process; returns the allocations
@@ -393,6 +410,38 @@ fn tick_allocations(layout: ChannelLayout, tag: &str) -> (u64, u64) {
     }
     assert!((0..4).all(|i| control.mode(i) != Mode::Failsafe), "{layout:?}: the fleet should be driving");
     (compute_allocs, publish_allocs)
+}
+
+#[test]
+fn state_sync_counts_only_states_of_this_tick() {
+    let (fleet, path) = demo_config_with("sy", ChannelLayout::Fleet);
+    let cfg = formation_config::load_file(&path).unwrap();
+    let channels = Channels::open(&fleet, "sync-test").unwrap();
+    let ids: Vec<&str> = cfg.robots.iter().map(|r| r.id.as_str()).collect();
+    let all: Vec<usize> = (0..ids.len()).collect();
+    let mut hal = HalPorts::open(&channels, ChannelLayout::Fleet, &ids, &all).unwrap();
+    let (tx, _rx) = ring();
+    let mut control = ControlLoop::new(&cfg, &channels, vec![], tx, LoopHealth::new(ids.len()), 0).unwrap();
+    let state = |seq: u64, publish_ns: u64| formation_hal::wire::StateMsg { seq, publish_ns, ..Default::default() };
+    // Robots 0 and 1 published before this tick's HAL deadline (t = 1000), 2 and 3 after.
+    for (i, t) in [(0, 900), (1, 999), (2, 1000), (3, 1200)] {
+        hal.put_state(i, state(1, t)).unwrap();
+    }
+    hal.flush_states().unwrap();
+    control.begin_tick(1000);
+    control.poll_states().unwrap();
+    assert_eq!(control.fresh_count(), 2, "only the states of this tick count");
+    // Newer states of robots 0 and 1 arrive while the loop waits; robot 2's repeats.
+    for (i, seq, t) in [(0, 2, 1100), (1, 2, 1150), (2, 1, 1000)] {
+        hal.put_state(i, state(seq, t)).unwrap();
+    }
+    hal.flush_states().unwrap();
+    control.poll_states().unwrap();
+    assert_eq!(control.fresh_count(), 4);
+    // A new tick starts from zero.
+    control.begin_tick(2000);
+    control.poll_states().unwrap();
+    assert_eq!(control.fresh_count(), 0);
 }
 
 #[test]

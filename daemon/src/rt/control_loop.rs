@@ -33,6 +33,8 @@ pub struct ControlLoop {
     state_seq: Vec<u64>,
     state_publish_ns: Vec<u64>,
     fresh_state: Vec<bool>,
+    fresh_count: usize,
+    fresh_after_ns: u64,
     command_seq: Vec<u64>,
     goals: Vec<Vec<Vec2>>,
     leaders: Vec<usize>,
@@ -80,6 +82,8 @@ impl ControlLoop {
             state_seq: vec![0; n],
             state_publish_ns: vec![0; n],
             fresh_state: vec![false; n],
+            fresh_count: 0,
+            fresh_after_ns: 0,
             command_seq: vec![0; n],
             goals,
             leaders,
@@ -136,14 +140,48 @@ impl ControlLoop {
         secs_since(self.epoch_ns, ns)
     }
 
-    /// Takes the newest state of every robot from the channels.
+    /// Takes the newest state of every robot from the channels (a new tick).
     #[inline]
     pub fn ingest(&mut self) -> Result<(), ChannelError> {
-        let Self { ports, observations, fresh_state, state_seq, state_publish_ns, offsets, epoch_ns, .. } = self;
-        for (o, fresh) in observations.iter_mut().zip(fresh_state.iter_mut()) {
+        self.begin_tick(0);
+        self.poll_states()
+    }
+
+    /// Starts a tick: no state is new yet; [`ControlLoop::fresh_count`] will count the robots
+    /// whose state the HAL published at or after `fresh_after_ns`.
+    #[inline]
+    pub fn begin_tick(&mut self, fresh_after_ns: u64) {
+        for (o, fresh) in self.observations.iter_mut().zip(self.fresh_state.iter_mut()) {
             o.is_new = false;
             *fresh = false;
         }
+        self.fresh_after_ns = fresh_after_ns;
+        self.fresh_count = 0;
+    }
+
+    /// Robots whose state of this tick (published at or after the time given to
+    /// [`ControlLoop::begin_tick`]) has arrived.
+    #[inline]
+    pub fn fresh_count(&self) -> usize {
+        self.fresh_count
+    }
+
+    /// Takes the states that arrived since the last poll into this tick's observations (may be
+    /// called repeatedly while waiting for them).
+    #[inline]
+    pub fn poll_states(&mut self) -> Result<(), ChannelError> {
+        let Self {
+            ports,
+            observations,
+            fresh_state,
+            fresh_count,
+            fresh_after_ns,
+            state_seq,
+            state_publish_ns,
+            offsets,
+            epoch_ns,
+            ..
+        } = self;
         ports.receive_states(|i, s| {
             // Only samples that arrived since the last call come here, but a replay of the one
             // already used (history on reconnect, or an unchanged entry of a fleet sample) is
@@ -152,8 +190,11 @@ impl ControlLoop {
             if s.seq == state_seq[i] && s.publish_ns == state_publish_ns[i] {
                 return;
             }
+            // Counted once per robot and tick: a robot's earlier state this tick was older.
+            let was_current = fresh_state[i] && state_publish_ns[i] >= *fresh_after_ns;
             state_seq[i] = s.seq;
             state_publish_ns[i] = s.publish_ns;
+            *fresh_count += usize::from(!was_current && s.publish_ns >= *fresh_after_ns);
             fresh_state[i] = true;
             let pose = Pose::new(s.x, s.y, s.theta);
             let obstacle = (s.flags & state_flags::OBSTACLE != 0).then(|| {
@@ -236,13 +277,6 @@ impl ControlLoop {
             }
         }
         Ok(())
-    }
-
-    /// One whole tick: ingest, compute, publish.
-    pub fn tick(&mut self, now_ns: u64) -> Result<(), ChannelError> {
-        self.ingest()?;
-        self.compute(now_ns);
-        self.publish(now_ns)
     }
 
     /// Connects the goal server.

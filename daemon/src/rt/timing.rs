@@ -30,8 +30,11 @@ pub struct Timing {
     pub wakeup: Histogram<u64>,
     /// |actual period - nominal period|, ns.
     pub jitter: Histogram<u64>,
-    /// Wake-up to commands published, ns.
+    /// Start of the computation (wake-up, or the states' arrival with state sync) to commands
+    /// published, ns.
     pub compute: Histogram<u64>,
+    /// Wake-up to the start of the computation: the wait for the states with state sync, ns.
+    pub sync_wait: Histogram<u64>,
     /// HAL publish of a state to publish of the command computed from it, ns.
     pub state_to_command: Histogram<u64>,
     /// Ticks that finished after the next deadline.
@@ -64,6 +67,7 @@ impl Timing {
             wakeup: histogram(),
             jitter: histogram(),
             compute: histogram(),
+            sync_wait: histogram(),
             state_to_command: histogram(),
             deadline_misses: 0,
             ticks: 0,
@@ -71,17 +75,19 @@ impl Timing {
         }
     }
 
-    /// Records one tick: it was due at `deadline`, woke at `wake`, finished at `end` (ns);
-    /// `period` is the nominal period. Returns true when the tick was on time.
+    /// Records one tick: it was due at `deadline`, woke at `wake`, started computing at `ready`
+    /// and finished at `end` (ns); `period` is the nominal period. Returns true when the tick
+    /// was on time.
     #[inline]
-    pub fn record_tick(&mut self, deadline: u64, wake: u64, end: u64, period: u64) -> bool {
+    pub fn record_tick(&mut self, deadline: u64, wake: u64, ready: u64, end: u64, period: u64) -> bool {
         self.ticks += 1;
         self.wakeup.saturating_record(wake.saturating_sub(deadline).max(1));
         if let Some(last) = self.last_wake {
             self.jitter.saturating_record(wake.saturating_sub(last).abs_diff(period).max(1));
         }
         self.last_wake = Some(wake);
-        self.compute.saturating_record(end.saturating_sub(wake).max(1));
+        self.sync_wait.saturating_record(ready.saturating_sub(wake).max(1));
+        self.compute.saturating_record(end.saturating_sub(ready).max(1));
         let late = end > deadline + period;
         self.deadline_misses += late as u64;
         !late
@@ -107,12 +113,15 @@ mod tests {
     fn records_misses_and_jitter() {
         let mut t = Timing::new();
         let p = 1_000_000;
-        assert!(t.record_tick(0, 10_000, 200_000, p));
-        assert!(t.record_tick(p, p + 50_000, p + 100_000, p));
-        assert!(!t.record_tick(2 * p, 2 * p + 10_000, 3 * p + 1, p));
+        assert!(t.record_tick(0, 10_000, 10_000, 200_000, p));
+        assert!(t.record_tick(p, p + 50_000, p + 60_000, p + 100_000, p));
+        assert!(!t.record_tick(2 * p, 2 * p + 10_000, 2 * p + 10_000, 3 * p + 1, p));
         assert_eq!((t.ticks, t.deadline_misses), (3, 1));
         assert_eq!(t.jitter.len(), 2);
         let w = Timing::percentiles(&t.wakeup);
         assert!(w.p50 <= w.p99 && w.p99 <= w.max && (w.max - 50.0).abs() < 0.1, "{w:?}");
+        // Compute starts when the states are in; the wait for them is its own histogram.
+        assert!((Timing::percentiles(&t.sync_wait).max - 10.0).abs() < 0.1);
+        assert!((Timing::percentiles(&t.compute).max - 990.0).abs() < 1.0);
     }
 }
