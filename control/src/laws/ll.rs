@@ -8,7 +8,7 @@ use crate::error::{ControlError, ensure_finite};
 use crate::kinematics::Pose;
 use crate::params::{FormationParams, RobotParams};
 use crate::solve::solve_rows;
-use crate::vec2::{Vec2, bearing, e};
+use crate::vec2::{Vec2, bearing};
 
 /// A follower's place relative to two leaders.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,14 +30,25 @@ pub struct LegGeometry {
     pub psi: f64,
     /// `wrap(beta - theta_3)`.
     pub gamma: f64,
+    /// `e(beta)`: the unit vector leader origin -> P.
+    pub radial: Vec2,
 }
 
 impl LegGeometry {
     /// Computes the leg from `leader` to `follower`'s offset point.
     pub fn new(follower: &Pose, leader: &Pose, a: f64) -> Self {
-        let r = follower.offset_point(a) - leader.origin();
+        Self::to_point(follower.offset_point(a), follower.theta, leader)
+    }
+
+    /// The leg from `leader` to the point `p` of a follower with heading `theta`.
+    #[inline]
+    pub fn to_point(p: Vec2, theta: f64, leader: &Pose) -> Self {
+        let r = p - leader.origin();
         let beta = bearing(&r);
-        Self { l: r.norm(), beta, psi: wrap(beta - leader.theta), gamma: wrap(beta - follower.theta) }
+        let l = r.norm();
+        // r / l is e(beta) without the trigonometry; at l = 0 beta = atan2(0, 0) = 0.
+        let radial = if l > 0.0 { r * (1.0 / l) } else { Vec2::new(1.0, 0.0) };
+        Self { l, beta, psi: wrap(beta - leader.theta), gamma: wrap(beta - theta), radial }
     }
 }
 
@@ -64,13 +75,14 @@ pub fn ll_control(
         return Err(ControlError::NonFinite("leader state"));
     }
     ensure_finite("slot", &[slot.l13_d, slot.l23_d])?;
-    let g1 = LegGeometry::new(follower, &leader1.pose, robot.a);
-    let g2 = LegGeometry::new(follower, &leader2.pose, robot.a);
+    let p = follower.offset_point(robot.a);
+    let g1 = LegGeometry::to_point(p, follower.theta, &leader1.pose);
+    let g2 = LegGeometry::to_point(p, follower.theta, &leader2.pose);
     let r = Vec2::new(
         gains.k_ll * (slot.l13_d - g1.l) + leader1.twist.v * g1.psi.cos(),
         gains.k_ll * (slot.l23_d - g2.l) + leader2.twist.v * g2.psi.cos(),
     );
-    let s = solve_rows(e(g1.beta), e(g2.beta), r, gains.eps_sing, gains.lambda0);
+    let s = solve_rows(g1.radial, g2.radial, r, gains.eps_sing, gains.lambda0);
     Ok(LawOutput::from_point_velocity(follower, robot.a, s.q, s.damped))
 }
 
@@ -79,6 +91,7 @@ mod tests {
     use super::*;
     use crate::kinematics::{Twist, integrate};
     use crate::test_support::*;
+    use crate::vec2::e;
     use nalgebra::{Matrix2, Vector3};
     use proptest::prelude::*;
 
