@@ -107,6 +107,9 @@ pub enum Command {
         /// Pin the HAL process to this CPU (another than the loop's, for a clean measurement).
         #[arg(long)]
         hal_cpu: Option<usize>,
+        /// Run the loop (memory locked) and the HAL at this SCHED_FIFO priority (1 to 99).
+        #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99))]
+        fifo: Option<u8>,
         /// Write the report here as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -234,9 +237,17 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Plan { map, from, to, clearance, svg } => {
             crate::plan_cmd::run(&map, from, to, clearance, svg.as_deref())
         }
-        Command::Jitter { rate, robots, duration, layout, sync, cpu, hal_cpu, json, svg } => {
-            let args =
-                crate::jitter_cmd::JitterArgs { rate_hz: rate, robots, duration, layout, sync, loop_cpu: cpu, hal_cpu };
+        Command::Jitter { rate, robots, duration, layout, sync, cpu, hal_cpu, fifo, json, svg } => {
+            let args = crate::jitter_cmd::JitterArgs {
+                rate_hz: rate,
+                robots,
+                duration,
+                layout,
+                sync,
+                loop_cpu: cpu,
+                hal_cpu,
+                fifo,
+            };
             let report = crate::jitter_cmd::jitter(args, json.as_deref(), svg.as_deref())?;
             println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(ExitCode::SUCCESS)

@@ -30,6 +30,8 @@ pub struct JitterReport {
     pub loop_cpu: Option<usize>,
     /// CPU the HAL process was pinned to, if any.
     pub hal_cpu: Option<usize>,
+    /// SCHED_FIFO priority the loop ran at, if asked for and permitted.
+    pub fifo_priority: Option<u8>,
     /// Ticks run.
     pub ticks: u64,
     /// Ticks that finished after the next deadline.
@@ -97,24 +99,26 @@ pub fn synthetic_config(fleet: &str, robots: usize, rate_hz: f64, layout: Channe
     s
 }
 
-fn spawn_hal(config: &Path, cpu: Option<usize>) -> Result<Child> {
+fn spawn_hal(config: &Path, cpu: Option<usize>, fifo: Option<u8>) -> Result<Child> {
+    use crate::rt::realtime::{pin_to_cpu, set_fifo};
+    use std::os::unix::process::CommandExt as _;
     let exe = std::env::current_exe().context("locating the formationd binary")?;
     let mut command = Command::new(exe);
     command.args(["hal", "--config"]).arg(config).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
-    if let Some(cpu) = cpu {
-        use std::os::unix::process::CommandExt as _;
-        // SAFETY: the hook only makes one system call (sched_setaffinity), which is
-        // async-signal-safe, and allocates nothing.
-        unsafe {
-            command.pre_exec(move || {
-                if crate::rt::realtime::pin_to_cpu(cpu) {
-                    Ok(())
-                } else {
-                    Err(std::io::Error::other("cannot pin the HAL process"))
-                }
-            })
-        };
-    }
+    // SAFETY: the hook makes at most two system calls (sched_setaffinity, sched_setscheduler),
+    // both async-signal-safe, and allocates nothing on success.
+    unsafe {
+        command.pre_exec(move || {
+            if cpu.is_some_and(|c| !pin_to_cpu(c)) {
+                return Err(std::io::Error::other("cannot pin the HAL process"));
+            }
+            // Without the rights the HAL runs SCHED_OTHER; the loop warns for both.
+            if let Some(p) = fifo {
+                let _ = set_fifo(p);
+            }
+            Ok(())
+        })
+    };
     command.spawn().with_context(|| match cpu {
         Some(c) => format!("starting the HAL process on CPU {c} (does the CPU exist?)"),
         None => "starting the HAL process".to_string(),
@@ -152,6 +156,8 @@ pub struct JitterArgs {
     pub loop_cpu: Option<usize>,
     /// Pin the HAL process to this CPU.
     pub hal_cpu: Option<usize>,
+    /// Run the loop (with its memory locked) and the HAL at this SCHED_FIFO priority.
+    pub fifo: Option<u8>,
 }
 
 /// Watches the first robot's state, to see when the HAL publishes.
@@ -179,7 +185,7 @@ impl Probe {
 
 /// Runs the measurement.
 pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Result<JitterReport> {
-    let JitterArgs { rate_hz, robots, duration, layout, sync, loop_cpu, hal_cpu } = args;
+    let JitterArgs { rate_hz, robots, duration, layout, sync, loop_cpu, hal_cpu, fifo } = args;
     if !(1.0..=2000.0).contains(&rate_hz) {
         bail!("--rate must be 1 to 2000 Hz, got {rate_hz}");
     }
@@ -193,11 +199,13 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
     let text = synthetic_config(&fleet, robots, rate_hz, layout, sync);
     let mut cfg = formation_config::load_str(&text, "<jitter fleet>", None).map_err(|e| anyhow::anyhow!("{e}"))?;
     cfg.control.realtime.cpu = loop_cpu;
+    cfg.control.realtime.fifo_priority = fifo;
+    cfg.control.realtime.lock_memory = fifo.is_some();
     let dir = std::env::temp_dir().join(format!("formationd-{fleet}"));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("fleet.toml");
     std::fs::write(&path, &text)?;
-    let mut child = spawn_hal(&path, hal_cpu)?;
+    let mut child = spawn_hal(&path, hal_cpu, fifo)?;
     // Wait until the HAL publishes, so the measurement starts with data flowing.
     let probe = Channels::open(&fleet, &format!("jitter-probe-{}", std::process::id()))?;
     let watch = Probe::open(&probe, layout, robots)?;
@@ -230,6 +238,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
         sync: sync.name(),
         loop_cpu: outcome.loop_cpu,
         hal_cpu,
+        fifo_priority: outcome.fifo_priority,
         ticks: t.ticks,
         deadline_misses: t.deadline_misses,
         skipped_ticks: outcome.skipped,

@@ -132,6 +132,8 @@ pub struct RunOutcome {
     pub skipped: u64,
     /// The CPU the loop ran pinned to, if pinning was asked for and allowed.
     pub loop_cpu: Option<usize>,
+    /// The SCHED_FIFO priority the loop ran at, if asked for and allowed.
+    pub fifo_priority: Option<u8>,
     /// Every robot's mode when the loop stopped (before the final zero commands).
     pub modes: Vec<formation_control::automaton::Mode>,
     /// The human-readable summary.
@@ -143,7 +145,6 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let all: Vec<usize> = (0..cfg.robots.len()).collect();
     let goals = crate::simulate::runner_subgoals(cfg).context("planning the mission")?;
     let term = termination_flag()?;
-    let rt = realtime::setup(&cfg.control.realtime);
     let pid = std::process::id();
     let channels =
         Channels::open(&cfg.fleet_name, &format!("formationd-{pid}")).context("opening the iceoryx2 node")?;
@@ -176,6 +177,10 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         if args.no_hal { ", no HAL" } else { "" }
     ));
     let watchdog = systemd::spawn_watchdog(Arc::clone(&health));
+    // Real-time settings last: the helper threads (logger, watchdog, goal server, MAVLink links)
+    // are spawned already, so only this thread runs SCHED_FIFO and is pinned; memory locking
+    // is process-wide.
+    let rt = realtime::setup(&cfg.control.realtime);
     tracing::info!(
         fleet = cfg.fleet_name.as_str(),
         robots = cfg.robots.len(),
@@ -253,7 +258,14 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     drop(control);
     let _ = logger.join();
     let _ = watchdog.join();
-    result.map(|()| RunOutcome { timing, skipped: pacer.skipped(), loop_cpu: rt.cpu, modes, summary })
+    result.map(|()| RunOutcome {
+        timing,
+        skipped: pacer.skipped(),
+        loop_cpu: rt.cpu,
+        fifo_priority: rt.fifo_priority,
+        modes,
+        summary,
+    })
 }
 
 /// What a state-synchronous tick waits for.

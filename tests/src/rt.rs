@@ -221,6 +221,61 @@ fn fleet_layout_across_processes_survives_kill_9() {
     assert_eq!(hal2.term(), Some(0));
 }
 
+/// `(tid, scheduling policy)` of every thread of process `pid` (0 SCHED_OTHER, 1 SCHED_FIFO).
+fn thread_policies(pid: u32) -> Vec<(u32, u32)> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap().flatten() {
+        let Ok(stat) = std::fs::read_to_string(entry.path().join("stat")) else { continue };
+        // Fields after the parenthesised name start at field 3; the policy is field 41.
+        let rest = &stat[stat.rfind(')').unwrap() + 1..];
+        let policy = rest.split_whitespace().nth(41 - 3).unwrap().parse().unwrap();
+        out.push((entry.file_name().to_str().unwrap().parse().unwrap(), policy));
+    }
+    out
+}
+
+#[test]
+fn realtime_settings_apply_to_the_loop_thread_only_or_warn() {
+    let (_fleet, path) = demo_config("rt");
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    assert!(!text.contains("[control.realtime]"), "the demo sets real-time options itself");
+    text.push_str("\n[control.realtime]\nfifo_priority = 10\nlock_memory = true\n");
+    std::fs::write(&path, text).unwrap();
+    // What this machine allows: root in CI may or may not hold CAP_SYS_NICE / CAP_IPC_LOCK.
+    let fifo_allowed = Command::new("chrt").args(["-f", "10", "true"]).status().unwrap().success();
+    let log = path.with_extension("log");
+    let mut child = Command::new(formationd())
+        .args(["run", "--no-goal-server", "--duration", "3", "--config", path.to_str().unwrap()])
+        .env("NO_COLOR", "1")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = child.id();
+    let policies = thread_policies(pid);
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let locked_kb: u64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmLck:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap();
+    assert_eq!(child.wait().unwrap().code(), Some(0));
+    let log = std::fs::read_to_string(&log).unwrap();
+    let fifo: Vec<u32> = policies.iter().filter(|(_, p)| *p == 1).map(|(t, _)| *t).collect();
+    assert!(policies.len() > 1, "the daemon has helper threads: {policies:?}");
+    if fifo_allowed {
+        // Only the loop (the main thread) is real-time: the logger, watchdog and backend
+        // threads must not compete with it at its priority.
+        assert_eq!(fifo, [pid], "threads and policies: {policies:?}");
+        assert!(locked_kb > 0, "mlockall did not lock memory: {status}");
+        assert!(!log.contains("running without it"), "{log}");
+    } else {
+        assert!(fifo.is_empty(), "{policies:?}");
+        assert!(log.contains("cannot switch to SCHED_FIFO priority 10"), "{log}");
+    }
+}
+
 #[test]
 fn systemd_notify_ready_watchdog_stopping_in_order() {
     use std::os::unix::net::UnixDatagram;

@@ -36,6 +36,14 @@ pub fn pin_to_cpu(cpu: usize) -> bool {
     }
 }
 
+/// Switches the calling thread to SCHED_FIFO at `priority`; false when not permitted.
+/// Async-signal-safe (one system call), so it may run between fork and exec.
+pub fn set_fifo(priority: u8) -> bool {
+    let param = libc::sched_param { sched_priority: i32::from(priority) };
+    // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
+}
+
 /// Applies `cfg` to the calling thread (and the process for memory locking).
 pub fn setup(cfg: &RealtimeConfig) -> RealtimeStatus {
     let mut status = RealtimeStatus::default();
@@ -55,9 +63,7 @@ pub fn setup(cfg: &RealtimeConfig) -> RealtimeStatus {
         }
     }
     if let Some(prio) = cfg.fifo_priority {
-        let param = libc::sched_param { sched_priority: i32::from(prio) };
-        // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+        if set_fifo(prio) {
             status.fifo_priority = Some(prio);
         } else {
             warn(&format!(
