@@ -98,6 +98,10 @@ pub struct RealtimeConfig {
     pub lock_memory: bool,
     /// Pin the loop to this CPU.
     pub cpu: Option<usize>,
+    /// Stop sleeping this long before each deadline and spin to it, s (0: sleep all the way).
+    /// A spinning core never idles, so it wakes on time and with warm caches, at the price of
+    /// the CPU time spun; a spin of a whole period never sleeps.
+    pub spin: f64,
 }
 
 /// How the states and commands of a fleet travel over iceoryx2.

@@ -160,6 +160,7 @@ pub struct RawRealtime {
     pub fifo_priority: Option<u8>,
     pub lock_memory: Option<bool>,
     pub cpu: Option<usize>,
+    pub spin: Option<f64>,
 }
 
 /// `[map]`: either `file = "..."` or inline `bounds` and `obstacles`.

@@ -165,6 +165,12 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
         ),
         ("unknown sync", patched("sync = \"clock\"", "sync = \"data\""), "unknown sync `data`", "control.sync"),
         (
+            "spin over a period",
+            patched("sync = \"clock\"", "sync = \"clock\"\n\n[control.realtime]\nspin = 0.02"),
+            "spin must be between 0 and the control period (0.01 s)",
+            "control.realtime.spin",
+        ),
+        (
             "sync window over half the period",
             patched("sync = \"clock\"", "sync = \"state\"\nsync_window = 0.006"),
             "sync_window must be in (0, 0.005] s",

@@ -244,10 +244,19 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
                 src.invalid(&c("realtime", "fifo_priority"), format!("SCHED_FIFO priority must be 1 to 99, got {p}"))
             );
         }
+        let spin = rt.spin.unwrap_or(0.0);
+        let period = control.period();
+        if !(spin.is_finite() && (0.0..=period).contains(&spin)) {
+            return Err(src.invalid(
+                &c("realtime", "spin"),
+                format!("spin must be between 0 and the control period ({period} s), got {spin}"),
+            ));
+        }
         control.realtime = RealtimeConfig {
             fifo_priority: rt.fifo_priority,
             lock_memory: rt.lock_memory.unwrap_or(false),
             cpu: rt.cpu,
+            spin,
         };
     }
     let period = control.period();

@@ -110,6 +110,9 @@ pub enum Command {
         /// Run the loop (memory locked) and the HAL at this SCHED_FIFO priority (1 to 99).
         #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99))]
         fifo: Option<u8>,
+        /// Spin this long (s) before each deadline instead of sleeping (at most the period).
+        #[arg(long, default_value_t = 0.0)]
+        spin: f64,
         /// Write the report here as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -237,7 +240,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Plan { map, from, to, clearance, svg } => {
             crate::plan_cmd::run(&map, from, to, clearance, svg.as_deref())
         }
-        Command::Jitter { rate, robots, duration, layout, sync, cpu, hal_cpu, fifo, json, svg } => {
+        Command::Jitter { rate, robots, duration, layout, sync, cpu, hal_cpu, fifo, spin, json, svg } => {
             let args = crate::jitter_cmd::JitterArgs {
                 rate_hz: rate,
                 robots,
@@ -247,6 +250,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 loop_cpu: cpu,
                 hal_cpu,
                 fifo,
+                spin,
             };
             let report = crate::jitter_cmd::jitter(args, json.as_deref(), svg.as_deref())?;
             println!("{}", serde_json::to_string_pretty(&report)?);

@@ -32,6 +32,8 @@ pub struct JitterReport {
     pub hal_cpu: Option<usize>,
     /// SCHED_FIFO priority the loop ran at, if asked for and permitted.
     pub fifo_priority: Option<u8>,
+    /// Seconds the loop spun before each deadline instead of sleeping.
+    pub spin_s: f64,
     /// Ticks run.
     pub ticks: u64,
     /// Ticks that finished after the next deadline.
@@ -158,6 +160,8 @@ pub struct JitterArgs {
     pub hal_cpu: Option<usize>,
     /// Run the loop (with its memory locked) and the HAL at this SCHED_FIFO priority.
     pub fifo: Option<u8>,
+    /// The loop spins this long before each deadline instead of sleeping, s.
+    pub spin: f64,
 }
 
 /// Watches the first robot's state, to see when the HAL publishes.
@@ -185,12 +189,15 @@ impl Probe {
 
 /// Runs the measurement.
 pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Result<JitterReport> {
-    let JitterArgs { rate_hz, robots, duration, layout, sync, loop_cpu, hal_cpu, fifo } = args;
+    let JitterArgs { rate_hz, robots, duration, layout, sync, loop_cpu, hal_cpu, fifo, spin } = args;
     if !(1.0..=2000.0).contains(&rate_hz) {
         bail!("--rate must be 1 to 2000 Hz, got {rate_hz}");
     }
     if robots == 0 || robots > formation_hal::wire::MAX_STATUS_ROBOTS {
         bail!("--robots must be 1 to {}, got {robots}", formation_hal::wire::MAX_STATUS_ROBOTS);
+    }
+    if !(spin.is_finite() && spin >= 0.0 && spin <= 1.0 / rate_hz) {
+        bail!("--spin must be between 0 and the period ({} s), got {spin}", 1.0 / rate_hz);
     }
     if !(duration > 0.0 && duration <= 3600.0) {
         bail!("--duration must be in (0, 3600] s, got {duration}");
@@ -201,6 +208,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
     cfg.control.realtime.cpu = loop_cpu;
     cfg.control.realtime.fifo_priority = fifo;
     cfg.control.realtime.lock_memory = fifo.is_some();
+    cfg.control.realtime.spin = spin;
     let dir = std::env::temp_dir().join(format!("formationd-{fleet}"));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("fleet.toml");
@@ -239,6 +247,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
         loop_cpu: outcome.loop_cpu,
         hal_cpu,
         fifo_priority: outcome.fifo_priority,
+        spin_s: spin,
         ticks: t.ticks,
         deadline_misses: t.deadline_misses,
         skipped_ticks: outcome.skipped,

@@ -154,9 +154,12 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let logger = spawn_logger(rx, cfg.robots.iter().map(|r| r.id.clone()).collect());
     let health = LoopHealth::new(cfg.robots.len());
     let sync_window = secs_to_ns(cfg.control.sync_window);
-    let sync_state = cfg.control.sync == LoopSync::State;
-    // With state sync the loop wakes half the window before the HAL publishes.
-    let mut pacer = Pacer::with_phase(period, if sync_state { sync_window / 2 } else { 0 });
+    // With the HAL in this process the bridge steps right before each tick, so the states are
+    // always the tick's; state sync is for a HAL in another process. There the loop wakes half
+    // the window before the HAL publishes.
+    let sync_state = cfg.control.sync == LoopSync::State && args.no_hal;
+    let mut pacer = Pacer::with_phase(period, if sync_state { sync_window / 2 } else { 0 })
+        .spinning(secs_to_ns(cfg.control.realtime.spin));
     let mut control = ControlLoop::new(cfg, &channels, goals, tx, Arc::clone(&health), pacer.start())
         .context("opening the control channels")?;
     let server_stop = Arc::new(AtomicBool::new(false));
@@ -203,9 +206,9 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
             break;
         }
         // With state sync: wait for the states the HAL publishes from its deadline of this
-        // tick (`deadline + sync_window / 2`) on, until the window closes.
-        let sync =
-            sync_state.then(|| StateSync { published_after: deadline + sync_window / 2, until: wake + sync_window });
+        // tick (`deadline + sync_window / 2`) on, until the window closes half a window later.
+        let sync = sync_state
+            .then(|| StateSync { published_after: deadline + sync_window / 2, until: deadline + sync_window });
         let ready = match sync_and_tick(&mut control, sync, wake) {
             Ok(ready) => ready,
             Err(e) => {

@@ -1,6 +1,7 @@
-//! The HAL bridge: backend states to the state channels, command channels to the backend (through
-//! [`HalPorts`], whichever the channel layout), and the HAL-side failsafe: a robot that gets no command for `command_timeout` is stopped by the
-//! bridge itself, so a dead control loop never leaves rovers driving.
+//! The HAL bridge: backend states to the state channels, command channels to the backend
+//! (through [`HalPorts`], whichever the channel layout), and the HAL-side failsafe: a robot that
+//! gets no command for `command_timeout` is stopped by the bridge itself, so a dead control loop
+//! never leaves rovers driving.
 
 use crate::backend::{Backend, BackendError, Health, WheelCommand};
 use crate::channels::ChannelError;

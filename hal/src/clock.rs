@@ -35,6 +35,21 @@ pub fn sleep_until_ns(deadline_ns: u64) {
     }
 }
 
+/// Sleeps until `spin_ns` before the absolute deadline, then spins (reading the clock) until the
+/// deadline: the core stays awake for the last stretch, so it does not pay the wake-up from an
+/// idle state. `spin_ns = 0` is [`sleep_until_ns`].
+#[inline]
+pub fn sleep_then_spin_until_ns(deadline_ns: u64, spin_ns: u64) {
+    if spin_ns > 0 {
+        sleep_until_ns(deadline_ns.saturating_sub(spin_ns));
+        while now_ns() < deadline_ns {
+            std::hint::spin_loop();
+        }
+    } else {
+        sleep_until_ns(deadline_ns);
+    }
+}
+
 /// Seconds to nanoseconds, saturating at zero for negative input.
 #[inline]
 pub fn secs_to_ns(s: f64) -> u64 {
@@ -56,5 +71,14 @@ mod tests {
         let t = now_ns();
         sleep_until_ns(t - 1_000_000);
         assert!(now_ns() - t < 50_000_000);
+    }
+
+    #[test]
+    fn spins_to_the_deadline_never_before() {
+        for spin in [0, 200_000, 10_000_000] {
+            let deadline = now_ns() + 2_000_000;
+            sleep_then_spin_until_ns(deadline, spin);
+            assert!(now_ns() >= deadline, "spin {spin} ns: woke early");
+        }
     }
 }

@@ -238,7 +238,7 @@ fn thread_policies(pid: u32) -> Vec<(u32, u32)> {
 fn realtime_settings_apply_to_the_loop_thread_only_or_warn() {
     let (_fleet, path) = demo_config("rt");
     let mut text = std::fs::read_to_string(&path).unwrap();
-    assert!(!text.contains("[control.realtime]"), "the demo sets real-time options itself");
+    assert!(!text.lines().any(|l| l.starts_with("[control.realtime]")), "the demo sets real-time options itself");
     text.push_str("\n[control.realtime]\nfifo_priority = 10\nlock_memory = true\n");
     std::fs::write(&path, text).unwrap();
     // What this machine allows: root in CI may or may not hold CAP_SYS_NICE / CAP_IPC_LOCK.

@@ -1,7 +1,7 @@
 //! Fixed-rate pacing on absolute deadlines: tick k is due at `start + k * period`. A late tick
 //! does not shift the schedule; ticks more than one period behind are skipped and counted.
 
-use formation_hal::clock::{now_ns, sleep_until_ns};
+use formation_hal::clock::{now_ns, sleep_then_spin_until_ns};
 
 /// The deadline schedule of a fixed-rate loop.
 #[derive(Debug, Clone, Copy)]
@@ -10,6 +10,7 @@ pub struct Pacer {
     period: u64,
     next: u64,
     skipped: u64,
+    spin: u64,
 }
 
 impl Pacer {
@@ -27,7 +28,12 @@ impl Pacer {
         let period = period_ns.max(1);
         let lead = lead_ns % period;
         let start = (now_ns() / period + 2) * period - lead;
-        Self { start, period, next: start, skipped: 0 }
+        Self { start, period, next: start, skipped: 0, spin: 0 }
+    }
+
+    /// The same schedule, spinning the last `spin_ns` before each deadline instead of sleeping.
+    pub fn spinning(self, spin_ns: u64) -> Self {
+        Self { spin: spin_ns, ..self }
     }
 
     /// The period, ns.
@@ -49,7 +55,7 @@ impl Pacer {
     #[inline]
     pub fn wait(&mut self) -> (u64, u64) {
         let deadline = self.next;
-        sleep_until_ns(deadline);
+        sleep_then_spin_until_ns(deadline, self.spin);
         let wake = now_ns();
         self.next += self.period;
         if wake > self.next {
