@@ -216,20 +216,39 @@ impl Channels {
         &self.fleet
     }
 
-    fn service<T: Debug + ZeroCopySend + Copy + 'static>(
+    /// The builder of the publish-subscribe service `name` with payload `P` (one type, or a slice
+    /// of one type per robot), with the settings every Formation process must agree on.
+    fn builder<P: Debug + IceoryxSend + ?Sized + 'static>(
         &self,
         name: &str,
-    ) -> Result<PortFactory<ipc::Service, T, ()>, ChannelError> {
+    ) -> Result<iceoryx2::service::builder::publish_subscribe::Builder<P, (), ipc::Service>, ChannelError> {
         let sname = ServiceName::new(name).map_err(|_| ChannelError::Name(name.to_string()))?;
-        self.node
+        Ok(self
+            .node
             .service_builder(&sname)
-            .publish_subscribe::<T>()
+            .publish_subscribe::<P>()
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .subscriber_max_buffer_size(BUFFER)
             .history_size(1)
-            .enable_safe_overflow(true)
+            .enable_safe_overflow(true))
+    }
+
+    fn service<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+    ) -> Result<PortFactory<ipc::Service, T, ()>, ChannelError> {
+        self.builder::<T>(name)?
+            .open_or_create()
+            .map_err(|e| ChannelError::Service { service: name.to_string(), reason: e.to_string() })
+    }
+
+    fn slice_service<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+    ) -> Result<PortFactory<ipc::Service, [T], ()>, ChannelError> {
+        self.builder::<[T]>(name)?
             .open_or_create()
             .map_err(|e| ChannelError::Service { service: name.to_string(), reason: e.to_string() })
     }
@@ -252,24 +271,6 @@ impl Channels {
             .create()
             .map_err(|e| ChannelError::Port { service: name.to_string(), reason: e.to_string() })?;
         Ok(Subscriber { inner })
-    }
-
-    fn slice_service<T: Debug + ZeroCopySend + Copy + 'static>(
-        &self,
-        name: &str,
-    ) -> Result<PortFactory<ipc::Service, [T], ()>, ChannelError> {
-        let sname = ServiceName::new(name).map_err(|_| ChannelError::Name(name.to_string()))?;
-        self.node
-            .service_builder(&sname)
-            .publish_subscribe::<[T]>()
-            .max_publishers(MAX_PUBLISHERS)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
-            .subscriber_max_buffer_size(BUFFER)
-            .history_size(1)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|e| ChannelError::Service { service: name.to_string(), reason: e.to_string() })
     }
 
     fn slice_publisher<T: Debug + ZeroCopySend + Copy + 'static>(
