@@ -108,11 +108,18 @@ fn spawn_hal(config: &Path, cpu: Option<usize>, fifo: Option<u8>) -> Result<Chil
     let mut command = Command::new(exe);
     command.args(["hal", "--config"]).arg(config).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
     // SAFETY: the hook makes at most two system calls (sched_setaffinity, sched_setscheduler),
-    // both async-signal-safe, and allocates nothing on success.
+    // both async-signal-safe, and allocates nothing (an OS error is a plain code).
     unsafe {
         command.pre_exec(move || {
-            if cpu.is_some_and(|c| !pin_to_cpu(c)) {
-                return Err(std::io::Error::other("cannot pin the HAL process"));
+            if let Some(c) = cpu
+                && !pin_to_cpu(c)
+            {
+                let beyond = c >= libc::CPU_SETSIZE as usize;
+                return Err(if beyond {
+                    std::io::Error::from_raw_os_error(libc::EINVAL)
+                } else {
+                    std::io::Error::last_os_error()
+                });
             }
             // Without the rights the HAL runs SCHED_OTHER; the loop warns for both.
             if let Some(p) = fifo {
