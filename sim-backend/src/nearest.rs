@@ -47,45 +47,37 @@ impl NearestRobots {
         self.nearest.resize(discs.len(), None);
         for (i, &(centre, radius)) in discs.iter().enumerate() {
             let mut best: Option<Neighbour> = None;
-            let mut consider = |j: usize| {
-                if j == i {
-                    return;
-                }
-                let (c, r) = discs[j];
-                let clearance = (c - centre).norm() - r - radius;
-                if best.is_none_or(|b| clearance < b.clearance || (clearance == b.clearance && j < b.index)) {
-                    best = Some(Neighbour { index: j, clearance });
-                }
-            };
             let (kx, ky) = self.cell_of(centre);
             for dx in -1..=1 {
                 for dy in -1..=1 {
                     let key = (kx.saturating_add(dx), ky.saturating_add(dy));
                     let start = self.sorted.partition_point(|e| (e.0, e.1) < key);
                     for e in self.sorted[start..].iter().take_while(|e| (e.0, e.1) == key) {
-                        consider(e.2);
+                        best = closer(discs, i, e.2, best);
                     }
                 }
             }
             // Every robot outside the 3 x 3 block has its centre at least one cell away.
-            let proven = best.is_some_and(|b| b.clearance < self.cell - r_max - radius);
-            if !proven {
-                best = None;
-                let mut consider_all = |j: usize| {
-                    if j == i {
-                        return;
-                    }
-                    let (c, r) = discs[j];
-                    let clearance = (c - centre).norm() - r - radius;
-                    if best.is_none_or(|b| clearance < b.clearance) {
-                        best = Some(Neighbour { index: j, clearance });
-                    }
-                };
-                (0..discs.len()).for_each(&mut consider_all);
+            if !best.is_some_and(|b| b.clearance < self.cell - r_max - radius) {
+                best = (0..discs.len()).fold(None, |b, j| closer(discs, i, j, b));
             }
             self.nearest[i] = best;
         }
         &self.nearest
+    }
+}
+
+/// `best`, or robot `j` if it is a closer neighbour of robot `i` (ties go to the lower index).
+#[inline]
+fn closer(discs: &[(Vec2, f64)], i: usize, j: usize, best: Option<Neighbour>) -> Option<Neighbour> {
+    if j == i {
+        return best;
+    }
+    let clearance = (discs[j].0 - discs[i].0).norm() - discs[j].1 - discs[i].1;
+    if best.is_none_or(|b| clearance < b.clearance || (clearance == b.clearance && j < b.index)) {
+        Some(Neighbour { index: j, clearance })
+    } else {
+        best
     }
 }
 
