@@ -64,7 +64,7 @@ fn laws(c: &mut Criterion) {
         let view = LeaderView::new(leader, 0.01, true);
         b.iter(|| {
             a.step(
-                black_box(&FollowerInput { pose, data_age: 0.0, obstacle: Some(ob), leaders: [Some(view), None] }),
+                black_box(&FollowerInput { pose, data_age: 0.0, obstacle: Some(ob), leaders: [Some(&view), None] }),
                 &p,
             )
         })

@@ -191,7 +191,20 @@ impl FleetController {
         goals: &[G],
         out: &mut [RobotCommand],
     ) {
-        // Every follower of a leader sees the same dead-reckoned view: compute it once.
+        self.begin_tick(now, observations);
+        for k in 0..self.order.len() {
+            let i = self.order[k];
+            out[i] = self.step_robot(i, now, dt, &observations[i], goals[i].as_ref());
+        }
+    }
+
+    /// The first half of [`FleetController::tick`]: how every follower sees its leaders this
+    /// tick, dead-reckoned once per leader from `observations`.
+    ///
+    /// After it, the robots are independent: [`FleetController::step_robot`] may run them in any
+    /// order (a follower uses its leader's observed state, not the leader's new command), for
+    /// example interleaved with writing each command into a loaned sample.
+    pub fn begin_tick(&mut self, now: f64, observations: &[Observation]) {
         for &j in &self.leaders {
             let lo = &observations[j];
             self.views[j] = lo.valid.then(|| {
@@ -199,30 +212,39 @@ impl FleetController {
                 LeaderView::new(LeaderState { pose: lo.pose, twist: lo.twist }, age, lo.is_new)
             });
         }
-        for k in 0..self.order.len() {
-            let i = self.order[k];
-            let ob = &observations[i];
-            let slot = &mut self.slots[i];
-            let age = if ob.valid && !ob.unhealthy { now - ob.stamp } else { f64::INFINITY };
-            let step = match &mut slot.automaton {
-                Automaton::Leader(l) => {
-                    let input =
-                        LeaderInput { pose: ob.pose, data_age: age, obstacle: ob.obstacle, goals: goals[i].as_ref() };
-                    l.step(&input, &slot.params)
-                }
-                Automaton::Follower { automaton, leaders } => {
-                    let view = |j: Option<usize>| self.views[j?];
-                    let input = FollowerInput {
-                        pose: ob.pose,
-                        data_age: age,
-                        obstacle: ob.obstacle,
-                        leaders: [view(leaders[0]), view(leaders[1])],
-                    };
-                    automaton.step(&input, &slot.params)
-                }
-            };
-            let drive = slot.limiter.apply(step.twist, &slot.params.robot, dt);
-            out[i] = RobotCommand { drive, step: Some(step) };
-        }
+    }
+
+    /// Robot `i`'s automaton, law and drive limits for the tick begun by
+    /// [`FleetController::begin_tick`] at `now`; `observation` is its own, `goals` its sub-goals.
+    #[inline]
+    pub fn step_robot(
+        &mut self,
+        i: usize,
+        now: f64,
+        dt: f64,
+        observation: &Observation,
+        goals: &[Vec2],
+    ) -> RobotCommand {
+        let ob = observation;
+        let slot = &mut self.slots[i];
+        let age = if ob.valid && !ob.unhealthy { now - ob.stamp } else { f64::INFINITY };
+        let step = match &mut slot.automaton {
+            Automaton::Leader(l) => {
+                let input = LeaderInput { pose: ob.pose, data_age: age, obstacle: ob.obstacle, goals };
+                l.step(&input, &slot.params)
+            }
+            Automaton::Follower { automaton, leaders } => {
+                let view = |j: Option<usize>| self.views[j?].as_ref();
+                let input = FollowerInput {
+                    pose: ob.pose,
+                    data_age: age,
+                    obstacle: ob.obstacle,
+                    leaders: [view(leaders[0]), view(leaders[1])],
+                };
+                automaton.step(&input, &slot.params)
+            }
+        };
+        let drive = slot.limiter.apply(step.twist, &slot.params.robot, dt);
+        RobotCommand { drive, step: Some(step) }
     }
 }

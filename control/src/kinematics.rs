@@ -42,6 +42,45 @@ impl Pose {
     }
 }
 
+/// A pose with the unit vector of its heading, `e(theta)`, computed once.
+///
+/// Every law of one tick needs `cos theta` and `sin theta` of the same robot (for its offset
+/// point, for `M(theta)^-1`, for the bearings relative to it); a frame computes them once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frame {
+    /// The pose.
+    pub pose: Pose,
+    /// `e(pose.theta) = (cos theta, sin theta)`.
+    pub heading: Vec2,
+}
+
+impl Frame {
+    /// The frame of `pose`.
+    #[inline]
+    pub fn new(pose: Pose) -> Self {
+        Self { pose, heading: e(pose.theta) }
+    }
+
+    /// The axle centre as a vector.
+    #[inline]
+    pub fn origin(&self) -> Vec2 {
+        self.pose.origin()
+    }
+
+    /// The offset point `P` at distance `a` ahead of the axle centre.
+    #[inline]
+    pub fn offset_point(&self, a: f64) -> Vec2 {
+        self.origin() + a * self.heading
+    }
+
+    /// [`twist_for_offset_velocity`] without recomputing the heading.
+    #[inline]
+    pub fn twist_for_offset_velocity(&self, a: f64, q: Vec2) -> Twist {
+        let (c, s) = (self.heading.x, self.heading.y);
+        Twist { v: c * q.x + s * q.y, omega: (c * q.y - s * q.x) / a }
+    }
+}
+
 /// Unicycle input: forward speed `v` (m/s) and yaw rate `omega` (rad/s).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Twist {
@@ -78,8 +117,7 @@ pub fn offset_point_velocity(theta: f64, a: f64, u: Twist) -> Vec2 {
 /// `M^-1 = [[cos, sin], [-sin/a, cos/a]]`; `a > 0` is a configuration invariant.
 #[inline]
 pub fn twist_for_offset_velocity(theta: f64, a: f64, q: Vec2) -> Twist {
-    let (s, c) = theta.sin_cos();
-    Twist { v: c * q.x + s * q.y, omega: (c * q.y - s * q.x) / a }
+    Frame::new(Pose { x: 0.0, y: 0.0, theta }).twist_for_offset_velocity(a, q)
 }
 
 /// Exact integration of the unicycle over `dt` with the input held constant (zero-order hold).
@@ -118,6 +156,17 @@ mod tests {
             prop_assert!((back_u.v - u.v).abs() < 1e-9 && (back_u.omega - u.omega).abs() < 1e-9);
             let m = nalgebra::Matrix2::new(pose.theta.cos(), -a * pose.theta.sin(), pose.theta.sin(), a * pose.theta.cos());
             prop_assert!((m.determinant() - a).abs() < 1e-12);
+        }
+
+        /// A frame gives the same offset point and inverse map as the pose it was made of.
+        #[test]
+        fn frame_matches_pose(pose in pose_strategy(), q in twist_strategy(), a in 0.05f64..0.19) {
+            let f = Frame::new(pose);
+            prop_assert_eq!(f.offset_point(a), pose.offset_point(a));
+            let qv = Vec2::new(q.v, q.omega);
+            let (s, c) = pose.theta.sin_cos();
+            let u = f.twist_for_offset_velocity(a, qv);
+            prop_assert_eq!(u, Twist { v: c * qv.x + s * qv.y, omega: (c * qv.y - s * qv.x) / a });
         }
 
         /// The exact integrator matches a fine RK4 integration.

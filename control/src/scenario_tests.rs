@@ -115,7 +115,7 @@ fn lpsi_run(slot: LPsiSlot, offset: Vec2, heading_offset: f64, straight: bool) -
         f = integrate(&f, u, DT);
         leader.step(if straight { Twist::new(0.3, 0.0) } else { curve(t) }, &lp);
         let g = LPsiGeometry::new(&f, &leader.pose, fp.robot.a);
-        let (el, epsi) = ((slot.l_d - g.l).abs(), wrap(slot.psi_d - g.psi).abs());
+        let (el, epsi) = ((slot.l_d - g.l).abs(), wrap(slot.psi_d - g.psi()).abs());
         let good = el < 0.02 && epsi < 0.02;
         match (good, settle) {
             (true, None) => settle = Some(t + DT),
@@ -379,6 +379,8 @@ fn fleet_run(center: Vec2, radius: f64, kind: AutomatonKind, duration: f64) -> F
         });
     }
     let mut fleet = FleetController::new(&setups, &[0, 1, 2, 3]);
+    // Stepped robot by robot in the reverse order: must command exactly what `tick` commands.
+    let mut mirror = fleet.clone();
     let mut poses = vec![Pose::new(0.0, 0.0, 0.0)];
     for s in slots {
         poses.push(slot_start(&poses[0], &s, fp.robot.a, Vec2::zeros(), 0.0));
@@ -412,6 +414,10 @@ fn fleet_run(center: Vec2, radius: f64, kind: AutomatonKind, duration: f64) -> F
             };
         }
         fleet.tick(t, DT, &obs, &goal_refs, &mut cmds);
+        mirror.begin_tick(t, &obs);
+        for i in (0..4).rev() {
+            assert_eq!(mirror.step_robot(i, t, DT, &obs[i], goal_refs[i]), cmds[i], "robot {i} at {t}");
+        }
         for i in 0..4 {
             let c = cmds[i];
             assert!(c.drive.twist.is_finite());
@@ -431,7 +437,7 @@ fn fleet_run(center: Vec2, radius: f64, kind: AutomatonKind, duration: f64) -> F
     }
     for (k, s) in slots.iter().enumerate() {
         let g = LPsiGeometry::new(&poses[k + 1], &poses[0], 0.1);
-        run.final_errors.push(((s.l_d - g.l).abs(), wrap(s.psi_d - g.psi).abs()));
+        run.final_errors.push(((s.l_d - g.l).abs(), wrap(s.psi_d - g.psi()).abs()));
     }
     run
 }
@@ -488,7 +494,8 @@ fn dropout(gap: f64) -> (Option<f64>, Option<f64>, f64, bool, f64) {
             last_msg = (t, leader.state());
         }
         let view = LeaderView::new(last_msg.1, t - last_msg.0, is_new);
-        let out = aut.step(&FollowerInput { pose: f, data_age: 0.0, obstacle: None, leaders: [Some(view), None] }, &fp);
+        let out =
+            aut.step(&FollowerInput { pose: f, data_age: 0.0, obstacle: None, leaders: [Some(&view), None] }, &fp);
         if out.mode == Mode::Failsafe && failsafe_at.is_none() {
             failsafe_at = Some(t);
         }

@@ -23,6 +23,14 @@ pub fn cross(u: &Vec2, w: &Vec2) -> f64 {
     u.x * w.y - u.y * w.x
 }
 
+/// Length and direction of `r`: `(|r|, r / |r|)`, with the direction `+x` for the zero vector
+/// (the direction of `bearing(0) = atan2(0, 0) = 0`).
+#[inline]
+pub fn length_and_direction(r: Vec2) -> (f64, Vec2) {
+    let l = r.norm();
+    (l, if l > 0.0 { r * (1.0 / l) } else { Vec2::new(1.0, 0.0) })
+}
+
 /// Bearing of a vector, `atan2(y, x)`.
 #[inline]
 pub fn bearing(v: &Vec2) -> f64 {

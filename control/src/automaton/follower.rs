@@ -3,12 +3,12 @@
 use super::guard_table::{AvoidMemory, ObstacleView, Phase, next_phase};
 use super::{Mode, StepOutput, fresh, transition};
 use crate::error::ControlError;
-use crate::kinematics::{Pose, integrate};
-use crate::laws::ll::{LlSlot, ll_control};
-use crate::laws::lpsi::{LPsiMemory, LPsiSlot, lpsi_control};
+use crate::kinematics::{Frame, Pose, integrate};
+use crate::laws::ll::{LlSlot, ll_control_frames};
+use crate::laws::lpsi::{LPsiMemory, LPsiSlot, LPsiTarget, lpsi_point_velocity_frames};
 use crate::laws::obstacle::{AvoidReference, ObstacleObs, avoid};
 use crate::laws::slide::{follower_slide_speed, slide};
-use crate::laws::{LawOutput, LeaderState};
+use crate::laws::{LawOutput, LeaderFrame, LeaderState};
 use crate::params::Params;
 
 /// The geometric formation a follower keeps.
@@ -47,26 +47,32 @@ pub struct LeaderView {
     pub age: f64,
     /// The message arrived since the previous tick.
     pub is_new: bool,
-    /// `state` dead-reckoned over `age` (computed once, shared by every follower of the leader).
-    predicted: LeaderState,
+    /// `state` dead-reckoned over `age`, with its heading (computed once, shared by every
+    /// follower of the leader).
+    predicted: LeaderFrame,
 }
 
 impl LeaderView {
     /// The view of a message `state` that is `age` s old.
     pub fn new(state: LeaderState, age: f64, is_new: bool) -> Self {
         let predicted = LeaderState { pose: integrate(&state.pose, state.twist, age), twist: state.twist };
-        Self { state, age, is_new, predicted }
+        Self { state, age, is_new, predicted: LeaderFrame::new(&predicted) }
     }
 
     /// The leader state dead-reckoned with its last (v, omega) to now.
     pub fn now(&self) -> LeaderState {
-        self.predicted
+        self.predicted.state()
+    }
+
+    /// [`LeaderView::now`] with the heading's unit vector.
+    pub fn now_frame(&self) -> &LeaderFrame {
+        &self.predicted
     }
 }
 
 /// What the follower automaton sees in one tick.
 #[derive(Debug, Clone, Copy)]
-pub struct FollowerInput {
+pub struct FollowerInput<'a> {
     /// Own pose.
     pub pose: Pose,
     /// Age of the own pose and obstacle data, s.
@@ -74,13 +80,15 @@ pub struct FollowerInput {
     /// Nearest obstacle within sensing range, if any.
     pub obstacle: Option<ObstacleObs>,
     /// Leader 1 and (for l-l) leader 2; `None` when no message was ever received.
-    pub leaders: [Option<LeaderView>; 2],
+    pub leaders: [Option<&'a LeaderView>; 2],
 }
 
 /// State of one follower's automaton.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FollowerAutomaton {
     spec: FormationSpec,
+    /// The l-psi slot of `spec` with its unit vector (unused for l-l).
+    lpsi_target: Option<LPsiTarget>,
     mode: Mode,
     fresh_ticks: u32,
     memory: AvoidMemory,
@@ -90,7 +98,14 @@ pub struct FollowerAutomaton {
 impl FollowerAutomaton {
     /// A follower that starts in FAILSAFE until its leaders' messages are fresh.
     pub fn new(spec: FormationSpec) -> Self {
-        Self { spec, mode: Mode::Failsafe, fresh_ticks: 0, memory: AvoidMemory::default(), lpsi: LPsiMemory::default() }
+        Self {
+            spec,
+            lpsi_target: lpsi_target(&spec),
+            mode: Mode::Failsafe,
+            fresh_ticks: 0,
+            memory: AvoidMemory::default(),
+            lpsi: LPsiMemory::default(),
+        }
     }
 
     /// A follower that starts directly in FORMATION (data assumed fresh).
@@ -111,6 +126,7 @@ impl FollowerAutomaton {
     /// Changes the slot at run time (the automaton's mode is kept).
     pub fn set_spec(&mut self, spec: FormationSpec) {
         self.spec = spec;
+        self.lpsi_target = lpsi_target(&spec);
     }
 
     fn phase(&self) -> Phase {
@@ -134,7 +150,8 @@ impl FollowerAutomaton {
             self.mode = Mode::Failsafe;
             return StepOutput::stopped(Mode::Failsafe, transition(from, Mode::Failsafe), 0, fault);
         }
-        let leaders = [input.leaders[0].map(|l| l.now()), input.leaders[1].map(|l| l.now())];
+        let leaders = [input.leaders[0].map(LeaderView::now_frame), input.leaders[1].map(LeaderView::now_frame)];
+        let frame = Frame::new(input.pose);
         // F1: recovery after N consecutive fresh ticks that brought new messages.
         if self.mode == Mode::Failsafe {
             if input.leaders[..need].iter().all(|l| l.is_some_and(|l| l.is_new)) {
@@ -145,15 +162,15 @@ impl FollowerAutomaton {
             }
             self.mode = Mode::Formation;
             self.memory = AvoidMemory::default();
-            let out = self.nominal(input, &leaders, params);
+            let out = self.nominal(&frame, &leaders, params);
             return self.finish(from, out);
         }
-        let nominal = self.nominal(input, &leaders, params);
+        let nominal = self.nominal(&frame, &leaders, params);
         let u_nom = match nominal {
             Ok(o) => o.q,
             Err(e) => return self.finish(from, Err(e)),
         };
-        let p = input.pose.offset_point(params.robot.a);
+        let p = frame.offset_point(params.robot.a);
         let view = input.obstacle.map(|o| ObstacleView::new(o, p, input.pose.theta));
         let phase = next_phase(
             self.phase(),
@@ -170,7 +187,7 @@ impl FollowerAutomaton {
             Phase::Avoid => Mode::Avoid,
             Phase::Slide => Mode::Slide,
         };
-        let out = match (self.mode, input.obstacle, leaders[0]) {
+        let out = match (self.mode, input.obstacle, leaders[0].map(LeaderFrame::state)) {
             (Mode::Avoid, Some(ob), Some(l1)) => avoid(
                 &input.pose,
                 &ob,
@@ -200,16 +217,18 @@ impl FollowerAutomaton {
 
     fn nominal(
         &mut self,
-        input: &FollowerInput,
-        leaders: &[Option<LeaderState>; 2],
+        frame: &Frame,
+        leaders: &[Option<&LeaderFrame>; 2],
         params: &Params,
     ) -> Result<LawOutput, ControlError> {
-        match (self.spec, leaders) {
-            (FormationSpec::LPsi(slot), [Some(l1), _]) => {
-                lpsi_control(&input.pose, l1, &slot, &params.robot, &params.formation, &mut self.lpsi)
+        match (self.spec, self.lpsi_target, leaders) {
+            (FormationSpec::LPsi(_), Some(target), [Some(l1), _]) => {
+                let (q, guarded) =
+                    lpsi_point_velocity_frames(frame, l1, &target, &params.robot, &params.formation, &mut self.lpsi)?;
+                Ok(LawOutput::from_frame_velocity(frame, params.robot.a, q, guarded))
             }
-            (FormationSpec::Ll(slot), [Some(l1), Some(l2)]) => {
-                ll_control(&input.pose, l1, l2, &slot, &params.robot, &params.formation)
+            (FormationSpec::Ll(slot), _, [Some(l1), Some(l2)]) => {
+                ll_control_frames(frame, l1, l2, &slot, &params.robot, &params.formation)
             }
             _ => Err(ControlError::Degenerate("missing leader state")),
         }
@@ -232,6 +251,13 @@ impl FollowerAutomaton {
                 StepOutput::stopped(Mode::Failsafe, transition(from, Mode::Failsafe), 0, Some(e))
             }
         }
+    }
+}
+
+fn lpsi_target(spec: &FormationSpec) -> Option<LPsiTarget> {
+    match spec {
+        FormationSpec::LPsi(slot) => Some(LPsiTarget::new(slot)),
+        FormationSpec::Ll(_) => None,
     }
 }
 

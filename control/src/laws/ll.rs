@@ -2,13 +2,13 @@
 //!
 //! Follower 3 keeps the distances from its offset point P to the **origins** of leaders 1 and 2.
 
-use super::{LawOutput, LeaderState};
+use super::{LawOutput, LeaderFrame, LeaderState};
 use crate::angle::{circular_mean, wrap};
 use crate::error::{ControlError, ensure_finite};
-use crate::kinematics::Pose;
+use crate::kinematics::{Frame, Pose};
 use crate::params::{FormationParams, RobotParams};
 use crate::solve::solve_rows;
-use crate::vec2::{Vec2, bearing};
+use crate::vec2::{Vec2, bearing, length_and_direction};
 
 /// A follower's place relative to two leaders.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,11 +43,8 @@ impl LegGeometry {
     /// The leg from `leader` to the point `p` of a follower with heading `theta`.
     #[inline]
     pub fn to_point(p: Vec2, theta: f64, leader: &Pose) -> Self {
-        let r = p - leader.origin();
-        let beta = bearing(&r);
-        let l = r.norm();
-        // r / l is e(beta) without the trigonometry; at l = 0 beta = atan2(0, 0) = 0.
-        let radial = if l > 0.0 { r * (1.0 / l) } else { Vec2::new(1.0, 0.0) };
+        let (l, radial) = length_and_direction(p - leader.origin());
+        let beta = bearing(&radial);
         Self { l, beta, psi: wrap(beta - leader.theta), gamma: wrap(beta - theta), radial }
     }
 }
@@ -70,20 +67,36 @@ pub fn ll_control(
     robot: &RobotParams,
     gains: &FormationParams,
 ) -> Result<LawOutput, ControlError> {
-    ensure_finite("follower pose", &[follower.x, follower.y, follower.theta])?;
-    if !leader1.is_finite() || !leader2.is_finite() {
+    let (l1, l2) = (LeaderFrame::new(leader1), LeaderFrame::new(leader2));
+    ll_control_frames(&Frame::new(*follower), &l1, &l2, slot, robot, gains)
+}
+
+/// [`ll_control`] from frames whose headings are already known (the automaton's form): the
+/// law needs only `l_i3`, `e(beta_i3)` and `cos psi_i3 = e(theta_i) . e(beta_i3)`, no angle.
+#[inline]
+pub fn ll_control_frames(
+    follower: &Frame,
+    leader1: &LeaderFrame,
+    leader2: &LeaderFrame,
+    slot: &LlSlot,
+    robot: &RobotParams,
+    gains: &FormationParams,
+) -> Result<LawOutput, ControlError> {
+    let fp = &follower.pose;
+    ensure_finite("follower pose", &[fp.x, fp.y, fp.theta])?;
+    if !leader1.state().is_finite() || !leader2.state().is_finite() {
         return Err(ControlError::NonFinite("leader state"));
     }
     ensure_finite("slot", &[slot.l13_d, slot.l23_d])?;
     let p = follower.offset_point(robot.a);
-    let g1 = LegGeometry::to_point(p, follower.theta, &leader1.pose);
-    let g2 = LegGeometry::to_point(p, follower.theta, &leader2.pose);
+    let (l13, e13) = length_and_direction(p - leader1.frame.origin());
+    let (l23, e23) = length_and_direction(p - leader2.frame.origin());
     let r = Vec2::new(
-        gains.k_ll * (slot.l13_d - g1.l) + leader1.twist.v * g1.psi.cos(),
-        gains.k_ll * (slot.l23_d - g2.l) + leader2.twist.v * g2.psi.cos(),
+        gains.k_ll * (slot.l13_d - l13) + leader1.twist.v * leader1.frame.heading.dot(&e13),
+        gains.k_ll * (slot.l23_d - l23) + leader2.twist.v * leader2.frame.heading.dot(&e23),
     );
-    let s = solve_rows(g1.radial, g2.radial, r, gains.eps_sing, gains.lambda0);
-    Ok(LawOutput::from_point_velocity(follower, robot.a, s.q, s.damped))
+    let s = solve_rows(e13, e23, r, gains.eps_sing, gains.lambda0);
+    Ok(LawOutput::from_frame_velocity(follower, robot.a, s.q, s.damped))
 }
 
 #[cfg(test)]

@@ -2,12 +2,12 @@
 //!
 //! `l` and `psi` are measured from the leader's **origin** to the follower's offset point P.
 
-use super::{LawOutput, LeaderState};
+use super::{LawOutput, LeaderFrame, LeaderState};
 use crate::angle::wrap;
 use crate::error::{ControlError, ensure_finite};
-use crate::kinematics::Pose;
+use crate::kinematics::{Frame, Pose};
 use crate::params::{FormationParams, RobotParams};
-use crate::vec2::{Vec2, bearing, e, e_perp};
+use crate::vec2::{Vec2, bearing, cross, e, e_perp, length_and_direction};
 
 /// A follower's place relative to its leader.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -18,39 +18,75 @@ pub struct LPsiSlot {
     pub psi_d: f64,
 }
 
+/// An l-psi slot with `e(psi_d)` computed once, when the slot is set, instead of every tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LPsiTarget {
+    /// Desired distance from the leader origin to the follower's P, m.
+    pub l_d: f64,
+    /// Desired bearing of P in the leader frame, rad.
+    pub psi_d: f64,
+    /// `e(psi_d) = (cos psi_d, sin psi_d)`.
+    pub psi_d_unit: Vec2,
+}
+
+impl LPsiTarget {
+    /// The target of `slot`.
+    pub fn new(slot: &LPsiSlot) -> Self {
+        Self { l_d: slot.l_d, psi_d: slot.psi_d, psi_d_unit: e(slot.psi_d) }
+    }
+}
+
 /// The relative geometry of spec §3.
+///
+/// The law needs `l` and the unit vectors `e(beta)` and `e(psi) = (cos psi, sin psi)`; from the
+/// two robots' frames they take one square root and no trigonometry. The angles of the spec
+/// (`psi`, `beta`, `gamma`, `theta_ls`) are methods, computed on demand.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LPsiGeometry {
     /// Distance leader origin -> follower P, m.
     pub l: f64,
-    /// World bearing of P from the leader origin, rad.
-    pub beta: f64,
     /// `(cos beta, sin beta)`: the unit vector leader origin -> P.
     pub radial: Vec2,
-    /// Bearing of P in the leader frame, `wrap(beta - theta_L)`.
-    pub psi: f64,
-    /// `wrap(beta - theta_F)`.
-    pub gamma: f64,
-    /// `wrap(theta_L - theta_F)`.
-    pub theta_ls: f64,
+    /// `e(psi) = (cos psi, sin psi)`: the direction to P in the leader frame.
+    pub psi_unit: Vec2,
+    theta_f: f64,
+    theta_l: f64,
 }
 
 impl LPsiGeometry {
     /// Computes the geometry of `follower` (with offset `a`) relative to `leader`.
     pub fn new(follower: &Pose, leader: &Pose, a: f64) -> Self {
-        let r = follower.offset_point(a) - leader.origin();
-        let beta = bearing(&r);
-        let l = r.norm();
-        // r / l is (cos beta, sin beta) without the trigonometry; at l = 0 beta = atan2(0, 0) = 0.
-        let radial = if l > 0.0 { r * (1.0 / l) } else { Vec2::new(1.0, 0.0) };
-        Self {
-            l,
-            beta,
-            radial,
-            psi: wrap(beta - leader.theta),
-            gamma: wrap(beta - follower.theta),
-            theta_ls: wrap(leader.theta - follower.theta),
-        }
+        Self::of_frames(&Frame::new(*follower), &Frame::new(*leader), a)
+    }
+
+    /// [`LPsiGeometry::new`] from frames whose headings are already known.
+    #[inline]
+    pub fn of_frames(follower: &Frame, leader: &Frame, a: f64) -> Self {
+        let (l, radial) = length_and_direction(follower.offset_point(a) - leader.origin());
+        // e(beta - theta_L) is e(beta) seen from the leader's heading.
+        let h = leader.heading;
+        let psi_unit = Vec2::new(h.dot(&radial), cross(&h, &radial));
+        Self { l, radial, psi_unit, theta_f: follower.pose.theta, theta_l: leader.pose.theta }
+    }
+
+    /// Bearing of P in the leader frame, `wrap(beta - theta_L)`, rad.
+    pub fn psi(&self) -> f64 {
+        wrap(bearing(&self.psi_unit))
+    }
+
+    /// World bearing of P from the leader origin, rad.
+    pub fn beta(&self) -> f64 {
+        bearing(&self.radial)
+    }
+
+    /// `wrap(beta - theta_F)`.
+    pub fn gamma(&self) -> f64 {
+        wrap(self.beta() - self.theta_f)
+    }
+
+    /// `wrap(theta_L - theta_F)`.
+    pub fn theta_ls(&self) -> f64 {
+        wrap(self.theta_l - self.theta_f)
     }
 }
 
@@ -73,13 +109,25 @@ pub fn lpsi_point_velocity(
     gains: &FormationParams,
     memory: &mut LPsiMemory,
 ) -> Result<(Vec2, bool), ControlError> {
-    ensure_finite("follower pose", &[follower.x, follower.y, follower.theta])?;
-    ensure_finite(
-        "leader state",
-        &[leader.pose.x, leader.pose.y, leader.pose.theta, leader.twist.v, leader.twist.omega],
-    )?;
+    let target = LPsiTarget::new(slot);
+    lpsi_point_velocity_frames(&Frame::new(*follower), &LeaderFrame::new(leader), &target, robot, gains, memory)
+}
+
+/// [`lpsi_point_velocity`] from frames whose headings are already known (the automaton's form).
+#[inline]
+pub fn lpsi_point_velocity_frames(
+    follower: &Frame,
+    leader: &LeaderFrame,
+    slot: &LPsiTarget,
+    robot: &RobotParams,
+    gains: &FormationParams,
+    memory: &mut LPsiMemory,
+) -> Result<(Vec2, bool), ControlError> {
+    let (fp, lp) = (&follower.pose, &leader.frame.pose);
+    ensure_finite("follower pose", &[fp.x, fp.y, fp.theta])?;
+    ensure_finite("leader state", &[lp.x, lp.y, lp.theta, leader.twist.v, leader.twist.omega])?;
     ensure_finite("slot", &[slot.l_d, slot.psi_d])?;
-    let g = LPsiGeometry::new(follower, &leader.pose, robot.a);
+    let g = LPsiGeometry::of_frames(follower, &leader.frame, robot.a);
     if memory.cartesian {
         if g.l > gains.l_min + gains.l_hys {
             memory.cartesian = false;
@@ -89,15 +137,17 @@ pub fn lpsi_point_velocity(
     }
     let (v_l, w_l) = (leader.twist.v, leader.twist.omega);
     if memory.cartesian {
-        let slot_angle = leader.pose.theta + slot.psi_d;
-        let target = leader.pose.origin() + slot.l_d * e(slot_angle);
-        let target_vel = v_l * e(leader.pose.theta) + slot.l_d * w_l * e_perp(slot_angle);
+        let slot_angle = lp.theta + slot.psi_d;
+        let target = lp.origin() + slot.l_d * e(slot_angle);
+        let target_vel = v_l * leader.frame.heading + slot.l_d * w_l * e_perp(slot_angle);
         let q = target_vel + gains.k_l * (target - follower.offset_point(robot.a));
         return Ok((q, true));
     }
     let e_l = slot.l_d - g.l;
-    let e_psi = wrap(slot.psi_d - g.psi);
-    let (s_psi, c_psi) = g.psi.sin_cos();
+    // e(psi_d - psi) = e(psi_d) e(psi)*: the atan2 of a small angle once the slot is held.
+    let u = slot.psi_d_unit;
+    let e_psi = wrap((u.y * g.psi_unit.x - u.x * g.psi_unit.y).atan2(u.x * g.psi_unit.x + u.y * g.psi_unit.y));
+    let (c_psi, s_psi) = (g.psi_unit.x, g.psi_unit.y);
     let (radial, tangential) = (g.radial, Vec2::new(-g.radial.y, g.radial.x));
     let q =
         radial * (gains.k_l * e_l + v_l * c_psi) + tangential * (g.l * gains.k_psi * e_psi + g.l * w_l - v_l * s_psi);
@@ -129,9 +179,9 @@ pub fn lpsi_control_matrix_form(
 ) -> crate::kinematics::Twist {
     let g = LPsiGeometry::new(follower, &leader.pose, a);
     let (v_l, w_l) = (leader.twist.v, leader.twist.omega);
-    let r1 = gains.k_l * (slot.l_d - g.l) + v_l * g.psi.cos();
-    let r2 = gains.k_psi * wrap(slot.psi_d - g.psi) - v_l * g.psi.sin() / g.l + w_l;
-    let (sg, cg) = g.gamma.sin_cos();
+    let r1 = gains.k_l * (slot.l_d - g.l) + v_l * g.psi().cos();
+    let r2 = gains.k_psi * wrap(slot.psi_d - g.psi()) - v_l * g.psi().sin() / g.l + w_l;
+    let (sg, cg) = g.gamma().sin_cos();
     crate::kinematics::Twist { v: cg * r1 - g.l * sg * r2, omega: (sg * r1 + g.l * cg * r2) / a }
 }
 
@@ -146,12 +196,12 @@ mod tests {
     /// Outputs (l, psi, theta_ls) of a pair, for finite differences.
     fn outputs(f: &Pose, l: &Pose, a: f64) -> Vector3<f64> {
         let g = LPsiGeometry::new(f, l, a);
-        Vector3::new(g.l, g.psi, g.theta_ls)
+        Vector3::new(g.l, g.psi(), g.theta_ls())
     }
 
     fn jk(g: &LPsiGeometry, a: f64) -> (Matrix3x2<f64>, Matrix3x2<f64>) {
-        let (sg, cg) = g.gamma.sin_cos();
-        let (sp, cp) = g.psi.sin_cos();
+        let (sg, cg) = g.gamma().sin_cos();
+        let (sp, cp) = g.psi().sin_cos();
         let j = Matrix3x2::new(cg, a * sg, -sg / g.l, a * cg / g.l, 0.0, -1.0);
         let k = Matrix3x2::new(-cp, 0.0, sp / g.l, -1.0, 0.0, 1.0);
         (j, k)
@@ -186,6 +236,21 @@ mod tests {
             prop_assert!(w.v.abs() < 0.05 || miss > 1e-3, "paper K should miss, miss {miss}");
         }
 
+        /// `psi` from the leader's heading vector is spec §3's `wrap(beta - theta_L)`, in (-pi, pi],
+        /// and `psi_unit` is `(cos psi, sin psi)`.
+        #[test]
+        fn psi_from_heading_is_the_wrapped_bearing(fp in pose_strategy(), lp in pose_strategy()) {
+            let a = 0.1;
+            let g = LPsiGeometry::new(&fp, &lp, a);
+            let r = fp.offset_point(a) - lp.origin();
+            let beta = bearing(&r);
+            prop_assert!((g.beta() - beta).abs() < 1e-12);
+            prop_assert!(wrap(g.psi() - wrap(beta - lp.theta)).abs() < 1e-12);
+            prop_assert!(g.psi() > -std::f64::consts::PI && g.psi() <= std::f64::consts::PI);
+            prop_assert!((g.psi_unit - e(g.psi())).norm() < 1e-12);
+            prop_assert!(wrap(g.gamma() - wrap(beta - fp.theta)).abs() < 1e-12);
+        }
+
         /// [A4] det J2 = a/l and the closed-form inverse; [A5] the matrix form equals the P form.
         #[test]
         fn a4_a5_inverse_and_point_form(fp in pose_strategy(), lp in pose_strategy(), w in twist_strategy(), ld in 0.5f64..2.0, psid in -3.2f64..3.2) {
@@ -195,7 +260,7 @@ mod tests {
             let (j, _) = jk(&g, a);
             let j2 = Matrix2::new(j[(0, 0)], j[(0, 1)], j[(1, 0)], j[(1, 1)]);
             prop_assert!(((j2.determinant() - a / g.l) / (a / g.l)).abs() < 1e-12);
-            let (sg, cg) = g.gamma.sin_cos();
+            let (sg, cg) = g.gamma().sin_cos();
             let inv = Matrix2::new(cg, -g.l * sg, sg / a, g.l * cg / a);
             prop_assert!((inv * j2 - Matrix2::identity()).amax() < 1e-12);
             let leader = LeaderState { pose: lp, twist: w };
@@ -222,7 +287,7 @@ mod tests {
                 Pose::new(uniform(&mut rng, -2.0, 2.0), uniform(&mut rng, -2.0, 2.0), uniform(&mut rng, -3.0, 3.0));
             let g0 = LPsiGeometry::new(&follower, &leader, robot.a);
             assert!(g0.l > 0.5);
-            let (el0, epsi0) = (slot.l_d - g0.l, wrap(slot.psi_d - g0.psi));
+            let (el0, epsi0) = (slot.l_d - g0.l, wrap(slot.psi_d - g0.psi()));
             let h = 5e-4;
             let mut worst: f64 = 0.0;
             for i in 0..6000 {
@@ -237,7 +302,7 @@ mod tests {
                 let g = LPsiGeometry::new(&follower, &leader, robot.a);
                 let tt = t + h;
                 worst = worst.max(((slot.l_d - g.l) - el0 * (-gains.k_l * tt).exp()).abs());
-                worst = worst.max((wrap(slot.psi_d - g.psi) - epsi0 * (-gains.k_psi * tt).exp()).abs());
+                worst = worst.max((wrap(slot.psi_d - g.psi()) - epsi0 * (-gains.k_psi * tt).exp()).abs());
             }
             assert!(worst < 1e-9, "seed {seed}: deviation {worst}");
         }

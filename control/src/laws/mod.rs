@@ -9,7 +9,7 @@ pub mod nav;
 pub mod obstacle;
 pub mod slide;
 
-use crate::kinematics::{Pose, Twist, twist_for_offset_velocity};
+use crate::kinematics::{Frame, Pose, Twist, twist_for_offset_velocity};
 use crate::vec2::Vec2;
 
 /// What a law commands, and whether a singularity guard shaped it.
@@ -29,6 +29,12 @@ impl LawOutput {
     pub(crate) fn from_point_velocity(pose: &Pose, a: f64, q: Vec2, guarded: bool) -> Self {
         Self { twist: twist_for_offset_velocity(pose.theta, a, q), q, guarded }
     }
+
+    /// [`LawOutput::from_point_velocity`] with the heading of `frame`.
+    #[inline]
+    pub(crate) fn from_frame_velocity(frame: &Frame, a: f64, q: Vec2, guarded: bool) -> Self {
+        Self { twist: frame.twist_for_offset_velocity(a, q), q, guarded }
+    }
 }
 
 /// State of a leader as its followers see it: pose, and the velocity it applied after limits.
@@ -44,5 +50,29 @@ impl LeaderState {
     /// True when pose and twist are finite.
     pub fn is_finite(&self) -> bool {
         self.pose.is_finite() && self.twist.is_finite()
+    }
+}
+
+/// A leader state with the unit vector of its heading, computed once per leader and tick and
+/// shared by all its followers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeaderFrame {
+    /// Pose and heading.
+    pub frame: Frame,
+    /// Applied leader velocity.
+    pub twist: Twist,
+}
+
+impl LeaderFrame {
+    /// The frame of `state`.
+    #[inline]
+    pub fn new(state: &LeaderState) -> Self {
+        Self { frame: Frame::new(state.pose), twist: state.twist }
+    }
+
+    /// The state without the heading.
+    #[inline]
+    pub fn state(&self) -> LeaderState {
+        LeaderState { pose: self.frame.pose, twist: self.twist }
     }
 }
