@@ -64,7 +64,7 @@ pub fn ping(samples: usize) -> Result<Percentiles> {
             {
                 // Skip the first echoes while the connection settles.
                 if seq > 100 {
-                    timing.record_state_to_command((now_ns() - m.publish_ns) / 2);
+                    timing.record_state_to_command((now_ns() - m.publish_ns) / 2, 1);
                     done += 1;
                 }
                 break;

@@ -302,8 +302,7 @@ fn sync_and_tick(
             control.poll_states()?;
         }
     }
-    control.compute(ready);
-    control.publish(ready)?;
+    control.compute_and_publish(ready)?;
     Ok(ready)
 }
 

@@ -431,7 +431,7 @@ fn jitter_report_is_complete_and_consistent() {
 }
 
 /// Runs 3000 ticks of the demo fleet with the simulated HAL in process; returns the allocations
-/// of ingest + compute and of publish over the last 2900 ticks.
+/// of ingest and of compute + publish over the last 2900 ticks.
 fn tick_allocations(layout: ChannelLayout, tag: &str) -> (u64, u64) {
     let (fleet, path) = demo_config_with(tag, layout);
     let cfg = formation_config::load_file(&path).unwrap();
@@ -446,7 +446,7 @@ fn tick_allocations(layout: ChannelLayout, tag: &str) -> (u64, u64) {
     let mut control = ControlLoop::new(&cfg, &channels, goals, tx, LoopHealth::new(cfg.robots.len()), 0).unwrap();
     let period = secs_to_ns(cfg.control.period());
     let mut now = 1_000_000_000u64;
-    let (mut compute_allocs, mut publish_allocs) = (0, 0);
+    let (mut ingest_allocs, mut publish_allocs) = (0, 0);
     for k in 0..3000 {
         now += period;
         ports.receive_commands().unwrap();
@@ -454,17 +454,16 @@ fn tick_allocations(layout: ChannelLayout, tag: &str) -> (u64, u64) {
         ports.flush_states().unwrap();
         let a0 = allocations();
         control.ingest().unwrap();
-        control.compute(now);
         let a1 = allocations();
-        control.publish(now).unwrap();
+        control.compute_and_publish(now).unwrap();
         let a2 = allocations();
         if k >= 100 {
-            compute_allocs += a1 - a0;
+            ingest_allocs += a1 - a0;
             publish_allocs += a2 - a1;
         }
     }
     assert!((0..4).all(|i| control.mode(i) != Mode::Failsafe), "{layout:?}: the fleet should be driving");
-    (compute_allocs, publish_allocs)
+    (ingest_allocs, publish_allocs)
 }
 
 #[test]
@@ -502,13 +501,15 @@ fn state_sync_counts_only_states_of_this_tick() {
 #[test]
 fn control_tick_allocates_nothing() {
     // iceoryx2 0.10 allocates one Rc per loaned sample; nothing else in a tick may allocate:
-    // one per robot and tick with per-robot services, one per tick with the fleet layout.
-    let (compute, publish) = tick_allocations(ChannelLayout::PerRobot, "a");
-    assert_eq!(compute, 0, "per-robot: ingest + compute allocated");
-    assert!(publish <= 2900 * 4, "per-robot: publish allocated {publish} times for {} samples", 2900 * 4);
-    let (compute, publish) = tick_allocations(ChannelLayout::Fleet, "af");
-    assert_eq!(compute, 0, "fleet: ingest + compute allocated");
-    assert!(publish <= 2900, "fleet: publish allocated {publish} times for 2900 samples");
+    // one per robot and tick with per-robot services, one per tick with the fleet layout. The
+    // automata and laws run while the sample is loaned, so any allocation of theirs would
+    // exceed these counts.
+    let (ingest, publish) = tick_allocations(ChannelLayout::PerRobot, "a");
+    assert_eq!(ingest, 0, "per-robot: ingest allocated");
+    assert!(publish <= 2900 * 4, "per-robot: compute + publish allocated {publish} times for {} samples", 2900 * 4);
+    let (ingest, publish) = tick_allocations(ChannelLayout::Fleet, "af");
+    assert_eq!(ingest, 0, "fleet: ingest allocated");
+    assert!(publish <= 2900, "fleet: compute + publish allocated {publish} times for 2900 samples");
 }
 
 #[test]

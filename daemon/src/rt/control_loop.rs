@@ -1,10 +1,10 @@
 //! The control loop over the channels: newest states in, the fleet tick, commands out.
 //!
-//! Everything is allocated in [`ControlLoop::new`]; [`ControlLoop::ingest`] and
-//! [`ControlLoop::compute`] allocate nothing (tested with a counting allocator). Publishing
-//! loans one iceoryx2 sample per robot, which in iceoryx2 0.10 costs one small allocation per
-//! sample inside iceoryx2 (see ARCHITECTURE.md): one per robot in the per-robot channel layout,
-//! one per tick in the fleet layout.
+//! Everything is allocated in [`ControlLoop::new`]; [`ControlLoop::ingest`] allocates nothing
+//! and the fleet tick in [`ControlLoop::compute_and_publish`] allocates nothing (tested with a
+//! counting allocator). Publishing loans one iceoryx2 sample per robot, which in iceoryx2 0.10
+//! costs one small allocation per sample inside iceoryx2 (see ARCHITECTURE.md): one per robot in
+//! the per-robot channel layout, one per tick in the fleet layout.
 
 use super::events::LoopEvent;
 use super::goal_port::{LoopReport, LoopRequest, LoopSide, MAX_SUBGOALS, RobotReport};
@@ -219,12 +219,45 @@ impl ControlLoop {
         })
     }
 
-    /// Runs the fleet tick at `now_ns` and queues the mode changes for the logger.
+    /// Runs the fleet tick at `now_ns`, publishes every robot's command and queues the mode
+    /// changes for the logger.
+    ///
+    /// Each command is written into the loaned sample as soon as its robot is computed, so the
+    /// stores into the shared memory (whose cache lines the HAL's core last read) overlap with
+    /// the computation instead of following it.
     #[inline]
-    pub fn compute(&mut self, now_ns: u64) {
+    pub fn compute_and_publish(&mut self, now_ns: u64) -> Result<(), ChannelError> {
         let now = self.secs(now_ns);
-        let goals = if self.paused { &self.no_goals } else { &self.goals };
-        self.controller.tick(now, self.period_s, &self.observations, goals, &mut self.commands_out);
+        let Self {
+            ports,
+            controller,
+            observations,
+            commands_out,
+            command_seq,
+            state_seq,
+            state_publish_ns,
+            goals,
+            no_goals,
+            paused,
+            period_s,
+            ..
+        } = self;
+        let goals = if *paused { &*no_goals } else { &*goals };
+        controller.begin_tick(now, observations);
+        ports.publish_commands(|i| {
+            let c = controller.step_robot(i, now, *period_s, &observations[i], &goals[i]);
+            commands_out[i] = c;
+            command_seq[i] += 1;
+            command_msg(&c, now_ns, command_seq[i], state_seq[i], state_publish_ns[i])
+        })?;
+        let sent = formation_hal::clock::now_ns();
+        self.timing.record_states_to_command(sent, &self.state_publish_ns, &self.fresh_state);
+        self.queue_events(now_ns);
+        Ok(())
+    }
+
+    /// Queues this tick's mode changes and arrivals for the logger and the goal server.
+    fn queue_events(&mut self, now_ns: u64) {
         for i in 0..self.commands_out.len() {
             let Some(step) = self.commands_out[i].step else { continue };
             if let Some(t) = step.transition {
@@ -235,48 +268,11 @@ impl ControlLoop {
                 if let Some(p) = self.goal_port.as_mut() {
                     let _ = p.reports.push(LoopReport::Event(e));
                 }
-                if t.to == formation_control::automaton::Mode::Arrived
-                    && self.events.push(LoopEvent::Arrived { t_ns: now_ns, robot: i }).is_err()
-                {
+                if t.to == Mode::Arrived && self.events.push(LoopEvent::Arrived { t_ns: now_ns, robot: i }).is_err() {
                     self.dropped_events += 1;
                 }
             }
         }
-    }
-
-    /// Publishes every robot's command; robots in a stopping mode get the STOP flag.
-    #[inline]
-    pub fn publish(&mut self, now_ns: u64) -> Result<(), ChannelError> {
-        let Self { ports, commands_out, command_seq, state_seq, state_publish_ns, .. } = self;
-        ports.publish_commands(|i| {
-            let c = &commands_out[i];
-            command_seq[i] += 1;
-            let mut flags = 0;
-            if let Some(s) = c.step {
-                flags |= if s.guarded { command_flags::GUARDED } else { 0 };
-            }
-            flags |= if c.drive.limited { command_flags::LIMITED } else { 0 };
-            CommandMsg {
-                stamp_ns: now_ns,
-                seq: command_seq[i],
-                state_seq: state_seq[i],
-                state_publish_ns: state_publish_ns[i],
-                left: c.drive.wheels.left,
-                right: c.drive.wheels.right,
-                v: c.drive.twist.v,
-                omega: c.drive.twist.omega,
-                mode: c.mode() as u8,
-                flags,
-                reserved: [0; 6],
-            }
-        })?;
-        let sent = formation_hal::clock::now_ns();
-        for i in 0..self.fresh_state.len() {
-            if self.fresh_state[i] {
-                self.timing.record_state_to_command(sent.saturating_sub(self.state_publish_ns[i]));
-            }
-        }
-        Ok(())
     }
 
     /// Connects the goal server.
@@ -374,7 +370,32 @@ impl ControlLoop {
     }
 }
 
-/// Seconds from `epoch_ns` to `ns` (negative before the epoch).
+/// The wire command of one robot's tick.
+#[inline]
+fn command_msg(c: &RobotCommand, now_ns: u64, seq: u64, state_seq: u64, state_publish_ns: u64) -> CommandMsg {
+    let mut flags = 0;
+    if let Some(s) = c.step {
+        flags |= if s.guarded { command_flags::GUARDED } else { 0 };
+    }
+    flags |= if c.drive.limited { command_flags::LIMITED } else { 0 };
+    CommandMsg {
+        stamp_ns: now_ns,
+        seq,
+        state_seq,
+        state_publish_ns,
+        left: c.drive.wheels.left,
+        right: c.drive.wheels.right,
+        v: c.drive.twist.v,
+        omega: c.drive.twist.omega,
+        mode: c.mode() as u8,
+        flags,
+        reserved: [0; 6],
+    }
+}
+
+/// Seconds from `epoch_ns` to `ns` (negative before the epoch). Two monotonic times are
+/// less than 292 years apart, so their difference fits an `i64` (no 128-bit conversion).
+#[inline]
 fn secs_since(epoch_ns: u64, ns: u64) -> f64 {
-    (ns as i128 - epoch_ns as i128) as f64 * 1e-9
+    ns.wrapping_sub(epoch_ns) as i64 as f64 * 1e-9
 }

@@ -93,10 +93,31 @@ impl Timing {
         !late
     }
 
-    /// Records a state-to-command latency, ns.
+    /// Records `count` robots' state-to-command latency of `ns` each.
     #[inline]
-    pub fn record_state_to_command(&mut self, ns: u64) {
-        self.state_to_command.saturating_record(ns.max(1));
+    pub fn record_state_to_command(&mut self, ns: u64, count: u64) {
+        self.state_to_command.saturating_record_n(ns.max(1), count);
+    }
+
+    /// Records the state-to-command latency `sent_ns - publish_ns[i]` of every robot `i` with
+    /// `fresh[i]`. Robots whose states came in one sample share a latency: one record per run
+    /// of equal ones (a 1024-robot fleet sample costs one record, not 1024).
+    pub fn record_states_to_command(&mut self, sent_ns: u64, publish_ns: &[u64], fresh: &[bool]) {
+        let mut run: Option<(u64, u64)> = None;
+        for (&p, _) in publish_ns.iter().zip(fresh).filter(|(_, f)| **f) {
+            let ns = sent_ns.saturating_sub(p);
+            run = match run {
+                Some((v, n)) if v == ns => Some((v, n + 1)),
+                Some((v, n)) => {
+                    self.record_state_to_command(v, n);
+                    Some((ns, 1))
+                }
+                None => Some((ns, 1)),
+            };
+        }
+        if let Some((v, n)) = run {
+            self.record_state_to_command(v, n);
+        }
     }
 
     /// Percentiles of a histogram in microseconds.
@@ -123,5 +144,21 @@ mod tests {
         // Compute starts when the states are in; the wait for them is its own histogram.
         assert!((Timing::percentiles(&t.sync_wait).max - 10.0).abs() < 0.1);
         assert!((Timing::percentiles(&t.compute).max - 990.0).abs() < 1.0);
+    }
+
+    #[test]
+    fn state_to_command_counts_every_fresh_robot_once() {
+        let mut t = Timing::new();
+        // Robots 0, 1, 3 and 4 share a sample (published at 1000 ns); robot 2 is not fresh;
+        // robot 5 came in another sample.
+        let publish = [1_000, 1_000, 0, 1_000, 1_000, 7_000];
+        let fresh = [true, true, false, true, true, true];
+        t.record_states_to_command(11_000, &publish, &fresh);
+        let h = &t.state_to_command;
+        assert_eq!(h.len(), 5);
+        assert_eq!(h.count_at(10_000), 4);
+        assert_eq!(h.count_at(4_000), 1);
+        t.record_states_to_command(11_000, &publish, &[false; 6]);
+        assert_eq!(t.state_to_command.len(), 5);
     }
 }
