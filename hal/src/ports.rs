@@ -23,6 +23,8 @@ enum HalKind {
     Fleet {
         states: SlicePublisher<StateMsg>,
         staged: Vec<StateMsg>,
+        /// Per slot: staged since the last flush.
+        fresh: Vec<bool>,
         dirty: bool,
         commands: SliceSubscriber<CommandMsg>,
         /// `(seq, stamp_ns)` of the last command taken per slot.
@@ -71,6 +73,7 @@ impl HalPorts {
                 HalKind::Fleet {
                     states: channels.fleet_state_publisher(n)?,
                     staged: vec![StateMsg::default(); n],
+                    fresh: vec![false; n],
                     dirty: false,
                     commands: channels.fleet_command_subscriber(n)?,
                     last: vec![(0, 0); n],
@@ -121,9 +124,10 @@ impl HalPorts {
                     publisher.send(state)?;
                 }
             }
-            HalKind::Fleet { staged, dirty, .. } => {
+            HalKind::Fleet { staged, fresh, dirty, .. } => {
                 if let Some(s) = staged.get_mut(slot) {
                     *s = state;
+                    fresh[slot] = true;
                     *dirty = true;
                 }
             }
@@ -132,14 +136,46 @@ impl HalPorts {
     }
 
     /// Publishes the staged fleet sample if any state changed (fleet layout; a no-op per robot).
+    ///
+    /// The states staged since the last flush get the time of this publication as `publish_ns`
+    /// (never earlier than the time they were staged with); the others keep theirs, so the
+    /// loop does not take a re-sent state for a new one.
     pub fn flush_states(&mut self) -> Result<(), ChannelError> {
-        if let HalKind::Fleet { states, staged, dirty, .. } = &mut self.kind
+        if let HalKind::Fleet { states, staged, fresh, dirty, .. } = &mut self.kind
             && std::mem::take(dirty)
         {
+            let now = crate::clock::now_ns();
+            for (s, f) in staged.iter_mut().zip(fresh.iter_mut()) {
+                if std::mem::take(f) {
+                    s.publish_ns = s.publish_ns.max(now);
+                }
+            }
             states.send_slice(staged)?;
         }
         Ok(())
     }
+}
+
+/// How many entries ahead [`LoopPorts::receive_states`] prefetches a fleet sample.
+const PREFETCH_AHEAD: usize = 8;
+
+/// Asks the CPU to bring every cache line of `value` into its caches (a hint; nothing off x86-64).
+#[inline(always)]
+fn prefetch<T>(value: &T) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let start = (value as *const T).cast::<i8>();
+        let mut offset = 0;
+        while offset < size_of::<T>() + 63 {
+            // SAFETY: PREFETCHT0 never faults and changes no program state, whatever the
+            // address; these addresses all lie within `value` anyway.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(offset.min(size_of::<T>() - 1))) };
+            offset += 64;
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = value;
 }
 
 enum LoopKind {
@@ -183,7 +219,13 @@ impl LoopPorts {
             }
             LoopKind::Fleet { states, .. } => {
                 if let Some(sample) = states.newest()? {
-                    for (slot, s) in sample.payload().iter().enumerate() {
+                    let payload = sample.payload();
+                    for (slot, s) in payload.iter().enumerate() {
+                        // The HAL's core wrote these lines: ask for the entries a few robots
+                        // ahead now, so that reading them does not wait for each miss in turn.
+                        if let Some(ahead) = payload.get(slot + PREFETCH_AHEAD) {
+                            prefetch(ahead);
+                        }
                         f(slot, s);
                     }
                 }
@@ -231,11 +273,23 @@ mod tests {
 
         // States of robots 0 and 2 only: robot 1 must not appear as new (per robot) or must
         // keep seq 0 (fleet).
+        let before_flush = crate::clock::now_ns();
         hal.put_state(0, state(1, 10.0)).unwrap();
         hal.put_state(2, state(1, 12.0)).unwrap();
         hal.flush_states().unwrap();
         let mut seen = Vec::new();
-        ctl.receive_states(|slot, s| seen.push((slot, s.seq, s.x))).unwrap();
+        let mut published = Vec::new();
+        ctl.receive_states(|slot, s| {
+            seen.push((slot, s.seq, s.x));
+            published.push(s.publish_ns);
+        })
+        .unwrap();
+        if layout == ChannelLayout::Fleet {
+            // The fleet sample's new states carry the time it was published; robot 1's
+            // never-written entry keeps 0.
+            assert!(published[0] >= before_flush && published[0] == published[2], "{published:?}");
+            assert_eq!(published[1], 0);
+        }
         seen.retain(|&(_, seq, _)| seq != 0);
         assert_eq!(seen, [(0, 1, 10.0), (2, 1, 12.0)]);
 

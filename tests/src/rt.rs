@@ -476,13 +476,16 @@ fn state_sync_counts_only_states_of_this_tick() {
     let mut hal = HalPorts::open(&channels, ChannelLayout::Fleet, &ids, &all).unwrap();
     let (tx, _rx) = ring();
     let mut control = ControlLoop::new(&cfg, &channels, vec![], tx, LoopHealth::new(ids.len()), 0).unwrap();
-    let state = |seq: u64, publish_ns: u64| formation_hal::wire::StateMsg { seq, publish_ns, ..Default::default() };
+    // Times relative to a base in the future: a flush stamps the states it publishes with the
+    // time of publication, but never earlier than the time they were staged with.
+    let base = formation_hal::clock::now_ns() + 3_600_000_000_000;
+    let state = |seq: u64, t: u64| formation_hal::wire::StateMsg { seq, publish_ns: base + t, ..Default::default() };
     // Robots 0 and 1 published before this tick's HAL deadline (t = 1000), 2 and 3 after.
     for (i, t) in [(0, 900), (1, 999), (2, 1000), (3, 1200)] {
         hal.put_state(i, state(1, t)).unwrap();
     }
     hal.flush_states().unwrap();
-    control.begin_tick(1000);
+    control.begin_tick(base + 1000);
     control.poll_states().unwrap();
     assert_eq!(control.fresh_count(), 2, "only the states of this tick count");
     // Newer states of robots 0 and 1 arrive while the loop waits; robot 2's repeats.
@@ -493,7 +496,7 @@ fn state_sync_counts_only_states_of_this_tick() {
     control.poll_states().unwrap();
     assert_eq!(control.fresh_count(), 4);
     // A new tick starts from zero.
-    control.begin_tick(2000);
+    control.begin_tick(base + 2000);
     control.poll_states().unwrap();
     assert_eq!(control.fresh_count(), 0);
 }
