@@ -100,7 +100,8 @@ pub struct RealtimeConfig {
     pub cpu: Option<usize>,
     /// Stop sleeping this long before each deadline and spin to it, s (0: sleep all the way).
     /// A spinning core never idles, so it wakes on time and with warm caches, at the price of
-    /// the CPU time spun; a spin of a whole period never sleeps.
+    /// the CPU time spun; a spin of a whole period never sleeps. `formationd hal` paces its
+    /// bridge the same way.
     pub spin: f64,
 }
 

@@ -210,7 +210,10 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
         bail!("--duration must be in (0, 3600] s, got {duration}");
     }
     let fleet = format!("jitter{}", std::process::id());
-    let text = synthetic_config(&fleet, robots, rate_hz, layout, sync);
+    let mut text = synthetic_config(&fleet, robots, rate_hz, layout, sync);
+    // The HAL process reads the spin from the file; the loop's other real-time settings are
+    // its own (the HAL gets its CPU and priority from `--hal-cpu` and `--fifo`).
+    let _ = writeln!(text, "\n[control.realtime]\nspin = {spin:?}");
     let mut cfg = formation_config::load_str(&text, "<jitter fleet>", None).map_err(|e| anyhow::anyhow!("{e}"))?;
     cfg.control.realtime.cpu = loop_cpu;
     cfg.control.realtime.fifo_priority = fifo;

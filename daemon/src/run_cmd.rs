@@ -293,6 +293,8 @@ fn sync_and_tick(
     control.poll_states()?;
     let mut ready = wake;
     if let Some(StateSync { until, .. }) = sync {
+        // The loans are the costly part of publishing: take them while the states are coming.
+        control.loan_commands()?;
         while control.fresh_count() < control.len() {
             ready = now_ns();
             if ready >= until {
@@ -341,7 +343,10 @@ pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>) -> Result<
     systemd::ready(&format!("HAL bridge for {} robots", ids.len()));
     tracing::info!(robots = ?ids, "HAL bridge running; Ctrl-C stops");
     let period = secs_to_ns(cfg.control.period());
-    let mut pacer = Pacer::with_phase(period, secs_to_ns(cfg.control.hal_lead()));
+    // The HAL paces like the loop: with `[control.realtime] spin` it spins before each deadline
+    // too, so its states leave on time (a sleeping core on a virtual machine wakes ~100 us late).
+    let mut pacer =
+        Pacer::with_phase(period, secs_to_ns(cfg.control.hal_lead())).spinning(secs_to_ns(cfg.control.realtime.spin));
     let started = now_ns();
     while !term.load(Ordering::Relaxed) {
         let (_, wake) = pacer.wait();

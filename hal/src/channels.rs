@@ -87,8 +87,27 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Publisher<T> {
     /// sample's shared state); see ARCHITECTURE.md.
     #[inline]
     pub fn send(&self, value: T) -> Result<usize, ChannelError> {
-        let sample = self.inner.loan_uninit().map_err(|e| ChannelError::Send(e.to_string()))?;
-        sample.write_payload(value).send().map_err(|e| ChannelError::Send(e.to_string()))
+        self.loan()?.send(value)
+    }
+
+    /// Loans a sample to write and publish later with [`Loan::send`] (the loan is the costly
+    /// part of a send: taking it ahead keeps it off a latency-critical path).
+    #[inline]
+    pub fn loan(&self) -> Result<Loan<T>, ChannelError> {
+        Ok(Loan(self.inner.loan_uninit().map_err(|e| ChannelError::Send(e.to_string()))?))
+    }
+}
+
+/// A sample loaned from a [`Publisher`], not yet written; dropping it returns it unpublished.
+pub struct Loan<T: Debug + ZeroCopySend + Copy + 'static>(
+    iceoryx2::sample_mut_uninit::SampleMutUninit<ipc::Service, core::mem::MaybeUninit<T>, ()>,
+);
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Loan<T> {
+    /// Writes `value` into the sample and publishes it; returns how many subscribers it reached.
+    #[inline]
+    pub fn send(self, value: T) -> Result<usize, ChannelError> {
+        self.0.write_payload(value).send().map_err(|e| ChannelError::Send(e.to_string()))
     }
 }
 
@@ -119,8 +138,15 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> SlicePublisher<T> {
     /// and publishes it; returns how many subscribers it reached.
     #[inline]
     pub fn send_with(&self, entry: impl FnMut(usize) -> T) -> Result<usize, ChannelError> {
+        self.loan()?.send_with(entry)
+    }
+
+    /// Loans a sample of one entry per robot to fill and publish later with
+    /// [`SliceLoan::send_with`].
+    #[inline]
+    pub fn loan(&self) -> Result<SliceLoan<T>, ChannelError> {
         let sample = self.inner.loan_slice_uninit(self.len).map_err(|e| ChannelError::Send(e.to_string()))?;
-        sample.write_from_fn(entry).send().map_err(|e| ChannelError::Send(e.to_string()))
+        Ok(SliceLoan(sample))
     }
 
     /// Publishes a copy of `entries` (one per robot).
@@ -129,6 +155,21 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> SlicePublisher<T> {
         debug_assert_eq!(entries.len(), self.len);
         let sample = self.inner.loan_slice_uninit(entries.len()).map_err(|e| ChannelError::Send(e.to_string()))?;
         sample.write_from_slice(entries).send().map_err(|e| ChannelError::Send(e.to_string()))
+    }
+}
+
+/// A fleet-wide sample loaned from a [`SlicePublisher`], not yet written; dropping it returns
+/// it unpublished.
+pub struct SliceLoan<T: Debug + ZeroCopySend + Copy + 'static>(
+    iceoryx2::sample_mut_uninit::SampleMutUninit<ipc::Service, [core::mem::MaybeUninit<T>], ()>,
+);
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> SliceLoan<T> {
+    /// Fills entry `i` with `entry(i)` in shared memory and publishes the sample; returns how
+    /// many subscribers it reached.
+    #[inline]
+    pub fn send_with(self, entry: impl FnMut(usize) -> T) -> Result<usize, ChannelError> {
+        self.0.write_from_fn(entry).send().map_err(|e| ChannelError::Send(e.to_string()))
     }
 }
 

@@ -11,7 +11,9 @@
 //! Slots are robot indices in configuration order in both layouts. Nothing here allocates after
 //! `open` (iceoryx2's per-loan allocation aside, see [`crate::channels::Publisher::send`]).
 
-use crate::channels::{ChannelError, Channels, Publisher, SlicePublisher, SliceSubscriber, Subscriber};
+use crate::channels::{
+    ChannelError, Channels, Loan, Publisher, SliceLoan, SlicePublisher, SliceSubscriber, Subscriber,
+};
 use crate::wire::{CommandMsg, StateMsg};
 use formation_config::ChannelLayout;
 
@@ -178,9 +180,19 @@ fn prefetch<T>(value: &T) {
     let _ = value;
 }
 
+#[expect(clippy::large_enum_variant, reason = "one per process, never moved in a tick")]
 enum LoopKind {
-    PerRobot { states: Vec<Subscriber<StateMsg>>, commands: Vec<Publisher<CommandMsg>> },
-    Fleet { states: SliceSubscriber<StateMsg>, commands: SlicePublisher<CommandMsg> },
+    PerRobot {
+        states: Vec<Subscriber<StateMsg>>,
+        commands: Vec<Publisher<CommandMsg>>,
+        /// Per robot: a sample taken by [`LoopPorts::loan_commands`].
+        loans: Vec<Option<Loan<CommandMsg>>>,
+    },
+    Fleet {
+        states: SliceSubscriber<StateMsg>,
+        commands: SlicePublisher<CommandMsg>,
+        loan: Option<SliceLoan<CommandMsg>>,
+    },
 }
 
 /// The control side: states in, commands out, for every robot of the fleet.
@@ -195,10 +207,12 @@ impl LoopPorts {
             ChannelLayout::PerRobot => LoopKind::PerRobot {
                 states: ids.iter().map(|id| channels.state_subscriber(id)).collect::<Result<_, _>>()?,
                 commands: ids.iter().map(|id| channels.command_publisher(id)).collect::<Result<_, _>>()?,
+                loans: ids.iter().map(|_| None).collect(),
             },
             ChannelLayout::Fleet => LoopKind::Fleet {
                 states: channels.fleet_state_subscriber(ids.len())?,
                 commands: channels.fleet_command_publisher(ids.len())?,
+                loan: None,
             },
         };
         Ok(Self { kind })
@@ -234,17 +248,47 @@ impl LoopPorts {
         Ok(())
     }
 
-    /// Publishes one command per robot, `command(slot)` written straight into shared memory.
-    #[inline]
-    pub fn publish_commands(&mut self, mut command: impl FnMut(usize) -> CommandMsg) -> Result<(), ChannelError> {
-        match &self.kind {
-            LoopKind::PerRobot { commands, .. } => {
-                for (slot, publisher) in commands.iter().enumerate() {
-                    publisher.send(command(slot))?;
+    /// Loans the samples of the next [`LoopPorts::publish_commands`] now, for example while
+    /// waiting for states, so that publishing then does not wait for the loans. Loans already
+    /// held are kept.
+    pub fn loan_commands(&mut self) -> Result<(), ChannelError> {
+        match &mut self.kind {
+            LoopKind::PerRobot { commands, loans, .. } => {
+                for (publisher, loan) in commands.iter().zip(loans.iter_mut()) {
+                    if loan.is_none() {
+                        *loan = Some(publisher.loan()?);
+                    }
                 }
             }
-            LoopKind::Fleet { commands, .. } => {
-                commands.send_with(command)?;
+            LoopKind::Fleet { commands, loan, .. } => {
+                if loan.is_none() {
+                    *loan = Some(commands.loan()?);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Publishes one command per robot, `command(slot)` written straight into shared memory
+    /// (into the samples of [`LoopPorts::loan_commands`] if it was called).
+    #[inline]
+    pub fn publish_commands(&mut self, mut command: impl FnMut(usize) -> CommandMsg) -> Result<(), ChannelError> {
+        match &mut self.kind {
+            LoopKind::PerRobot { commands, loans, .. } => {
+                for (slot, (publisher, loan)) in commands.iter().zip(loans.iter_mut()).enumerate() {
+                    let loan = match loan.take() {
+                        Some(l) => l,
+                        None => publisher.loan()?,
+                    };
+                    loan.send(command(slot))?;
+                }
+            }
+            LoopKind::Fleet { commands, loan, .. } => {
+                let loan = match loan.take() {
+                    Some(l) => l,
+                    None => commands.loan()?,
+                };
+                loan.send_with(command)?;
             }
         }
         Ok(())
@@ -297,6 +341,16 @@ mod tests {
         hal.receive_commands().unwrap();
         let got: Vec<_> = (0..3).map(|s| hal.take_command(s).map(|c| c.left)).collect();
         assert_eq!(got, [Some(0.0), Some(1.0), Some(2.0)]);
+        // Loaned ahead (twice: the second keeps the first loans): nothing is published until
+        // the commands are written, then they are.
+        ctl.loan_commands().unwrap();
+        ctl.loan_commands().unwrap();
+        hal.receive_commands().unwrap();
+        assert!((0..3).all(|s| hal.take_command(s).is_none()));
+        ctl.publish_commands(|slot| command(2, 10.0 + slot as f64)).unwrap();
+        hal.receive_commands().unwrap();
+        let got: Vec<_> = (0..3).map(|s| hal.take_command(s).map(|c| c.left)).collect();
+        assert_eq!(got, [Some(10.0), Some(11.0), Some(12.0)]);
         // Taken once; nothing new arrives without a new sample.
         hal.receive_commands().unwrap();
         assert!((0..3).all(|s| hal.take_command(s).is_none()));

@@ -219,6 +219,12 @@ impl ControlLoop {
         })
     }
 
+    /// Loans the command samples of this tick ahead of [`ControlLoop::compute_and_publish`]
+    /// (while waiting for states, so the commands leave sooner after the states come in).
+    pub fn loan_commands(&mut self) -> Result<(), ChannelError> {
+        self.ports.loan_commands()
+    }
+
     /// Runs the fleet tick at `now_ns`, publishes every robot's command and queues the mode
     /// changes for the logger.
     ///
