@@ -181,6 +181,10 @@ pub enum Command {
         /// Stop after this many seconds.
         #[arg(long)]
         duration: Option<f64>,
+        /// Measure the state-to-command round trip (spins after each step until the commands
+        /// come) and write its percentiles here as JSON at exit (for timing runs).
+        #[arg(long)]
+        round_trip_json: Option<PathBuf>,
     },
 }
 
@@ -289,19 +293,19 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Ping { samples } => {
             let p = crate::ping_cmd::ping(samples)?;
-            println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "one_way_latency_us": p }))?);
+            println!("{}", serde_json::to_string_pretty(&p)?);
             Ok(ExitCode::SUCCESS)
         }
         Command::PingEcho { tag, seconds } => {
             crate::ping_cmd::echo(&tag, seconds)?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Hal { config, robots, duration } => {
+        Command::Hal { config, robots, duration, round_trip_json } => {
             let cfg = match load_config(config.as_deref()) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
             };
-            crate::run_cmd::hal(&cfg, &robots, duration)?;
+            crate::run_cmd::hal(&cfg, &robots, duration, round_trip_json.as_deref())?;
             Ok(ExitCode::SUCCESS)
         }
     }

@@ -53,10 +53,23 @@ pub struct JitterReport {
     pub sync_wait_us: Compute,
     /// HAL publish of a state to publish of the command computed from it.
     pub state_to_command_us: Compute,
+    /// With state sync: HAL publish of a state to the HAL's receipt of the command computed
+    /// from it (through both channels; compare with the ping's round trip). Not measured with
+    /// clock sync, where it is about the HAL's lead and the HAL would spin for it.
+    pub state_to_command_round_trip_us: Option<Compute>,
+    /// States whose command the HAL had not received when its next tick was due.
+    pub round_trip_unanswered: Option<u64>,
+}
+
+/// The part of the HAL's round-trip report that `jitter` reads.
+#[derive(Debug, serde::Deserialize)]
+struct HalRoundTrip {
+    round_trip_us: Compute,
+    unanswered: u64,
 }
 
 /// Percentiles without p999 (as the report format asks).
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, serde::Deserialize)]
 pub struct Compute {
     /// Median.
     pub p50: f64,
@@ -101,12 +114,15 @@ pub fn synthetic_config(fleet: &str, robots: usize, rate_hz: f64, layout: Channe
     s
 }
 
-fn spawn_hal(config: &Path, cpu: Option<usize>, fifo: Option<u8>) -> Result<Child> {
+fn spawn_hal(config: &Path, round_trip_json: Option<&Path>, cpu: Option<usize>, fifo: Option<u8>) -> Result<Child> {
     use crate::rt::realtime::{pin_to_cpu, set_fifo};
     use std::os::unix::process::CommandExt as _;
     let exe = std::env::current_exe().context("locating the formationd binary")?;
     let mut command = Command::new(exe);
     command.args(["hal", "--config"]).arg(config).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
+    if let Some(p) = round_trip_json {
+        command.arg("--round-trip-json").arg(p);
+    }
     // SAFETY: the hook makes at most two system calls (sched_setaffinity, sched_setscheduler),
     // both async-signal-safe, and allocates nothing (an OS error is a plain code).
     unsafe {
@@ -223,7 +239,8 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("fleet.toml");
     std::fs::write(&path, &text)?;
-    let mut child = spawn_hal(&path, hal_cpu, fifo)?;
+    let round_trip_path = (sync == LoopSync::State).then(|| dir.join("round_trip.json"));
+    let mut child = spawn_hal(&path, round_trip_path.as_deref(), hal_cpu, fifo)?;
     // Wait until the HAL publishes, so the measurement starts with data flowing.
     let probe = Channels::open(&fleet, &format!("jitter-probe-{}", std::process::id()))?;
     let watch = Probe::open(&probe, layout, robots)?;
@@ -246,8 +263,18 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
     let outcome =
         run(&cfg, RunArgs { no_hal: true, exit_after_arrival: None, duration: Some(duration), goal_server: false });
     stop_child(&mut child);
+    let round_trip = round_trip_path
+        .map(|p| {
+            std::fs::read_to_string(p)
+                .context("the HAL process wrote no round-trip report (did it stop cleanly?)")
+                .and_then(|text| {
+                    serde_json::from_str::<HalRoundTrip>(&text).context("reading the HAL's round-trip report")
+                })
+        })
+        .transpose();
     let _ = std::fs::remove_dir_all(&dir);
     let outcome = outcome?;
+    let round_trip = round_trip?;
     let t = &outcome.timing;
     let report = JitterReport {
         rate_hz,
@@ -270,6 +297,8 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
         compute_us: Timing::percentiles(&t.compute).into(),
         sync_wait_us: Timing::percentiles(&t.sync_wait).into(),
         state_to_command_us: Timing::percentiles(&t.state_to_command).into(),
+        round_trip_unanswered: round_trip.as_ref().map(|r| r.unanswered),
+        state_to_command_round_trip_us: round_trip.map(|r| r.round_trip_us),
     };
     if let Some(p) = json {
         std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")

@@ -31,8 +31,17 @@ pub fn echo(tag: &str, seconds: f64) -> Result<()> {
     Ok(())
 }
 
-/// Runs `samples` round trips; returns the one-way latency percentiles in microseconds.
-pub fn ping(samples: usize) -> Result<Percentiles> {
+/// The ping's result, in microseconds.
+#[derive(Debug, serde::Serialize)]
+pub struct PingReport {
+    /// Half the round trip.
+    pub one_way_latency_us: Percentiles,
+    /// Sent to echo received.
+    pub round_trip_us: Percentiles,
+}
+
+/// Runs `samples` round trips.
+pub fn ping(samples: usize) -> Result<PingReport> {
     let tag = format!("{}", std::process::id());
     let exe = std::env::current_exe()?;
     let mut child = Command::new(exe)
@@ -46,6 +55,7 @@ pub fn ping(samples: usize) -> Result<Percentiles> {
     let publisher = ch.state_publisher(&a)?;
     let sub = ch.state_subscriber(&b)?;
     let mut timing = Timing::new();
+    let mut round_trip = crate::rt::timing::histogram();
     let t0 = Instant::now();
     let mut seq = 0u64;
     let mut done = 0;
@@ -64,7 +74,9 @@ pub fn ping(samples: usize) -> Result<Percentiles> {
             {
                 // Skip the first echoes while the connection settles.
                 if seq > 100 {
-                    timing.record_state_to_command((now_ns() - m.publish_ns) / 2, 1);
+                    let rtt = now_ns() - m.publish_ns;
+                    timing.record_state_to_command(rtt / 2, 1);
+                    round_trip.saturating_record(rtt.max(1));
                     done += 1;
                 }
                 break;
@@ -78,5 +90,8 @@ pub fn ping(samples: usize) -> Result<Percentiles> {
     }
     let _ = child.kill();
     let _ = child.wait();
-    Ok(Timing::percentiles(&timing.state_to_command))
+    Ok(PingReport {
+        one_way_latency_us: Timing::percentiles(&timing.state_to_command),
+        round_trip_us: Timing::percentiles(&round_trip),
+    })
 }

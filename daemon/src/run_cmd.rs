@@ -8,6 +8,7 @@ use crate::rt::events::{ring, spawn_logger};
 use crate::rt::goal_port;
 use crate::rt::pacing::Pacer;
 use crate::rt::realtime;
+use crate::rt::round_trip::RoundTrips;
 use crate::rt::systemd::{self, LoopHealth};
 use crate::rt::timing::Timing;
 use anyhow::{Context, Result};
@@ -18,6 +19,7 @@ use formation_hal::clock::{now_ns, secs_to_ns};
 use formation_hal::mavlink::MavlinkBackend;
 use formation_hal::ports::HalPorts;
 use formation_sim::SimBackend;
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -325,8 +327,10 @@ fn summary(cfg: &Config, control: &ControlLoop, skipped: u64) -> String {
     s
 }
 
-/// Runs a HAL bridge for `robots` (all when empty) until a signal.
-pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>) -> Result<()> {
+/// Runs a HAL bridge for `robots` (all when empty) until a signal. With `round_trip_json`, it
+/// also measures the state-to-command round trip after each step (spinning until the commands
+/// come, at most until the next deadline) and writes the percentiles there at exit.
+pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>, round_trip_json: Option<&Path>) -> Result<()> {
     let robots: Vec<usize> = if robot_ids.is_empty() {
         (0..cfg.robots.len()).collect()
     } else {
@@ -348,9 +352,13 @@ pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>) -> Result<
     let mut pacer =
         Pacer::with_phase(period, secs_to_ns(cfg.control.hal_lead())).spinning(secs_to_ns(cfg.control.realtime.spin));
     let started = now_ns();
+    let mut round_trips = round_trip_json.map(|_| RoundTrips::new(cfg.robots.len()));
     while !term.load(Ordering::Relaxed) {
         let (_, wake) = pacer.wait();
         bridge.step(wake).context("HAL bridge")?;
+        if let Some(r) = round_trips.as_mut() {
+            r.wait_for_answers(&mut bridge.ports, wake, pacer.next_deadline()).context("HAL bridge")?;
+        }
         bridge.log_events();
         if duration.is_some_and(|d| wake - started >= secs_to_ns(d)) {
             break;
@@ -359,5 +367,9 @@ pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>) -> Result<
     systemd::stopping();
     bridge.stop_all();
     tracing::info!("HAL bridge stopped; robots commanded to zero");
+    if let (Some(path), Some(r)) = (round_trip_json, round_trips) {
+        std::fs::write(path, serde_json::to_string_pretty(&r.report())? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
     Ok(())
 }

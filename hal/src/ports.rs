@@ -38,6 +38,8 @@ enum HalKind {
 pub struct HalPorts {
     kind: HalKind,
     pending: Vec<Option<CommandMsg>>,
+    /// Per slot: `publish_ns` of the last state published (0 before the first).
+    published_ns: Vec<u64>,
 }
 
 impl HalPorts {
@@ -82,7 +84,7 @@ impl HalPorts {
                 }
             }
         };
-        Ok(Self { kind, pending: vec![None; n] })
+        Ok(Self { kind, pending: vec![None; n], published_ns: vec![0; n] })
     }
 
     /// Takes the commands that arrived since the last call; [`HalPorts::take_command`] hands
@@ -118,12 +120,26 @@ impl HalPorts {
         self.pending.get_mut(slot)?.take()
     }
 
+    /// `publish_ns` of the last state published for `slot` (0 before the first; in the fleet
+    /// layout, set by [`HalPorts::flush_states`]).
+    pub fn published_ns(&self, slot: usize) -> u64 {
+        self.published_ns.get(slot).copied().unwrap_or(0)
+    }
+
+    /// True when the command received for `slot` and not yet taken was computed from the last
+    /// state published for it (its `state_publish_ns` is that state's `publish_ns`).
+    pub fn answered(&self, slot: usize) -> bool {
+        let published = self.published_ns(slot);
+        published != 0 && self.pending.get(slot).copied().flatten().is_some_and(|c| c.state_publish_ns == published)
+    }
+
     /// Publishes (per-robot layout) or stages (fleet layout) the state of `slot`.
     pub fn put_state(&mut self, slot: usize, state: StateMsg) -> Result<(), ChannelError> {
         match &mut self.kind {
             HalKind::PerRobot { ports } => {
                 if let Some(Some((publisher, _))) = ports.get(slot) {
                     publisher.send(state)?;
+                    self.published_ns[slot] = state.publish_ns;
                 }
             }
             HalKind::Fleet { staged, fresh, dirty, .. } => {
@@ -147,9 +163,10 @@ impl HalPorts {
             && std::mem::take(dirty)
         {
             let now = crate::clock::now_ns();
-            for (s, f) in staged.iter_mut().zip(fresh.iter_mut()) {
+            for ((s, f), published) in staged.iter_mut().zip(fresh.iter_mut()).zip(self.published_ns.iter_mut()) {
                 if std::mem::take(f) {
                     s.publish_ns = s.publish_ns.max(now);
+                    *published = s.publish_ns;
                 }
             }
             states.send_slice(staged)?;
@@ -337,10 +354,17 @@ mod tests {
         seen.retain(|&(_, seq, _)| seq != 0);
         assert_eq!(seen, [(0, 1, 10.0), (2, 1, 12.0)]);
 
-        ctl.publish_commands(|slot| command(1, slot as f64)).unwrap();
+        // Robots 0 and 2 get commands answering their states, robot 1 one that does not.
+        let published: Vec<u64> = (0..3).map(|s| hal.published_ns(s)).collect();
+        assert!(published[0] != 0 && published[1] == 0 && published[2] != 0, "{published:?}");
+        ctl.publish_commands(|slot| CommandMsg { state_publish_ns: published[slot], ..command(1, slot as f64) })
+            .unwrap();
+        assert!((0..3).all(|s| !hal.answered(s)), "nothing received yet");
         hal.receive_commands().unwrap();
+        assert_eq!((0..3).map(|s| hal.answered(s)).collect::<Vec<_>>(), [true, false, true]);
         let got: Vec<_> = (0..3).map(|s| hal.take_command(s).map(|c| c.left)).collect();
         assert_eq!(got, [Some(0.0), Some(1.0), Some(2.0)]);
+        assert!((0..3).all(|s| !hal.answered(s)), "taken");
         // Loaned ahead (twice: the second keeps the first loans): nothing is published until
         // the commands are written, then they are.
         ctl.loan_commands().unwrap();

@@ -410,8 +410,11 @@ fn check_jitter_report(layout: ChannelLayout, sync: LoopSync) {
     let (wait_p50, wait_max) = (r["sync_wait_us"]["p50"].as_f64().unwrap(), r["sync_wait_us"]["max"].as_f64().unwrap());
     let s2c = r["state_to_command_us"]["p50"].as_f64().unwrap();
     match sync {
-        // Clock sync never waits for data.
-        LoopSync::Clock => assert!(wait_max < 1.0, "clock sync waited {wait_max} us"),
+        // Clock sync never waits for data, and the HAL does not measure the round trip.
+        LoopSync::Clock => {
+            assert!(wait_max < 1.0, "clock sync waited {wait_max} us");
+            assert!(r["state_to_command_round_trip_us"].is_null() && r["round_trip_unanswered"].is_null());
+        }
         // State sync waits at most the window (a quarter period, 1250 us; the median, as a
         // preempted spin can take longer in wall time), and the command follows the state of its
         // own tick instead of one published a quarter period before the deadline. The bound is
@@ -419,6 +422,15 @@ fn check_jitter_report(layout: ChannelLayout, sync: LoopSync) {
         LoopSync::State => {
             assert!(wait_p50 < 1250.0 + 500.0, "state sync waited {wait_p50} us (median)");
             assert!(s2c < 625.0, "state sync: state-to-command median {s2c} us");
+            // The HAL's round trip (its state out, the command computed from that state back
+            // in): ordered percentiles, within the same bound, and most states answered before
+            // the HAL's next tick.
+            let rt = &r["state_to_command_round_trip_us"];
+            let (a, b, d) = (rt["p50"].as_f64().unwrap(), rt["p99"].as_f64().unwrap(), rt["max"].as_f64().unwrap());
+            assert!(0.0 < a && a <= b && b <= d, "round trip: {rt}");
+            assert!(a < 625.0, "state sync: round trip median {a} us");
+            let unanswered = r["round_trip_unanswered"].as_u64().unwrap();
+            assert!(unanswered < ticks * 6 / 2, "{unanswered} of about {} states unanswered", ticks * 6);
         }
     }
     assert!(std::fs::read_to_string(&svg).unwrap().contains("wake-up latency"));

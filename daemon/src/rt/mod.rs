@@ -6,5 +6,6 @@ pub mod events;
 pub mod goal_port;
 pub mod pacing;
 pub mod realtime;
+pub mod round_trip;
 pub mod systemd;
 pub mod timing;

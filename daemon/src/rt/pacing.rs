@@ -46,6 +46,11 @@ impl Pacer {
         self.start
     }
 
+    /// The deadline the next [`Pacer::wait`] sleeps until, ns.
+    pub fn next_deadline(&self) -> u64 {
+        self.next
+    }
+
     /// Ticks skipped because the loop fell more than a period behind.
     pub fn skipped(&self) -> u64 {
         self.skipped

@@ -7,7 +7,8 @@ use serde::Serialize;
 /// Highest value a histogram holds, ns (10 s).
 const MAX_NS: u64 = 10_000_000_000;
 
-fn histogram() -> Histogram<u64> {
+/// An empty histogram of nanoseconds with the bounds and precision of every timing histogram.
+pub fn histogram() -> Histogram<u64> {
     Histogram::new_with_bounds(1, MAX_NS, 3).expect("valid histogram bounds")
 }
 
