@@ -159,6 +159,10 @@ pub enum Command {
         /// Round trips to measure.
         #[arg(long, default_value_t = 10000)]
         samples: usize,
+        /// Wait the 200 us between pings spinning instead of sleeping (the sender stays hot, as
+        /// the loop does with `jitter --spin`).
+        #[arg(long)]
+        spin: bool,
     },
     /// The echo side of `ping` (started by it).
     #[command(hide = true)]
@@ -291,8 +295,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             println!("{}", serde_json::to_string_pretty(&r)?);
             Ok(ExitCode::SUCCESS)
         }
-        Command::Ping { samples } => {
-            let p = crate::ping_cmd::ping(samples)?;
+        Command::Ping { samples, spin } => {
+            let p = crate::ping_cmd::ping(samples, spin)?;
             println!("{}", serde_json::to_string_pretty(&p)?);
             Ok(ExitCode::SUCCESS)
         }

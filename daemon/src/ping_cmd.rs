@@ -1,7 +1,8 @@
 //! `formationd ping`: a bare iceoryx2 ping between two processes (the reference for the
 //! state-to-command latency in BENCHMARKS.md). The parent publishes a `StateMsg` stamped with
 //! the monotonic clock; a child process busy-polls for it and publishes it back at once; the
-//! parent busy-polls for the echo. One-way latency is half the round trip.
+//! parent busy-polls for the echo, then waits 200 us (sleeping, or with `--spin` spinning) before
+//! the next. One-way latency is half the round trip.
 
 use crate::rt::timing::{Percentiles, Timing};
 use anyhow::{Context, Result, bail};
@@ -40,8 +41,8 @@ pub struct PingReport {
     pub round_trip_us: Percentiles,
 }
 
-/// Runs `samples` round trips.
-pub fn ping(samples: usize) -> Result<PingReport> {
+/// Runs `samples` round trips, 200 us apart (spent spinning with `spin`, else sleeping).
+pub fn ping(samples: usize, spin: bool) -> Result<PingReport> {
     let tag = format!("{}", std::process::id());
     let exe = std::env::current_exe()?;
     let mut child = Command::new(exe)
@@ -86,7 +87,14 @@ pub fn ping(samples: usize) -> Result<PingReport> {
             }
             std::hint::spin_loop();
         }
-        std::thread::sleep(Duration::from_micros(200));
+        if spin {
+            let until = Instant::now() + Duration::from_micros(200);
+            while Instant::now() < until {
+                std::hint::spin_loop();
+            }
+        } else {
+            std::thread::sleep(Duration::from_micros(200));
+        }
     }
     let _ = child.kill();
     let _ = child.wait();

@@ -613,3 +613,29 @@ fn mavlink_rover_over_a_serial_link() {
     assert_eq!(control.term(), Some(0));
     socat.kill9();
 }
+
+#[test]
+fn ping_reports_one_way_as_half_the_round_trip() {
+    for spin in [false, true] {
+        let mut args = vec!["ping", "--samples", "300"];
+        if spin {
+            args.push("--spin");
+        }
+        let out = Command::new(formationd()).args(&args).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let (one_way, round_trip) = (&r["one_way_latency_us"], &r["round_trip_us"]);
+        for p in [one_way, round_trip] {
+            let (a, b, c, d) = (
+                p["p50"].as_f64().unwrap(),
+                p["p99"].as_f64().unwrap(),
+                p["p999"].as_f64().unwrap(),
+                p["max"].as_f64().unwrap(),
+            );
+            assert!(0.0 < a && a <= b && b <= c && c <= d, "{p}");
+        }
+        // The same samples, halved (histograms keep three significant digits).
+        let (ow, rt) = (one_way["p50"].as_f64().unwrap(), round_trip["p50"].as_f64().unwrap());
+        assert!((rt - 2.0 * ow).abs() <= 0.002 * rt + 0.002, "one way {ow} us, round trip {rt} us");
+    }
+}
