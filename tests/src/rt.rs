@@ -511,6 +511,20 @@ fn state_sync_counts_only_states_of_this_tick() {
     control.begin_tick(base + 2000);
     control.poll_states().unwrap();
     assert_eq!(control.fresh_count(), 0);
+    // A state is new from its ingest until its robot is stepped or the next tick begins.
+    assert!((0..4).all(|i| !control.observation(i).is_new), "a new tick: nothing new yet");
+    hal.put_state(0, state(3, 2100)).unwrap();
+    hal.flush_states().unwrap();
+    control.poll_states().unwrap();
+    assert!(control.observation(0).is_new && !control.observation(1).is_new);
+    control.compute_and_publish(base + 2100).unwrap();
+    assert!(!control.observation(0).is_new, "stepped: not new any more");
+    hal.put_state(1, state(3, 2200)).unwrap();
+    hal.flush_states().unwrap();
+    control.poll_states().unwrap();
+    assert!(control.observation(1).is_new);
+    control.begin_tick(base + 3000);
+    assert!(!control.observation(1).is_new, "not stepped, but a new tick began");
 }
 
 #[test]

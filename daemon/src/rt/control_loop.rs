@@ -33,6 +33,8 @@ pub struct ControlLoop {
     state_seq: Vec<u64>,
     state_publish_ns: Vec<u64>,
     fresh_state: Vec<bool>,
+    /// Per robot: its observation is new and the robot not stepped since.
+    unstepped: Vec<bool>,
     fresh_count: usize,
     fresh_after_ns: u64,
     command_seq: Vec<u64>,
@@ -82,6 +84,7 @@ impl ControlLoop {
             state_seq: vec![0; n],
             state_publish_ns: vec![0; n],
             fresh_state: vec![false; n],
+            unstepped: vec![false; n],
             fresh_count: 0,
             fresh_after_ns: 0,
             command_seq: vec![0; n],
@@ -108,6 +111,12 @@ impl ControlLoop {
     /// True without robots.
     pub fn is_empty(&self) -> bool {
         self.observations.is_empty()
+    }
+
+    /// The newest observation of robot `i` (its `is_new` is true from the ingest of a new
+    /// state until the robot is stepped).
+    pub fn observation(&self, i: usize) -> &Observation {
+        &self.observations[i]
     }
 
     /// Mode of robot `i`.
@@ -149,12 +158,18 @@ impl ControlLoop {
 
     /// Starts a tick: no state is new yet; [`ControlLoop::fresh_count`] will count the robots
     /// whose state the HAL published at or after `fresh_after_ns`.
+    ///
+    /// [`ControlLoop::compute_and_publish`] clears each observation's `is_new` right after its
+    /// robot is stepped, while the line is in the cache; here only the ones no tick stepped
+    /// are cleared (a dense scan instead of a store into every observation).
     #[inline]
     pub fn begin_tick(&mut self, fresh_after_ns: u64) {
-        for (o, fresh) in self.observations.iter_mut().zip(self.fresh_state.iter_mut()) {
-            o.is_new = false;
-            *fresh = false;
+        for (o, unstepped) in self.observations.iter_mut().zip(self.unstepped.iter_mut()) {
+            if std::mem::take(unstepped) {
+                o.is_new = false;
+            }
         }
+        self.fresh_state.fill(false);
         self.fresh_after_ns = fresh_after_ns;
         self.fresh_count = 0;
     }
@@ -174,6 +189,7 @@ impl ControlLoop {
             ports,
             observations,
             fresh_state,
+            unstepped,
             fresh_count,
             fresh_after_ns,
             state_seq,
@@ -196,6 +212,7 @@ impl ControlLoop {
             state_publish_ns[i] = s.publish_ns;
             *fresh_count += usize::from(!was_current && s.publish_ns >= *fresh_after_ns);
             fresh_state[i] = true;
+            unstepped[i] = true;
             let pose = Pose::new(s.x, s.y, s.theta);
             let obstacle = (s.flags & state_flags::OBSTACLE != 0).then(|| {
                 ObstacleObs::from_range(
@@ -238,6 +255,7 @@ impl ControlLoop {
             ports,
             controller,
             observations,
+            unstepped,
             commands_out,
             command_seq,
             state_seq,
@@ -252,6 +270,9 @@ impl ControlLoop {
         controller.begin_tick(now, observations);
         ports.publish_commands(|i| {
             let c = controller.step_robot(i, now, *period_s, &observations[i], &goals[i]);
+            // Not new any more: the next tick's states set it again (see `begin_tick`).
+            observations[i].is_new = false;
+            unstepped[i] = false;
             commands_out[i] = c;
             command_seq[i] += 1;
             command_msg(&c, now_ns, command_seq[i], state_seq[i], state_publish_ns[i])
