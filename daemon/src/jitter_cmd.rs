@@ -234,7 +234,6 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
     cfg.control.realtime.cpu = loop_cpu;
     cfg.control.realtime.fifo_priority = fifo;
     cfg.control.realtime.lock_memory = fifo.is_some();
-    cfg.control.realtime.spin = spin;
     let dir = std::env::temp_dir().join(format!("formationd-{fleet}"));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("fleet.toml");

@@ -59,13 +59,9 @@ impl LeaderView {
         Self { state, age, is_new, predicted: LeaderFrame::new(&predicted) }
     }
 
-    /// The leader state dead-reckoned with its last (v, omega) to now.
-    pub fn now(&self) -> LeaderState {
-        self.predicted.state()
-    }
-
-    /// [`LeaderView::now`] with the heading's unit vector.
-    pub fn now_frame(&self) -> &LeaderFrame {
+    /// The leader state dead-reckoned with its last (v, omega) to now, with its heading's unit
+    /// vector.
+    pub fn now(&self) -> &LeaderFrame {
         &self.predicted
     }
 }
@@ -150,7 +146,7 @@ impl FollowerAutomaton {
             self.mode = Mode::Failsafe;
             return StepOutput::stopped(Mode::Failsafe, transition(from, Mode::Failsafe), 0, fault);
         }
-        let leaders = [input.leaders[0].map(LeaderView::now_frame), input.leaders[1].map(LeaderView::now_frame)];
+        let leaders = [input.leaders[0].map(LeaderView::now), input.leaders[1].map(LeaderView::now)];
         let frame = Frame::new(input.pose);
         // F1: recovery after N consecutive fresh ticks that brought new messages.
         if self.mode == Mode::Failsafe {
