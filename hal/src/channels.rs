@@ -158,6 +158,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> SlicePublisher<T> {
     }
 }
 
+/// How many entries ahead [`SliceLoan::send_with`] asks for the lines it will write.
+const WRITE_AHEAD: usize = 4;
+
 /// A fleet-wide sample loaned from a [`SlicePublisher`], not yet written; dropping it returns
 /// it unpublished.
 pub struct SliceLoan<T: Debug + ZeroCopySend + Copy + 'static>(
@@ -168,8 +171,19 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> SliceLoan<T> {
     /// Fills entry `i` with `entry(i)` in shared memory and publishes the sample; returns how
     /// many subscribers it reached.
     #[inline]
-    pub fn send_with(self, entry: impl FnMut(usize) -> T) -> Result<usize, ChannelError> {
-        self.0.write_from_fn(entry).send().map_err(|e| ChannelError::Send(e.to_string()))
+    pub fn send_with(mut self, mut entry: impl FnMut(usize) -> T) -> Result<usize, ChannelError> {
+        let payload = self.0.payload_mut();
+        for i in 0..payload.len() {
+            // The subscriber's core last read these lines: ask to own the ones a few entries
+            // ahead, so that the stores do not wait for each line in turn.
+            if let Some(ahead) = payload.get(i + WRITE_AHEAD) {
+                crate::prefetch::for_write(ahead);
+            }
+            payload[i].write(entry(i));
+        }
+        // SAFETY: the loop above wrote every entry of the payload.
+        let sample = unsafe { self.0.assume_init() };
+        sample.send().map_err(|e| ChannelError::Send(e.to_string()))
     }
 }
 

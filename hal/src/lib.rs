@@ -17,5 +17,6 @@ pub mod channels;
 pub mod clock;
 pub mod mavlink;
 pub mod ports;
+pub mod prefetch;
 pub mod services;
 pub mod wire;

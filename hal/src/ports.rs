@@ -102,7 +102,12 @@ impl HalPorts {
             }
             HalKind::Fleet { commands, last, .. } => {
                 let Some(sample) = commands.newest()? else { return Ok(()) };
-                for (slot, c) in sample.payload().iter().enumerate() {
+                let payload = sample.payload();
+                for (slot, c) in payload.iter().enumerate() {
+                    // The loop's core wrote these lines (see `LoopPorts::receive_states`).
+                    if let Some(ahead) = payload.get(slot + PREFETCH_AHEAD) {
+                        crate::prefetch::for_read(ahead);
+                    }
                     // A never-written entry has seq 0; a restarted loop counts from 1 again,
                     // so (seq, stamp) is compared for equality, not order.
                     if c.seq != 0 && (c.seq, c.stamp_ns) != last[slot] {
@@ -175,27 +180,9 @@ impl HalPorts {
     }
 }
 
-/// How many entries ahead [`LoopPorts::receive_states`] prefetches a fleet sample.
+/// How many entries ahead [`LoopPorts::receive_states`] and [`HalPorts::receive_commands`]
+/// prefetch a fleet sample.
 const PREFETCH_AHEAD: usize = 8;
-
-/// Asks the CPU to bring every cache line of `value` into its caches (a hint; nothing off x86-64).
-#[inline(always)]
-fn prefetch<T>(value: &T) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        let start = (value as *const T).cast::<i8>();
-        let mut offset = 0;
-        while offset < size_of::<T>() + 63 {
-            // SAFETY: PREFETCHT0 never faults and changes no program state, whatever the
-            // address; these addresses all lie within `value` anyway.
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(offset.min(size_of::<T>() - 1))) };
-            offset += 64;
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = value;
-}
 
 #[expect(clippy::large_enum_variant, reason = "one per process, never moved in a tick")]
 enum LoopKind {
@@ -255,7 +242,7 @@ impl LoopPorts {
                         // The HAL's core wrote these lines: ask for the entries a few robots
                         // ahead now, so that reading them does not wait for each miss in turn.
                         if let Some(ahead) = payload.get(slot + PREFETCH_AHEAD) {
-                            prefetch(ahead);
+                            crate::prefetch::for_read(ahead);
                         }
                         f(slot, s);
                     }
