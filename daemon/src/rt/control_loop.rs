@@ -11,7 +11,8 @@ use super::goal_port::{LoopReport, LoopRequest, LoopSide, MAX_SUBGOALS, RobotRep
 use super::systemd::LoopHealth;
 use super::timing::Timing;
 use formation_config::Config;
-use formation_control::automaton::Mode;
+use formation_control::automaton::{Mode, Transition};
+use formation_control::error::ControlError;
 use formation_control::fleet::{FleetController, Observation, RobotCommand};
 use formation_control::kinematics::{Pose, Twist};
 use formation_control::laws::obstacle::ObstacleObs;
@@ -264,6 +265,9 @@ impl ControlLoop {
             no_goals,
             paused,
             period_s,
+            events,
+            dropped_events,
+            goal_port,
             ..
         } = self;
         let goals = if *paused { &*no_goals } else { &*goals };
@@ -274,32 +278,17 @@ impl ControlLoop {
             observations[i].is_new = false;
             unstepped[i] = false;
             commands_out[i] = c;
+            if let Some(step) = c.step
+                && let Some(t) = step.transition
+            {
+                queue_transition(events, goal_port.as_mut(), dropped_events, now_ns, i, t, step.fault);
+            }
             command_seq[i] += 1;
             command_msg(&c, now_ns, command_seq[i], state_seq[i], state_publish_ns[i])
         })?;
         let sent = formation_hal::clock::now_ns();
         self.timing.record_states_to_command(sent, &self.state_publish_ns, &self.fresh_state);
-        self.queue_events(now_ns);
         Ok(())
-    }
-
-    /// Queues this tick's mode changes and arrivals for the logger and the goal server.
-    fn queue_events(&mut self, now_ns: u64) {
-        for i in 0..self.commands_out.len() {
-            let Some(step) = self.commands_out[i].step else { continue };
-            if let Some(t) = step.transition {
-                let e = LoopEvent::Transition { t_ns: now_ns, robot: i, from: t.from, to: t.to, fault: step.fault };
-                if self.events.push(e).is_err() {
-                    self.dropped_events += 1;
-                }
-                if let Some(p) = self.goal_port.as_mut() {
-                    let _ = p.reports.push(LoopReport::Event(e));
-                }
-                if t.to == Mode::Arrived && self.events.push(LoopEvent::Arrived { t_ns: now_ns, robot: i }).is_err() {
-                    self.dropped_events += 1;
-                }
-            }
-        }
     }
 
     /// Connects the goal server.
@@ -417,6 +406,31 @@ fn command_msg(c: &RobotCommand, now_ns: u64, seq: u64, state_seq: u64, state_pu
         mode: c.mode() as u8,
         flags,
         reserved: [0; 6],
+    }
+}
+
+/// Queues one robot's mode change (and its arrival) for the logger and the goal server,
+/// counting what a full queue drops. Called as the robot is stepped, so a tick needs no second
+/// pass over the fleet's commands.
+#[inline]
+fn queue_transition(
+    events: &mut rtrb::Producer<LoopEvent>,
+    goal_port: Option<&mut LoopSide>,
+    dropped_events: &mut u64,
+    now_ns: u64,
+    robot: usize,
+    t: Transition,
+    fault: Option<ControlError>,
+) {
+    let e = LoopEvent::Transition { t_ns: now_ns, robot, from: t.from, to: t.to, fault };
+    if events.push(e).is_err() {
+        *dropped_events += 1;
+    }
+    if let Some(p) = goal_port {
+        let _ = p.reports.push(LoopReport::Event(e));
+    }
+    if t.to == Mode::Arrived && events.push(LoopEvent::Arrived { t_ns: now_ns, robot }).is_err() {
+        *dropped_events += 1;
     }
 }
 
