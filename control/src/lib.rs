@@ -24,6 +24,7 @@
 //! ```
 
 pub mod angle;
+pub mod atan;
 pub mod automaton;
 pub mod chatter;
 pub mod drive;

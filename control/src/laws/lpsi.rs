@@ -4,6 +4,7 @@
 
 use super::{LawOutput, LeaderFrame, LeaderState};
 use crate::angle::wrap;
+use crate::atan::atan2;
 use crate::error::{ControlError, ensure_finite};
 use crate::kinematics::{Frame, Pose};
 use crate::params::{FormationParams, RobotParams};
@@ -144,9 +145,10 @@ pub fn lpsi_point_velocity_frames(
         return Ok((q, true));
     }
     let e_l = slot.l_d - g.l;
-    // e(psi_d - psi) = e(psi_d) e(psi)*: the atan2 of a small angle once the slot is held.
+    // e(psi_d - psi) = e(psi_d) e(psi)*: the atan2 of a small angle once the slot is held
+    // (the polynomial atan2: the standard one was a sixth of the follower's tick).
     let u = slot.psi_d_unit;
-    let e_psi = wrap((u.y * g.psi_unit.x - u.x * g.psi_unit.y).atan2(u.x * g.psi_unit.x + u.y * g.psi_unit.y));
+    let e_psi = wrap(atan2(u.y * g.psi_unit.x - u.x * g.psi_unit.y, u.x * g.psi_unit.x + u.y * g.psi_unit.y));
     let (c_psi, s_psi) = (g.psi_unit.x, g.psi_unit.y);
     let (radial, tangential) = (g.radial, Vec2::new(-g.radial.y, g.radial.x));
     let q =
