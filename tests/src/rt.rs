@@ -374,6 +374,12 @@ fn check_jitter_report(layout: ChannelLayout, sync: LoopSync) {
             json.to_str().unwrap(),
             "--svg",
             svg.to_str().unwrap(),
+            // The tests run in parallel on few cores: under SCHED_FIFO (where permitted; CI
+            // runs as root) both processes run when their deadlines come, as on a robot
+            // computer, so the bounds below hold on a busy machine too. Not permitted: a
+            // warning, and the run goes on at normal priority.
+            "--fifo",
+            "50",
         ])
         .output()
         .unwrap();
