@@ -18,17 +18,19 @@ pub struct WheelSpeeds {
 /// Wheel map: `omega_R = (v + omega b/2)/r`, `omega_L = (v - omega b/2)/r`.
 #[inline]
 pub fn wheels_from_twist(u: Twist, robot: &RobotParams) -> WheelSpeeds {
+    // The reciprocal depends on the parameters only, so its division runs beside the law's
+    // computation instead of after it (a multiplication is a third of a division's latency).
+    let inv_r = 1.0 / robot.wheel_radius;
     let half = 0.5 * robot.track_width * u.omega;
-    WheelSpeeds { left: (u.v - half) / robot.wheel_radius, right: (u.v + half) / robot.wheel_radius }
+    WheelSpeeds { left: (u.v - half) * inv_r, right: (u.v + half) * inv_r }
 }
 
 /// Inverse wheel map: `v = r(omega_R + omega_L)/2`, `omega = r(omega_R - omega_L)/b`.
 #[inline]
 pub fn twist_from_wheels(w: WheelSpeeds, robot: &RobotParams) -> Twist {
-    Twist {
-        v: robot.wheel_radius * (w.right + w.left) / 2.0,
-        omega: robot.wheel_radius * (w.right - w.left) / robot.track_width,
-    }
+    // `r / b` is off the data's dependency chain, as in `wheels_from_twist`.
+    let r_over_b = robot.wheel_radius / robot.track_width;
+    Twist { v: robot.wheel_radius * (w.right + w.left) / 2.0, omega: (w.right - w.left) * r_over_b }
 }
 
 /// Step 1: scale (v, omega) so that `sqrt(v^2 + a^2 omega^2) <= vP_max`, keeping the path of P.

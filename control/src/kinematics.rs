@@ -77,7 +77,9 @@ impl Frame {
     #[inline]
     pub fn twist_for_offset_velocity(&self, a: f64, q: Vec2) -> Twist {
         let (c, s) = (self.heading.x, self.heading.y);
-        Twist { v: c * q.x + s * q.y, omega: (c * q.y - s * q.x) / a }
+        // `1/a` depends on the parameter only: its division runs beside the law's computation.
+        let inv_a = 1.0 / a;
+        Twist { v: c * q.x + s * q.y, omega: (c * q.y - s * q.x) * inv_a }
     }
 }
 
@@ -166,7 +168,9 @@ mod tests {
             let qv = Vec2::new(q.v, q.omega);
             let (s, c) = pose.theta.sin_cos();
             let u = f.twist_for_offset_velocity(a, qv);
-            prop_assert_eq!(u, Twist { v: c * qv.x + s * qv.y, omega: (c * qv.y - s * qv.x) / a });
+            prop_assert_eq!(u.v, c * qv.x + s * qv.y);
+            let omega = (c * qv.y - s * qv.x) / a;
+            prop_assert!((u.omega - omega).abs() <= 2.0 * f64::EPSILON * omega.abs(), "{} vs {}", u.omega, omega);
         }
 
         /// The exact integrator matches a fine RK4 integration.
