@@ -103,6 +103,11 @@ pub struct RealtimeConfig {
     /// the CPU time spun; a spin of a whole period never sleeps. `formationd hal` paces its
     /// bridge the same way.
     pub spin: f64,
+    /// Hold a PM QoS CPU latency request of this many microseconds (`/dev/cpu_dma_latency`)
+    /// while the loop runs: idle CPUs stay in states they leave within that time (0: they poll
+    /// and never halt), so the loop wakes sooner and with its caches kept, at the price of
+    /// power. `None`: no request.
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 /// How the states and commands of a fleet travel over iceoryx2.

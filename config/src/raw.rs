@@ -161,6 +161,7 @@ pub struct RawRealtime {
     pub lock_memory: Option<bool>,
     pub cpu: Option<usize>,
     pub spin: Option<f64>,
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 /// `[map]`: either `file = "..."` or inline `bounds` and `obstacles`.

@@ -171,6 +171,12 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "control.realtime.spin",
         ),
         (
+            "CPU latency request beyond the kernel's range",
+            patched("sync = \"clock\"", "sync = \"clock\"\n\n[control.realtime]\ncpu_dma_latency_us = 3000000000"),
+            "cpu_dma_latency_us must be 0 to 2000000000 (2000 s)",
+            "control.realtime.cpu_dma_latency_us",
+        ),
+        (
             "sync window over half the period",
             patched("sync = \"clock\"", "sync = \"state\"\nsync_window = 0.006"),
             "sync_window must be in (0, 0.005] s",

@@ -14,6 +14,9 @@ use formation_control::params::{AutomatonKind, Params, RobotParams};
 use formation_control::vec2::Vec2;
 use std::collections::HashMap;
 
+/// The largest PM QoS CPU latency the kernel takes (`PM_QOS_CPU_LATENCY_DEFAULT_VALUE`), us.
+const MAX_CPU_DMA_LATENCY_US: u32 = 2_000_000_000;
+
 /// Where a document came from, for error locations.
 pub(crate) struct Source<'a> {
     pub file: &'a str,
@@ -252,11 +255,20 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
                 format!("spin must be between 0 and the control period ({period} s), got {spin}"),
             ));
         }
+        if let Some(us) = rt.cpu_dma_latency_us
+            && us > MAX_CPU_DMA_LATENCY_US
+        {
+            return Err(src.invalid(
+                &c("realtime", "cpu_dma_latency_us"),
+                format!("cpu_dma_latency_us must be 0 to {MAX_CPU_DMA_LATENCY_US} (2000 s), got {us}"),
+            ));
+        }
         control.realtime = RealtimeConfig {
             fifo_priority: rt.fifo_priority,
             lock_memory: rt.lock_memory.unwrap_or(false),
             cpu: rt.cpu,
             spin,
+            cpu_dma_latency_us: rt.cpu_dma_latency_us,
         };
     }
     let period = control.period();

@@ -113,6 +113,10 @@ pub enum Command {
         /// Spin this long (s) before each deadline instead of sleeping (at most the period).
         #[arg(long, default_value_t = 0.0)]
         spin: f64,
+        /// Hold a CPU latency request of this many microseconds while measuring (0: idle CPUs
+        /// poll instead of halting; cyclictest holds 0 by default). Needs root.
+        #[arg(long, value_parser = clap::value_parser!(u32).range(0..=2_000_000_000))]
+        cpu_dma_latency: Option<u32>,
         /// Write the report here as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -248,7 +252,20 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Plan { map, from, to, clearance, svg } => {
             crate::plan_cmd::run(&map, from, to, clearance, svg.as_deref())
         }
-        Command::Jitter { rate, robots, duration, layout, sync, cpu, hal_cpu, fifo, spin, json, svg } => {
+        Command::Jitter {
+            rate,
+            robots,
+            duration,
+            layout,
+            sync,
+            cpu,
+            hal_cpu,
+            fifo,
+            spin,
+            cpu_dma_latency,
+            json,
+            svg,
+        } => {
             let args = crate::jitter_cmd::JitterArgs {
                 rate_hz: rate,
                 robots,
@@ -259,6 +276,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 hal_cpu,
                 fifo,
                 spin,
+                cpu_dma_latency_us: cpu_dma_latency,
             };
             let report = crate::jitter_cmd::jitter(args, json.as_deref(), svg.as_deref())?;
             println!("{}", serde_json::to_string_pretty(&report)?);

@@ -34,6 +34,8 @@ pub struct JitterReport {
     pub fifo_priority: Option<u8>,
     /// Seconds the loop spun before each deadline instead of sleeping.
     pub spin_s: f64,
+    /// The CPU latency request the loop held, us, if asked for and permitted.
+    pub cpu_dma_latency_us: Option<u32>,
     /// Ticks run.
     pub ticks: u64,
     /// Ticks that finished after the next deadline.
@@ -185,6 +187,8 @@ pub struct JitterArgs {
     pub fifo: Option<u8>,
     /// The loop spins this long before each deadline instead of sleeping, s.
     pub spin: f64,
+    /// The loop holds a CPU latency request of this many microseconds.
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 /// Watches the first robot's state, to see when the HAL publishes.
@@ -212,7 +216,8 @@ impl Probe {
 
 /// Runs the measurement.
 pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Result<JitterReport> {
-    let JitterArgs { rate_hz, robots, duration, layout, sync, loop_cpu, hal_cpu, fifo, spin } = args;
+    let JitterArgs { rate_hz, robots, duration, layout, sync, loop_cpu, hal_cpu, fifo, spin, cpu_dma_latency_us } =
+        args;
     if !(1.0..=2000.0).contains(&rate_hz) {
         bail!("--rate must be 1 to 2000 Hz, got {rate_hz}");
     }
@@ -234,6 +239,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
     cfg.control.realtime.cpu = loop_cpu;
     cfg.control.realtime.fifo_priority = fifo;
     cfg.control.realtime.lock_memory = fifo.is_some();
+    cfg.control.realtime.cpu_dma_latency_us = cpu_dma_latency_us;
     let dir = std::env::temp_dir().join(format!("formationd-{fleet}"));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("fleet.toml");
@@ -284,6 +290,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
         hal_cpu,
         fifo_priority: outcome.fifo_priority,
         spin_s: spin,
+        cpu_dma_latency_us: outcome.cpu_dma_latency_us,
         ticks: t.ticks,
         deadline_misses: t.deadline_misses,
         skipped_ticks: outcome.skipped,

@@ -136,6 +136,8 @@ pub struct RunOutcome {
     pub loop_cpu: Option<usize>,
     /// The SCHED_FIFO priority the loop ran at, if asked for and allowed.
     pub fifo_priority: Option<u8>,
+    /// The CPU latency request that was in force, us.
+    pub cpu_dma_latency_us: Option<u32>,
     /// Every robot's mode when the loop stopped (before the final zero commands).
     pub modes: Vec<formation_control::automaton::Mode>,
     /// The human-readable summary.
@@ -193,6 +195,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         hal = if args.no_hal { "external" } else { "sim (in process)" },
         memory_locked = rt.memory_locked,
         fifo = ?rt.fifo_priority,
+        cpu_latency_us = ?rt.cpu_latency.as_ref().map(|r| r.us),
         "control loop running; Ctrl-C stops"
     );
     let status_every = ((cfg.control.rate_hz / 10.0).round() as u64).max(1);
@@ -268,6 +271,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         skipped: pacer.skipped(),
         loop_cpu: rt.cpu,
         fifo_priority: rt.fifo_priority,
+        cpu_dma_latency_us: rt.cpu_latency.as_ref().map(|r| r.us),
         modes,
         summary,
     })

@@ -239,10 +239,13 @@ fn realtime_settings_apply_to_the_loop_thread_only_or_warn() {
     let (_fleet, path) = demo_config("rt");
     let mut text = std::fs::read_to_string(&path).unwrap();
     assert!(!text.lines().any(|l| l.starts_with("[control.realtime]")), "the demo sets real-time options itself");
-    text.push_str("\n[control.realtime]\nfifo_priority = 10\nlock_memory = true\n");
+    text.push_str("\n[control.realtime]\nfifo_priority = 10\nlock_memory = true\ncpu_dma_latency_us = 7\n");
     std::fs::write(&path, text).unwrap();
-    // What this machine allows: root in CI may or may not hold CAP_SYS_NICE / CAP_IPC_LOCK.
+    // What this machine allows: root in CI may or may not hold CAP_SYS_NICE / CAP_IPC_LOCK,
+    // and only root may write the CPU latency device (opening it for writing adds a request
+    // without a constraint, dropped again when the file closes).
     let fifo_allowed = Command::new("chrt").args(["-f", "10", "true"]).status().unwrap().success();
+    let latency_allowed = std::fs::File::options().write(true).open(CPU_LATENCY_DEVICE).is_ok();
     let log = path.with_extension("log");
     let mut child = Command::new(formationd())
         .args(["run", "--no-goal-server", "--duration", "3", "--config", path.to_str().unwrap()])
@@ -253,6 +256,7 @@ fn realtime_settings_apply_to_the_loop_thread_only_or_warn() {
         .unwrap();
     std::thread::sleep(Duration::from_millis(1500));
     let pid = child.id();
+    let latency_during = latency_allowed.then(cpu_latency_us);
     let policies = thread_policies(pid);
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
     let locked_kb: u64 = status
@@ -261,6 +265,7 @@ fn realtime_settings_apply_to_the_loop_thread_only_or_warn() {
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
         .unwrap();
     assert_eq!(child.wait().unwrap().code(), Some(0));
+    let latency_after = latency_allowed.then(cpu_latency_us);
     let log = std::fs::read_to_string(&log).unwrap();
     let fifo: Vec<u32> = policies.iter().filter(|(_, p)| *p == 1).map(|(t, _)| *t).collect();
     assert!(policies.len() > 1, "the daemon has helper threads: {policies:?}");
@@ -269,11 +274,30 @@ fn realtime_settings_apply_to_the_loop_thread_only_or_warn() {
         // threads must not compete with it at its priority.
         assert_eq!(fifo, [pid], "threads and policies: {policies:?}");
         assert!(locked_kb > 0, "mlockall did not lock memory: {status}");
-        assert!(!log.contains("running without it"), "{log}");
+        assert!(!log.contains("cannot switch") && !log.contains("cannot lock memory"), "{log}");
     } else {
         assert!(fifo.is_empty(), "{policies:?}");
         assert!(log.contains("cannot switch to SCHED_FIFO priority 10"), "{log}");
     }
+    // The CPU latency request holds while the loop runs (the system-wide value is the
+    // smallest request: another process may hold a smaller one) and goes with the process.
+    if let (Some(during), Some(after)) = (latency_during, latency_after) {
+        assert!(during <= 7, "CPU latency limit {during} us while the loop asked for 7 us");
+        assert_ne!(after, 7, "the CPU latency request outlived the process");
+        assert!(!log.contains("cannot hold a CPU latency request"), "{log}");
+    } else {
+        assert!(log.contains("cannot hold a CPU latency request of 7 us"), "{log}");
+    }
+}
+
+const CPU_LATENCY_DEVICE: &str = "/dev/cpu_dma_latency";
+
+/// The system-wide CPU latency limit now, us (the smallest request in force).
+fn cpu_latency_us() -> i32 {
+    use std::io::Read;
+    let mut value = [0u8; 4];
+    std::fs::File::open(CPU_LATENCY_DEVICE).unwrap().read_exact(&mut value).unwrap();
+    i32::from_ne_bytes(value)
 }
 
 #[test]

@@ -1,11 +1,14 @@
-//! Optional real-time set-up: memory locking, SCHED_FIFO priority and CPU pinning. Each step
-//! that is not permitted gives one clear warning (to stderr unconditionally, and to the log),
-//! and the loop runs on without it.
+//! Optional real-time set-up: memory locking, SCHED_FIFO priority, CPU pinning and a CPU
+//! latency request. Each step that is not permitted gives one clear warning (to stderr
+//! unconditionally, and to the log), and the loop runs on without it.
 
 use formation_config::RealtimeConfig;
+use std::fs::File;
+use std::io::Write;
 
-/// What the set-up achieved.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// What the set-up achieved. Keep it for as long as the loop runs: it holds the CPU latency
+/// request, which the kernel drops when its file closes.
+#[derive(Debug, Default)]
 pub struct RealtimeStatus {
     /// `mlockall` succeeded.
     pub memory_locked: bool,
@@ -13,10 +16,40 @@ pub struct RealtimeStatus {
     pub fifo_priority: Option<u8>,
     /// Pinned to this CPU.
     pub cpu: Option<usize>,
+    /// The CPU latency request in force, if one was asked for and granted.
+    pub cpu_latency: Option<CpuLatencyRequest>,
+}
+
+/// A PM QoS CPU latency request (`/dev/cpu_dma_latency`), in force while this value lives:
+/// no CPU enters an idle state that takes longer than the request to leave.
+#[derive(Debug)]
+pub struct CpuLatencyRequest {
+    _file: File,
+    /// The requested latency, us.
+    pub us: u32,
+}
+
+impl CpuLatencyRequest {
+    /// The kernel's interface to the system-wide CPU latency request.
+    pub const DEVICE: &'static str = "/dev/cpu_dma_latency";
+
+    /// Asks that no CPU take longer than `us` to leave its idle state (0: idle CPUs poll
+    /// instead of halting). Needs write access to [`CpuLatencyRequest::DEVICE`] (root, or a
+    /// udev rule: see `daemon/systemd/`).
+    pub fn new(us: u32) -> std::io::Result<Self> {
+        let value = i32::try_from(us).map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
+        let mut file = File::options().write(true).open(Self::DEVICE)?;
+        // The device takes a native-endian s32; the request lasts until the file is closed.
+        file.write_all(&value.to_ne_bytes())?;
+        Ok(Self { _file: file, us })
+    }
 }
 
 fn warn(what: &str) {
-    let err = std::io::Error::last_os_error();
+    warn_with(what, std::io::Error::last_os_error());
+}
+
+fn warn_with(what: &str, err: std::io::Error) {
     eprintln!("formationd: warning: {what}: {err}; running without it");
     tracing::warn!("{what}: {err}; running without it");
 }
@@ -60,6 +93,18 @@ pub fn setup(cfg: &RealtimeConfig) -> RealtimeStatus {
             status.cpu = Some(cpu);
         } else {
             warn(&format!("cannot pin the control loop to CPU {cpu}"));
+        }
+    }
+    if let Some(us) = cfg.cpu_dma_latency_us {
+        match CpuLatencyRequest::new(us) {
+            Ok(request) => status.cpu_latency = Some(request),
+            Err(e) => warn_with(
+                &format!(
+                    "cannot hold a CPU latency request of {us} us ({} needs root or a udev rule)",
+                    CpuLatencyRequest::DEVICE
+                ),
+                e,
+            ),
         }
     }
     if let Some(prio) = cfg.fifo_priority {
