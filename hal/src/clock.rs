@@ -41,7 +41,11 @@ pub fn sleep_until_ns(deadline_ns: u64) {
 #[inline]
 pub fn sleep_then_spin_until_ns(deadline_ns: u64, spin_ns: u64) {
     if spin_ns > 0 {
-        sleep_until_ns(deadline_ns.saturating_sub(spin_ns));
+        // Spinning a whole period (or more) never sleeps, not even a system call.
+        let wake = deadline_ns.saturating_sub(spin_ns);
+        if now_ns() < wake {
+            sleep_until_ns(wake);
+        }
         while now_ns() < deadline_ns {
             std::hint::spin_loop();
         }

@@ -234,6 +234,39 @@ fn thread_policies(pid: u32) -> Vec<(u32, u32)> {
     out
 }
 
+/// Voluntary context switches of the main thread of process `pid` so far.
+fn voluntary_switches(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/status")).unwrap();
+    status.lines().find_map(|l| l.strip_prefix("voluntary_ctxt_switches:")).unwrap().trim().parse().unwrap()
+}
+
+#[test]
+fn hal_bridge_spins_instead_of_sleeping_when_configured() {
+    // A HAL bridge that sleeps to each deadline gives up its CPU once per tick (100 Hz in the
+    // demo); one that spins the whole period never does (load can only preempt it, which the
+    // kernel counts apart). Counted on the bridge's own thread, over one second.
+    let switches_per_second = |spin: Option<f64>| {
+        let (_fleet, path) = demo_config(if spin.is_some() { "hs" } else { "hn" });
+        if let Some(s) = spin {
+            let mut text = std::fs::read_to_string(&path).unwrap();
+            text.push_str(&format!("\n[control.realtime]\nspin = {s:?}\n"));
+            std::fs::write(&path, text).unwrap();
+        }
+        let mut hal = Proc::spawn(&["hal", "--config", path.to_str().unwrap()]);
+        std::thread::sleep(Duration::from_millis(1500));
+        let pid = hal.0.id();
+        let before = voluntary_switches(pid);
+        std::thread::sleep(Duration::from_secs(1));
+        let after = voluntary_switches(pid);
+        assert_eq!(hal.term(), Some(0), "the HAL bridge did not stop cleanly");
+        after - before
+    };
+    let sleeping = switches_per_second(None);
+    assert!(sleeping >= 50, "a sleeping 100 Hz bridge switched out only {sleeping} times in 1 s");
+    let spinning = switches_per_second(Some(0.01));
+    assert!(spinning <= 10, "a bridge spinning the whole period switched out {spinning} times in 1 s");
+}
+
 #[test]
 fn realtime_settings_apply_to_the_loop_thread_only_or_warn() {
     let (_fleet, path) = demo_config("rt");
