@@ -89,6 +89,10 @@ pub struct RobotConfig {
     pub hal: HalConfig,
 }
 
+/// The largest PM QoS CPU latency the kernel takes (`PM_QOS_CPU_LATENCY_DEFAULT_VALUE`), us:
+/// the bound of [`RealtimeConfig::cpu_dma_latency_us`].
+pub const MAX_CPU_DMA_LATENCY_US: u32 = 2_000_000_000;
+
 /// Real-time options of the control loop.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RealtimeConfig {

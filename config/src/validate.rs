@@ -14,9 +14,6 @@ use formation_control::params::{AutomatonKind, Params, RobotParams};
 use formation_control::vec2::Vec2;
 use std::collections::HashMap;
 
-/// The largest PM QoS CPU latency the kernel takes (`PM_QOS_CPU_LATENCY_DEFAULT_VALUE`), us.
-const MAX_CPU_DMA_LATENCY_US: u32 = 2_000_000_000;
-
 /// Where a document came from, for error locations.
 pub(crate) struct Source<'a> {
     pub file: &'a str,

@@ -115,7 +115,7 @@ pub enum Command {
         spin: f64,
         /// Hold a CPU latency request of this many microseconds while measuring (0: idle CPUs
         /// poll instead of halting; cyclictest holds 0 by default). Needs root.
-        #[arg(long, value_parser = clap::value_parser!(u32).range(0..=2_000_000_000))]
+        #[arg(long, value_parser = clap::value_parser!(u32).range(0..=i64::from(formation_config::MAX_CPU_DMA_LATENCY_US)))]
         cpu_dma_latency: Option<u32>,
         /// Write the report here as JSON.
         #[arg(long)]
