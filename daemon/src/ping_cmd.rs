@@ -3,6 +3,9 @@
 //! the monotonic clock; a child process busy-polls for it and publishes it back at once; the
 //! parent busy-polls for the echo, then waits 200 us (sleeping, or with `--spin` spinning) before
 //! the next. One-way latency is half the round trip.
+//!
+//! Both sides loan their next sample ahead, as the HAL and the control loop do, so that the
+//! reference is the channel's write, send and receive, not its loan.
 
 use crate::rt::timing::{Percentiles, Timing};
 use anyhow::{Context, Result, bail};
@@ -23,9 +26,11 @@ pub fn echo(tag: &str, seconds: f64) -> Result<()> {
     let sub = ch.state_subscriber(&a)?;
     let publisher = ch.state_publisher(&b)?;
     let end = Instant::now() + Duration::from_secs_f64(seconds);
+    let mut next = publisher.loan()?;
     while Instant::now() < end {
         if let Some(m) = sub.newest()? {
-            publisher.send(m)?;
+            next.send(m)?;
+            next = publisher.loan()?;
         }
         std::hint::spin_loop();
     }
@@ -60,14 +65,19 @@ pub fn ping(samples: usize, spin: bool) -> Result<PingReport> {
     let t0 = Instant::now();
     let mut seq = 0u64;
     let mut done = 0;
+    let mut next = None;
     while done < samples {
         if t0.elapsed() > Duration::from_secs(60) {
             let _ = child.kill();
             bail!("ping: only {done} of {samples} echoes within 60 s");
         }
         seq += 1;
+        let loan = match next.take() {
+            Some(l) => l,
+            None => publisher.loan()?,
+        };
         let sent = now_ns();
-        publisher.send(StateMsg { seq, publish_ns: sent, ..StateMsg::default() })?;
+        loan.send(StateMsg { seq, publish_ns: sent, ..StateMsg::default() })?;
         let wait = Instant::now();
         loop {
             if let Some(m) = sub.newest()?
@@ -87,6 +97,8 @@ pub fn ping(samples: usize, spin: bool) -> Result<PingReport> {
             }
             std::hint::spin_loop();
         }
+        // The next ping's sample, loaned before the pause (as the HAL loans after its step).
+        next = Some(publisher.loan()?);
         if spin {
             let until = Instant::now() + Duration::from_micros(200);
             while Instant::now() < until {

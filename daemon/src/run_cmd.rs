@@ -91,6 +91,12 @@ impl Bridges {
         self.ports.flush_states()
     }
 
+    /// Loans the samples of the next step's states: called when nothing waits for the HAL
+    /// (after the tick, or after the round trip), so that the next step publishes sooner.
+    fn loan_next(&mut self) -> Result<(), formation_hal::channels::ChannelError> {
+        self.ports.loan_states()
+    }
+
     fn log_events(&mut self) {
         if let Some((b, ids)) = self.sim.as_mut() {
             log_bridge_events(b.drain_events(), ids);
@@ -222,6 +228,12 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
             }
         };
         let end = now_ns();
+        if let Some(b) = bridge.as_mut()
+            && let Err(e) = b.loan_next()
+        {
+            result = Err(anyhow::Error::new(e).context("HAL bridge"));
+            break;
+        }
         let on_time = control.timing.record_tick(deadline, wake, ready, end, period);
         let counter = if on_time { &health.on_time_ticks } else { &health.missed_ticks };
         counter.fetch_add(1, Ordering::Relaxed);
@@ -363,6 +375,7 @@ pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>, round_trip
         if let Some(r) = round_trips.as_mut() {
             r.wait_for_answers(&mut bridge.ports, wake, pacer.next_deadline()).context("HAL bridge")?;
         }
+        bridge.loan_next().context("HAL bridge")?;
         bridge.log_events();
         if duration.is_some_and(|d| wake - started >= secs_to_ns(d)) {
             break;

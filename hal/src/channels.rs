@@ -152,9 +152,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> SlicePublisher<T> {
     /// Publishes a copy of `entries` (one per robot).
     #[inline]
     pub fn send_slice(&self, entries: &[T]) -> Result<usize, ChannelError> {
-        debug_assert_eq!(entries.len(), self.len);
-        let sample = self.inner.loan_slice_uninit(entries.len()).map_err(|e| ChannelError::Send(e.to_string()))?;
-        sample.write_from_slice(entries).send().map_err(|e| ChannelError::Send(e.to_string()))
+        self.loan()?.send_copy(entries)
     }
 }
 
@@ -184,6 +182,17 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> SliceLoan<T> {
         // SAFETY: the loop above wrote every entry of the payload.
         let sample = unsafe { self.0.assume_init() };
         sample.send().map_err(|e| ChannelError::Send(e.to_string()))
+    }
+
+    /// Publishes a copy of `entries`, which must hold one entry per robot; returns how many
+    /// subscribers it reached.
+    #[inline]
+    pub fn send_copy(self, entries: &[T]) -> Result<usize, ChannelError> {
+        let len = self.0.payload().len();
+        if entries.len() != len {
+            return Err(ChannelError::Send(format!("{} entries for a fleet sample of {len}", entries.len())));
+        }
+        self.0.write_from_slice(entries).send().map_err(|e| ChannelError::Send(e.to_string()))
     }
 }
 
@@ -447,5 +456,10 @@ mod tests {
         publisher.send_with(|_| StateMsg::default()).unwrap();
         let err = wrong.newest().expect_err("size mismatch");
         assert!(matches!(err, ChannelError::FleetSize { expected: 4, got: 3, .. }), "{err}");
+        // A copy of the wrong length is an error, not a panic, and publishes nothing.
+        let _ = subscriber.newest().unwrap();
+        let err = publisher.loan().unwrap().send_copy(&[StateMsg::default(); 2]).expect_err("2 entries for 3");
+        assert!(err.to_string().contains("2 entries for a fleet sample of 3"), "{err}");
+        assert!(subscriber.newest().unwrap().is_none());
     }
 }

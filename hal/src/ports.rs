@@ -17,13 +17,24 @@ use crate::channels::{
 use crate::wire::{CommandMsg, StateMsg};
 use formation_config::ChannelLayout;
 
+/// The HAL's ports of one robot in the per-robot layout.
+struct RobotPorts {
+    states: Publisher<StateMsg>,
+    commands: Subscriber<CommandMsg>,
+    /// A state sample taken by [`HalPorts::loan_states`].
+    loan: Option<Loan<StateMsg>>,
+}
+
+#[expect(clippy::large_enum_variant, reason = "one per process, never moved in a tick")]
 enum HalKind {
     PerRobot {
         /// Indexed by slot; `None` for robots another HAL process serves.
-        ports: Vec<Option<(Publisher<StateMsg>, Subscriber<CommandMsg>)>>,
+        ports: Vec<Option<RobotPorts>>,
     },
     Fleet {
         states: SlicePublisher<StateMsg>,
+        /// The next fleet sample, taken by [`HalPorts::loan_states`].
+        loan: Option<SliceLoan<StateMsg>>,
         staged: Vec<StateMsg>,
         /// Per slot: staged since the last flush.
         fresh: Vec<bool>,
@@ -60,7 +71,11 @@ impl HalPorts {
                 let mut ports: Vec<Option<_>> = (0..n).map(|_| None).collect();
                 for &slot in served {
                     let id = fleet_ids[slot];
-                    ports[slot] = Some((channels.state_publisher(id)?, channels.command_subscriber(id)?));
+                    ports[slot] = Some(RobotPorts {
+                        states: channels.state_publisher(id)?,
+                        commands: channels.command_subscriber(id)?,
+                        loan: None,
+                    });
                 }
                 HalKind::PerRobot { ports }
             }
@@ -76,6 +91,7 @@ impl HalPorts {
                 }
                 HalKind::Fleet {
                     states: channels.fleet_state_publisher(n)?,
+                    loan: None,
                     staged: vec![StateMsg::default(); n],
                     fresh: vec![false; n],
                     dirty: false,
@@ -93,7 +109,7 @@ impl HalPorts {
         match &mut self.kind {
             HalKind::PerRobot { ports } => {
                 for (slot, port) in ports.iter().enumerate() {
-                    if let Some((_, commands)) = port
+                    if let Some(RobotPorts { commands, .. }) = port
                         && let Some(c) = commands.newest()?
                     {
                         self.pending[slot] = Some(c);
@@ -142,8 +158,12 @@ impl HalPorts {
     pub fn put_state(&mut self, slot: usize, state: StateMsg) -> Result<(), ChannelError> {
         match &mut self.kind {
             HalKind::PerRobot { ports } => {
-                if let Some(Some((publisher, _))) = ports.get(slot) {
-                    publisher.send(state)?;
+                if let Some(Some(RobotPorts { states, loan, .. })) = ports.get_mut(slot) {
+                    let loan = match loan.take() {
+                        Some(l) => l,
+                        None => states.loan()?,
+                    };
+                    loan.send(state)?;
                     self.published_ns[slot] = state.publish_ns;
                 }
             }
@@ -158,15 +178,41 @@ impl HalPorts {
         Ok(())
     }
 
-    /// Publishes the staged fleet sample if any state changed (fleet layout; a no-op per robot).
+    /// Loans the state samples of the next publication now (for example right after a step,
+    /// so that the next one does not wait for the loans between stamping its states and
+    /// sending them). Loans already held are kept.
+    pub fn loan_states(&mut self) -> Result<(), ChannelError> {
+        match &mut self.kind {
+            HalKind::PerRobot { ports } => {
+                for RobotPorts { states, loan, .. } in ports.iter_mut().flatten() {
+                    if loan.is_none() {
+                        *loan = Some(states.loan()?);
+                    }
+                }
+            }
+            HalKind::Fleet { states, loan, .. } => {
+                if loan.is_none() {
+                    *loan = Some(states.loan()?);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Publishes the staged fleet sample if any state changed (fleet layout; a no-op per robot),
+    /// into the sample of [`HalPorts::loan_states`] if it was called.
     ///
     /// The states staged since the last flush get the time of this publication as `publish_ns`
     /// (never earlier than the time they were staged with); the others keep theirs, so the
     /// loop does not take a re-sent state for a new one.
     pub fn flush_states(&mut self) -> Result<(), ChannelError> {
-        if let HalKind::Fleet { states, staged, fresh, dirty, .. } = &mut self.kind
+        if let HalKind::Fleet { states, loan, staged, fresh, dirty, .. } = &mut self.kind
             && std::mem::take(dirty)
         {
+            let loan = match loan.take() {
+                Some(l) => l,
+                None => states.loan()?,
+            };
             let now = crate::clock::now_ns();
             for ((s, f), published) in staged.iter_mut().zip(fresh.iter_mut()).zip(self.published_ns.iter_mut()) {
                 if std::mem::take(f) {
@@ -174,7 +220,7 @@ impl HalPorts {
                     *published = s.publish_ns;
                 }
             }
-            states.send_slice(staged)?;
+            loan.send_copy(staged)?;
         }
         Ok(())
     }
@@ -318,6 +364,14 @@ mod tests {
         let loop_ch = Channels::open(&fleet, &format!("{tag}-loop")).unwrap();
         let mut hal = HalPorts::open(&hal_ch, layout, &ids, &[0, 1, 2]).unwrap();
         let mut ctl = LoopPorts::open(&loop_ch, layout, &ids).unwrap();
+
+        // Loaned ahead (twice: the second keeps the first loans): nothing is published by the
+        // loans themselves; the states below go out in the loaned samples.
+        hal.loan_states().unwrap();
+        hal.loan_states().unwrap();
+        let mut early = 0;
+        ctl.receive_states(|_, _| early += 1).unwrap();
+        assert_eq!(early, 0, "a loan published something");
 
         // States of robots 0 and 2 only: robot 1 must not appear as new (per robot) or must
         // keep seq 0 (fleet).
