@@ -19,6 +19,13 @@ const MAX_SUBSCRIBERS: usize = 4;
 const MAX_NODES: usize = 8;
 /// Samples a subscriber may buffer (ours take 1: the newest overwrites an unread one).
 const BUFFER: usize = 4;
+/// History of the state and command services: none. Both are published every period, so a
+/// subscriber that joins late gets a fresh sample within one, and never a replayed one; and a
+/// send without history skips iceoryx2's history bookkeeping (about a tenth of the bare ping's
+/// round trip on the machine of BENCHMARKS.md).
+const STREAM_HISTORY: usize = 0;
+/// History of the status service: its last sample, so an observer sees the fleet at once.
+const STATUS_HISTORY: usize = 1;
 
 /// Why a channel could not be opened or used.
 #[derive(Debug, thiserror::Error)]
@@ -285,6 +292,7 @@ impl Channels {
     fn builder<P: Debug + IceoryxSend + ?Sized + 'static>(
         &self,
         name: &str,
+        history: usize,
     ) -> Result<iceoryx2::service::builder::publish_subscribe::Builder<P, (), ipc::Service>, ChannelError> {
         let sname = ServiceName::new(name).map_err(|_| ChannelError::Name(name.to_string()))?;
         Ok(self
@@ -295,15 +303,16 @@ impl Channels {
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .subscriber_max_buffer_size(BUFFER)
-            .history_size(1)
+            .history_size(history)
             .enable_safe_overflow(true))
     }
 
     fn service<T: Debug + ZeroCopySend + Copy + 'static>(
         &self,
         name: &str,
+        history: usize,
     ) -> Result<PortFactory<ipc::Service, T, ()>, ChannelError> {
-        self.builder::<T>(name)?
+        self.builder::<T>(name, history)?
             .open_or_create()
             .map_err(|e| ChannelError::Service { service: name.to_string(), reason: e.to_string() })
     }
@@ -312,13 +321,17 @@ impl Channels {
         &self,
         name: &str,
     ) -> Result<PortFactory<ipc::Service, [T], ()>, ChannelError> {
-        self.builder::<[T]>(name)?
+        self.builder::<[T]>(name, STREAM_HISTORY)?
             .open_or_create()
             .map_err(|e| ChannelError::Service { service: name.to_string(), reason: e.to_string() })
     }
 
-    fn publisher<T: Debug + ZeroCopySend + Copy + 'static>(&self, name: &str) -> Result<Publisher<T>, ChannelError> {
-        let f = self.service::<T>(name)?;
+    fn publisher<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+        history: usize,
+    ) -> Result<Publisher<T>, ChannelError> {
+        let f = self.service::<T>(name, history)?;
         let inner = f
             .publisher_builder()
             .max_loaned_samples(2)
@@ -327,8 +340,12 @@ impl Channels {
         Ok(Publisher { inner })
     }
 
-    fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(&self, name: &str) -> Result<Subscriber<T>, ChannelError> {
-        let f = self.service::<T>(name)?;
+    fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+        history: usize,
+    ) -> Result<Subscriber<T>, ChannelError> {
+        let f = self.service::<T>(name, history)?;
         let inner = f
             .subscriber_builder()
             .buffer_size(1)
@@ -388,32 +405,32 @@ impl Channels {
 
     /// Publisher of a robot's state (HAL side).
     pub fn state_publisher(&self, robot: &str) -> Result<Publisher<StateMsg>, ChannelError> {
-        self.publisher(&services::state(&self.fleet, robot))
+        self.publisher(&services::state(&self.fleet, robot), STREAM_HISTORY)
     }
 
     /// Subscriber of a robot's state (control side).
     pub fn state_subscriber(&self, robot: &str) -> Result<Subscriber<StateMsg>, ChannelError> {
-        self.subscriber(&services::state(&self.fleet, robot))
+        self.subscriber(&services::state(&self.fleet, robot), STREAM_HISTORY)
     }
 
     /// Publisher of a robot's command (control side).
     pub fn command_publisher(&self, robot: &str) -> Result<Publisher<CommandMsg>, ChannelError> {
-        self.publisher(&services::command(&self.fleet, robot))
+        self.publisher(&services::command(&self.fleet, robot), STREAM_HISTORY)
     }
 
     /// Subscriber of a robot's command (HAL side).
     pub fn command_subscriber(&self, robot: &str) -> Result<Subscriber<CommandMsg>, ChannelError> {
-        self.subscriber(&services::command(&self.fleet, robot))
+        self.subscriber(&services::command(&self.fleet, robot), STREAM_HISTORY)
     }
 
     /// Publisher of the fleet status (control side).
     pub fn status_publisher(&self) -> Result<Publisher<StatusMsg>, ChannelError> {
-        self.publisher(&services::status(&self.fleet))
+        self.publisher(&services::status(&self.fleet), STATUS_HISTORY)
     }
 
     /// Subscriber of the fleet status (observers).
     pub fn status_subscriber(&self) -> Result<Subscriber<StatusMsg>, ChannelError> {
-        self.subscriber(&services::status(&self.fleet))
+        self.subscriber(&services::status(&self.fleet), STATUS_HISTORY)
     }
 }
 

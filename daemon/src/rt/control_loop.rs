@@ -200,10 +200,9 @@ impl ControlLoop {
             ..
         } = self;
         ports.receive_states(|i, s| {
-            // Only samples that arrived since the last call come here, but a replay of the one
-            // already used (history on reconnect, or an unchanged entry of a fleet sample) is
-            // skipped. A restarted HAL counts from 1 again, so sequence numbers are compared
-            // for equality, not order.
+            // Only samples that arrived since the last call come here, but a repeat of the one
+            // already used (an unchanged entry of a fleet sample) is skipped. A restarted HAL
+            // counts from 1 again, so sequence numbers are compared for equality, not order.
             if s.seq == state_seq[i] && s.publish_ns == state_publish_ns[i] {
                 return;
             }
