@@ -266,7 +266,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         let _ = b.step(stop_at);
         b.stop_all();
     }
-    health.stopping.store(true, Ordering::Relaxed);
+    watchdog.stop();
     server_stop.store(true, Ordering::Relaxed);
     if let Some(s) = server
         && let Ok(stats) = s.join()
@@ -277,7 +277,6 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let timing = std::mem::take(&mut control.timing);
     drop(control);
     let _ = logger.join();
-    let _ = watchdog.join();
     result.map(|()| RunOutcome {
         timing,
         skipped: pacer.skipped(),

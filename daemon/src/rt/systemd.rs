@@ -9,7 +9,7 @@ use formation_control::automaton::Mode;
 use sd_notify::NotifyState;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Counters the loop publishes for the watchdog and STATUS.
 #[derive(Debug)]
@@ -67,17 +67,26 @@ pub fn stopping() {
 /// Starts the watchdog/STATUS thread. With `WatchdogSec` set it pings at half the interval,
 /// and only if the loop finished at least one tick on time since the previous ping; STATUS is
 /// refreshed every second either way.
-pub fn spawn_watchdog(health: Arc<LoopHealth>) -> std::thread::JoinHandle<()> {
+pub fn spawn_watchdog(health: Arc<LoopHealth>) -> Watchdog {
     let interval = sd_notify::watchdog_enabled().map(|d| d / 2);
-    std::thread::Builder::new()
+    let watched = Arc::clone(&health);
+    let thread = std::thread::Builder::new()
         .name("formationd-watchdog".into())
         .spawn(move || {
             let step = interval.unwrap_or(Duration::from_secs(1)).min(Duration::from_secs(1));
-            let mut last_on_time = health.on_time_ticks.load(Ordering::Relaxed);
+            let mut last_on_time = watched.on_time_ticks.load(Ordering::Relaxed);
             let mut since_status = Duration::ZERO;
-            while !health.stopping.load(Ordering::Relaxed) {
-                std::thread::sleep(step);
-                let on_time = health.on_time_ticks.load(Ordering::Relaxed);
+            let mut next = Instant::now() + step;
+            while !watched.stopping.load(Ordering::Relaxed) {
+                // Parked, not asleep: the loop unparks this thread when it stops, so shutting
+                // down does not wait out the step.
+                let now = Instant::now();
+                if now < next {
+                    std::thread::park_timeout(next - now);
+                    continue;
+                }
+                next += step;
+                let on_time = watched.on_time_ticks.load(Ordering::Relaxed);
                 let progressed = on_time > last_on_time;
                 last_on_time = on_time;
                 since_status += step;
@@ -88,7 +97,7 @@ pub fn spawn_watchdog(health: Arc<LoopHealth>) -> std::thread::JoinHandle<()> {
                 let summary;
                 if since_status >= Duration::from_secs(1) {
                     since_status = Duration::ZERO;
-                    summary = health.summary();
+                    summary = watched.summary();
                     states.push(NotifyState::Status(&summary));
                 }
                 if !states.is_empty() {
@@ -96,5 +105,36 @@ pub fn spawn_watchdog(health: Arc<LoopHealth>) -> std::thread::JoinHandle<()> {
                 }
             }
         })
-        .expect("spawning the watchdog thread")
+        .expect("spawning the watchdog thread");
+    Watchdog { health, thread }
+}
+
+/// The watchdog/STATUS thread of [`spawn_watchdog`].
+pub struct Watchdog {
+    health: Arc<LoopHealth>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl Watchdog {
+    /// Stops the pings (the daemon shuts down) and waits for the thread, which wakes at once.
+    pub fn stop(self) {
+        self.health.stopping.store(true, Ordering::Relaxed);
+        self.thread.thread().unpark();
+        let _ = self.thread.join();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_watchdog_stops_without_waiting_out_its_step() {
+        let watchdog = spawn_watchdog(LoopHealth::new(1));
+        std::thread::sleep(Duration::from_millis(20));
+        let t = Instant::now();
+        watchdog.stop();
+        // Without WatchdogSec the step is 1 s: a thread that slept it out would take ~980 ms.
+        assert!(t.elapsed() < Duration::from_millis(500), "stopping took {:?}", t.elapsed());
+    }
 }
