@@ -692,7 +692,7 @@ fn mavlink_rover_over_a_serial_link() {
 }
 
 #[test]
-fn ping_reports_one_way_as_half_the_round_trip() {
+fn ping_reports_one_way_as_half_the_round_trip_and_the_echos_relay() {
     for spin in [false, true] {
         let mut args = vec!["ping", "--samples", "300"];
         if spin {
@@ -701,8 +701,8 @@ fn ping_reports_one_way_as_half_the_round_trip() {
         let out = Command::new(formationd()).args(&args).output().unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-        let (one_way, round_trip) = (&r["one_way_latency_us"], &r["round_trip_us"]);
-        for p in [one_way, round_trip] {
+        let (one_way, round_trip, relay) = (&r["one_way_latency_us"], &r["round_trip_us"], &r["relay_us"]);
+        for p in [one_way, round_trip, relay] {
             let (a, b, c, d) = (
                 p["p50"].as_f64().unwrap(),
                 p["p99"].as_f64().unwrap(),
@@ -714,5 +714,8 @@ fn ping_reports_one_way_as_half_the_round_trip() {
         // The same samples, halved (histograms keep three significant digits).
         let (ow, rt) = (one_way["p50"].as_f64().unwrap(), round_trip["p50"].as_f64().unwrap());
         assert!((rt - 2.0 * ow).abs() <= 0.002 * rt + 0.002, "one way {ow} us, round trip {rt} us");
+        // The echo's relay ends when its send returns, before the echo can come back.
+        let rl = relay["p50"].as_f64().unwrap();
+        assert!(rl < rt, "relay {rl} us, round trip {rt} us");
     }
 }
