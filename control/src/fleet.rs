@@ -225,26 +225,56 @@ impl FleetController {
         observation: &Observation,
         goals: &[Vec2],
     ) -> RobotCommand {
-        let ob = observation;
-        let slot = &mut self.slots[i];
+        self.slots[i].step(&self.views, now, dt, observation, goals)
+    }
+
+    /// What [`FleetController::step_robot`] would return, computed on a copy of robot `i`'s
+    /// automaton and limiter: nothing changes. A loop that waits for its states can rehearse
+    /// with the last ones, so that the real step finds its code and data in the caches.
+    #[inline]
+    pub fn rehearse_robot(
+        &self,
+        i: usize,
+        now: f64,
+        dt: f64,
+        observation: &Observation,
+        goals: &[Vec2],
+    ) -> RobotCommand {
+        let mut copy = self.slots[i];
+        copy.step(&self.views, now, dt, observation, goals)
+    }
+}
+
+impl Slot {
+    /// One step of this robot; `views` are the leaders as [`FleetController::begin_tick`] saw
+    /// them.
+    #[inline]
+    fn step(
+        &mut self,
+        views: &[Option<LeaderView>],
+        now: f64,
+        dt: f64,
+        ob: &Observation,
+        goals: &[Vec2],
+    ) -> RobotCommand {
         let age = if ob.valid && !ob.unhealthy { now - ob.stamp } else { f64::INFINITY };
-        let step = match &mut slot.automaton {
+        let step = match &mut self.automaton {
             Automaton::Leader(l) => {
                 let input = LeaderInput { pose: ob.pose, data_age: age, obstacle: ob.obstacle, goals };
-                l.step(&input, &slot.params)
+                l.step(&input, &self.params)
             }
             Automaton::Follower { automaton, leaders } => {
-                let view = |j: Option<usize>| self.views[j?].as_ref();
+                let view = |j: Option<usize>| views[j?].as_ref();
                 let input = FollowerInput {
                     pose: ob.pose,
                     data_age: age,
                     obstacle: ob.obstacle,
                     leaders: [view(leaders[0]), view(leaders[1])],
                 };
-                automaton.step(&input, &slot.params)
+                automaton.step(&input, &self.params)
             }
         };
-        let drive = slot.limiter.apply(step.twist, &slot.params.robot, dt);
+        let drive = self.limiter.apply(step.twist, &self.params.robot, dt);
         RobotCommand { drive, step: Some(step) }
     }
 }

@@ -379,7 +379,8 @@ fn fleet_run(center: Vec2, radius: f64, kind: AutomatonKind, duration: f64) -> F
         });
     }
     let mut fleet = FleetController::new(&setups, &[0, 1, 2, 3]);
-    // Stepped robot by robot in the reverse order: must command exactly what `tick` commands.
+    // Stepped robot by robot in the reverse order, each step rehearsed first: must command
+    // exactly what `tick` commands.
     let mut mirror = fleet.clone();
     let mut poses = vec![Pose::new(0.0, 0.0, 0.0)];
     for s in slots {
@@ -401,6 +402,7 @@ fn fleet_run(center: Vec2, radius: f64, kind: AutomatonKind, duration: f64) -> F
     let n = (duration / DT) as usize;
     for k in 0..n {
         let t = k as f64 * DT;
+        let last_obs = obs;
         for i in 0..4 {
             let d = ob.distance(poses[i].offset_point(0.1));
             obs[i] = Observation {
@@ -416,7 +418,13 @@ fn fleet_run(center: Vec2, radius: f64, kind: AutomatonKind, duration: f64) -> F
         fleet.tick(t, DT, &obs, &goal_refs, &mut cmds);
         mirror.begin_tick(t, &obs);
         for i in (0..4).rev() {
-            assert_eq!(mirror.step_robot(i, t, DT, &obs[i], goal_refs[i]), cmds[i], "robot {i} at {t}");
+            // A rehearsal changes nothing: one with last tick's data, then one with this tick's,
+            // which gives what the step then gives.
+            let _ = mirror.rehearse_robot(i, t, DT, &last_obs[i], goal_refs[i]);
+            let rehearsed = mirror.rehearse_robot(i, t, DT, &obs[i], goal_refs[i]);
+            let stepped = mirror.step_robot(i, t, DT, &obs[i], goal_refs[i]);
+            assert_eq!(rehearsed, stepped, "robot {i} at {t}");
+            assert_eq!(stepped, cmds[i], "robot {i} at {t}");
         }
         for i in 0..4 {
             let c = cmds[i];

@@ -317,6 +317,7 @@ fn sync_and_tick(
             if ready >= until {
                 break;
             }
+            control.rehearse_next(ready);
             std::hint::spin_loop();
             control.poll_states()?;
         }

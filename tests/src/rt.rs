@@ -506,7 +506,8 @@ fn jitter_report_is_complete_and_consistent() {
 }
 
 /// Runs 3000 ticks of the demo fleet with the simulated HAL in process; returns the allocations
-/// of ingest and of compute + publish over the last 2900 ticks.
+/// of ingest (with a rehearsal of every robot, as a loop waiting for its states makes) and of
+/// compute + publish over the last 2900 ticks.
 fn tick_allocations(layout: ChannelLayout, tag: &str) -> (u64, u64) {
     let (fleet, path) = demo_config_with(tag, layout);
     let cfg = formation_config::load_file(&path).unwrap();
@@ -529,6 +530,9 @@ fn tick_allocations(layout: ChannelLayout, tag: &str) -> (u64, u64) {
         ports.flush_states().unwrap();
         let a0 = allocations();
         control.ingest().unwrap();
+        for _ in 0..control.len() {
+            control.rehearse_next(now);
+        }
         let a1 = allocations();
         control.compute_and_publish(now).unwrap();
         let a2 = allocations();

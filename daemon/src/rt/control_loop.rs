@@ -50,6 +50,8 @@ pub struct ControlLoop {
     goal_port: Option<LoopSide>,
     paused: bool,
     no_goals: Vec<Vec<Vec2>>,
+    /// The robot [`ControlLoop::rehearse_next`] rehearses next.
+    rehearsal: usize,
     /// Timing statistics of the ticks run so far.
     pub timing: Timing,
 }
@@ -100,6 +102,7 @@ impl ControlLoop {
             goal_port: None,
             paused: false,
             no_goals: vec![Vec::new(); n],
+            rehearsal: 0,
             timing: Timing::new(),
         })
     }
@@ -234,6 +237,23 @@ impl ControlLoop {
                 unhealthy: s.flags & state_flags::HEALTHY == 0,
             };
         })
+    }
+
+    /// Rehearses the next robot's step (in turn) with its last observation at `now_ns`,
+    /// changing nothing (see [`FleetController::rehearse_robot`]): for a loop waiting for its
+    /// states, so that the tick then finds its code and data in the caches instead of where the
+    /// wait left them.
+    #[inline]
+    pub fn rehearse_next(&mut self, now_ns: u64) {
+        let n = self.observations.len();
+        if n == 0 {
+            return;
+        }
+        let i = self.rehearsal;
+        self.rehearsal = if i + 1 == n { 0 } else { i + 1 };
+        let goals = if self.paused { &self.no_goals[i] } else { &self.goals[i] };
+        let c = self.controller.rehearse_robot(i, self.secs(now_ns), self.period_s, &self.observations[i], goals);
+        std::hint::black_box(c);
     }
 
     /// Loans the command samples of this tick ahead of [`ControlLoop::compute_and_publish`]
