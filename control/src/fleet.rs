@@ -215,33 +215,20 @@ impl FleetController {
     }
 
     /// Robot `i`'s automaton, law and drive limits for the tick begun by
-    /// [`FleetController::begin_tick`] at `now`; `observation` is its own, `goals` its sub-goals.
+    /// [`FleetController::begin_tick`] at `now`; `obs` is its own observation, `goals` its
+    /// sub-goals.
     #[inline]
-    pub fn step_robot(
-        &mut self,
-        i: usize,
-        now: f64,
-        dt: f64,
-        observation: &Observation,
-        goals: &[Vec2],
-    ) -> RobotCommand {
-        self.slots[i].step(&self.views, now, dt, observation, goals)
+    pub fn step_robot(&mut self, i: usize, now: f64, dt: f64, obs: &Observation, goals: &[Vec2]) -> RobotCommand {
+        self.slots[i].step(&self.views, now, dt, obs, goals)
     }
 
     /// What [`FleetController::step_robot`] would return, computed on a copy of robot `i`'s
     /// automaton and limiter: nothing changes. A loop that waits for its states can rehearse
     /// with the last ones, so that the real step finds its code and data in the caches.
     #[inline]
-    pub fn rehearse_robot(
-        &self,
-        i: usize,
-        now: f64,
-        dt: f64,
-        observation: &Observation,
-        goals: &[Vec2],
-    ) -> RobotCommand {
+    pub fn rehearse_robot(&self, i: usize, now: f64, dt: f64, obs: &Observation, goals: &[Vec2]) -> RobotCommand {
         let mut copy = self.slots[i];
-        copy.step(&self.views, now, dt, observation, goals)
+        copy.step(&self.views, now, dt, obs, goals)
     }
 }
 
