@@ -313,12 +313,14 @@ fn sync_and_tick(
         // The loans are the costly part of publishing: take them while the states are coming.
         control.loan_commands()?;
         while control.fresh_count() < control.len() {
+            // While the states are not in: a robot's step rehearsed (the tick then finds its
+            // code and data cached), then the next poll, timed from right before it.
+            control.rehearse_next(ready);
+            std::hint::spin_loop();
             ready = now_ns();
             if ready >= until {
                 break;
             }
-            control.rehearse_next(ready);
-            std::hint::spin_loop();
             control.poll_states()?;
         }
     }
