@@ -253,6 +253,9 @@ pub struct LoopPorts {
 impl LoopPorts {
     /// Opens the ports of every robot (`ids` in configuration order).
     pub fn open(channels: &Channels, layout: ChannelLayout, ids: &[&str]) -> Result<Self, ChannelError> {
+        // Publishing asks for the command sample's lines with intent to write: the CPU is asked
+        // whether it can here, at start-up, not in the first tick.
+        crate::prefetch::init();
         let kind = match layout {
             ChannelLayout::PerRobot => LoopKind::PerRobot {
                 states: ids.iter().map(|id| channels.state_subscriber(id)).collect::<Result<_, _>>()?,

@@ -23,7 +23,23 @@ pub fn for_read<T>(value: &T) {
 #[inline(always)]
 pub fn for_write<T>(value: &T) {
     #[cfg(target_arch = "x86_64")]
-    let with_intent_to_write = has_prefetchw();
+    write_hint(value, has_prefetchw());
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = value;
+}
+
+/// Asks the CPU once, now, whether it has PREFETCHW, so that no [`for_write`] does. CPUID makes
+/// a virtual machine exit to its hypervisor: call this at start-up, not in a tick.
+pub fn init() {
+    #[cfg(target_arch = "x86_64")]
+    let _ = has_prefetchw();
+}
+
+/// [`for_write`] with the CPU's answer given: PREFETCHW if `with_intent_to_write` (only where
+/// the CPU has it), a read prefetch otherwise.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn write_hint<T>(value: &T, with_intent_to_write: bool) {
     each_line(value, |line| {
         #[cfg(target_arch = "x86_64")]
         if with_intent_to_write {
@@ -38,8 +54,6 @@ pub fn for_write<T>(value: &T) {
                 core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(line.cast());
             }
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = line;
     });
 }
 
@@ -93,6 +107,12 @@ mod tests {
         for_read(&big);
         for_write(&big);
         for_write(&());
+        // The fallback of CPUs without PREFETCHW, whatever this one has.
+        #[cfg(target_arch = "x86_64")]
+        {
+            write_hint(&small, false);
+            write_hint(&big, false);
+        }
         assert_eq!((small, line, big), ([7u8; 3], [9u64; 8], [[1.5f64; 9]; 5]));
     }
 
