@@ -222,9 +222,10 @@ impl FleetController {
         self.slots[i].step(&self.views, now, dt, obs, goals)
     }
 
-    /// What [`FleetController::step_robot`] would return, computed on a copy of robot `i`'s
-    /// automaton and limiter: nothing changes. A loop that waits for its states can rehearse
-    /// with the last ones, so that the real step finds its code and data in the caches.
+    /// What [`FleetController::step_robot`] would return now (with the leader views of the
+    /// last [`FleetController::begin_tick`]), computed on a copy of robot `i`'s automaton and
+    /// limiter: nothing changes. A loop that waits for its states can rehearse with the last
+    /// ones, so that the real step finds its code and data in the caches.
     #[inline]
     pub fn rehearse_robot(&self, i: usize, now: f64, dt: f64, obs: &Observation, goals: &[Vec2]) -> RobotCommand {
         let mut copy = self.slots[i];

@@ -59,7 +59,9 @@ pub struct JitterReport {
     /// from it (through both channels; compare with the ping's round trip). Not measured with
     /// clock sync, where it is about the HAL's lead and the HAL would spin for it.
     pub state_to_command_round_trip_us: Option<Compute>,
-    /// States whose command the HAL had not received when its next tick was due.
+    /// States whose command the HAL had not received when its next tick was due, counted
+    /// from the loop's first answer to its last (not the HAL's ticks before the loop started
+    /// or after it stopped).
     pub round_trip_unanswered: Option<u64>,
 }
 

@@ -72,12 +72,14 @@ pub struct PingReport {
 pub fn ping(samples: usize, spin: bool) -> Result<PingReport> {
     let tag = format!("{}", std::process::id());
     let exe = std::env::current_exe()?;
-    let mut child = Command::new(exe)
-        .args(["ping-echo", "--tag", &tag, "--seconds", "120"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .context("starting the echo process")?;
+    let mut child = EchoProcess(
+        Command::new(exe)
+            .args(["ping-echo", "--tag", &tag, "--seconds", "120"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .context("starting the echo process")?,
+    );
     let (a, b) = names(&tag);
     let ch = Channels::open(&format!("ping{tag}"), &format!("ping-{tag}"))?;
     let publisher = ch.state_publisher(&a)?;
@@ -90,7 +92,6 @@ pub fn ping(samples: usize, spin: bool) -> Result<PingReport> {
     let mut next = None;
     while done < samples {
         if t0.elapsed() > Duration::from_secs(60) {
-            let _ = child.kill();
             bail!("ping: only {done} of {samples} echoes within 60 s");
         }
         seq += 1;
@@ -129,7 +130,7 @@ pub fn ping(samples: usize, spin: bool) -> Result<PingReport> {
             std::thread::sleep(Duration::from_micros(200));
         }
     }
-    let relay_us = stop_echo(&mut child, |seq| {
+    let relay_us = stop_echo(&mut child.0, |seq| {
         let loan = publisher.loan()?;
         loan.send(StateMsg { seq, ..StateMsg::default() })?;
         Ok(())
@@ -139,6 +140,18 @@ pub fn ping(samples: usize, spin: bool) -> Result<PingReport> {
         round_trip_us: Timing::percentiles(&round_trip),
         relay_us,
     })
+}
+
+/// The echo child, killed if the ping ends early (an error), so it never spins on.
+struct EchoProcess(Child);
+
+impl Drop for EchoProcess {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
 }
 
 /// Sends the stop message (`send(STOP_SEQ)`, repeated until the echo exits, at most 5 s) and
@@ -151,8 +164,6 @@ fn stop_echo(child: &mut Child, mut send: impl FnMut(u64) -> Result<()>) -> Resu
             break status;
         }
         if t0.elapsed() > Duration::from_secs(5) {
-            let _ = child.kill();
-            let _ = child.wait();
             bail!("the echo process did not stop within 5 s");
         }
         std::thread::sleep(Duration::from_millis(1));

@@ -356,6 +356,14 @@ mod tests {
         StateMsg { seq, publish_ns: seq, x, ..Default::default() }
     }
 
+    /// State samples `hal` holds on loan.
+    fn held_state_loans(hal: &HalPorts) -> usize {
+        match &hal.kind {
+            HalKind::PerRobot { ports } => ports.iter().flatten().filter(|p| p.loan.is_some()).count(),
+            HalKind::Fleet { loan, .. } => usize::from(loan.is_some()),
+        }
+    }
+
     fn command(seq: u64, left: f64) -> CommandMsg {
         CommandMsg { seq, stamp_ns: seq, left, ..Default::default() }
     }
@@ -368,13 +376,12 @@ mod tests {
         let mut hal = HalPorts::open(&hal_ch, layout, &ids, &[0, 1, 2]).unwrap();
         let mut ctl = LoopPorts::open(&loop_ch, layout, &ids).unwrap();
 
-        // Loaned ahead (twice: the second keeps the first loans): nothing is published by the
-        // loans themselves; the states below go out in the loaned samples.
+        // Loaned ahead, twice: one sample per served robot (per robot) or one for the fleet,
+        // kept by the second call; the states below go out in them.
         hal.loan_states().unwrap();
         hal.loan_states().unwrap();
-        let mut early = 0;
-        ctl.receive_states(|_, _| early += 1).unwrap();
-        assert_eq!(early, 0, "a loan published something");
+        let per_robot = layout == ChannelLayout::PerRobot;
+        assert_eq!(held_state_loans(&hal), if per_robot { 3 } else { 1 });
 
         // States of robots 0 and 2 only: robot 1 must not appear as new (per robot) or must
         // keep seq 0 (fleet).
@@ -382,6 +389,8 @@ mod tests {
         hal.put_state(0, state(1, 10.0)).unwrap();
         hal.put_state(2, state(1, 12.0)).unwrap();
         hal.flush_states().unwrap();
+        // Used: only robot 1's (per robot; it published nothing) is still held.
+        assert_eq!(held_state_loans(&hal), if per_robot { 1 } else { 0 });
         let mut seen = Vec::new();
         let mut published = Vec::new();
         ctl.receive_states(|slot, s| {
