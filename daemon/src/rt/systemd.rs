@@ -85,7 +85,8 @@ pub fn spawn_watchdog(health: Arc<LoopHealth>) -> Watchdog {
                     std::thread::park_timeout(next - now);
                     continue;
                 }
-                next += step;
+                // One ping per step, not a burst to catch up after the thread was held up.
+                next = (next + step).max(now + step / 2);
                 let on_time = watched.on_time_ticks.load(Ordering::Relaxed);
                 let progressed = on_time > last_on_time;
                 last_on_time = on_time;
