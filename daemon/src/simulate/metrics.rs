@@ -21,8 +21,16 @@ pub struct RobotMetrics {
     pub min_obstacle_clearance_m: f64,
     /// Smallest clearance between this body outline and another robot's, m.
     pub min_robot_clearance_m: f64,
+    /// Smallest clearance between the body outline and the map bounds, m (< 0: left the map).
+    pub min_bounds_clearance_m: f64,
     /// Number of contacts.
     pub collisions: usize,
+    /// Contacts with obstacles, with the bounds and with other robots.
+    pub contacts: ContactCounts,
+    /// Ticks in which the safety filter changed this robot's command.
+    pub safety_interventions: u64,
+    /// Ticks in which the safety filter found no safe command and braked at the limit.
+    pub safety_infeasible: u64,
     /// Number of mode transitions.
     pub mode_transitions: usize,
     /// Zeno bursts (5 transitions within 1 s, spec §7.5).
@@ -31,6 +39,17 @@ pub struct RobotMetrics {
     pub max_transitions_per_s: usize,
     /// Distance travelled by the axle centre, m.
     pub path_length_m: f64,
+}
+
+/// Contacts of one robot, by what it touched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct ContactCounts {
+    /// With an obstacle.
+    pub obstacle: usize,
+    /// With the map bounds.
+    pub bounds: usize,
+    /// With another robot.
+    pub robot: usize,
 }
 
 /// The whole run.
@@ -52,6 +71,8 @@ pub struct Metrics {
     pub rate_hz: f64,
     /// When every leader had arrived, s.
     pub arrival_time_s: Option<f64>,
+    /// Why a leader stopped in BLOCKED (no path from where it stood), if one did.
+    pub blocked: Option<String>,
     /// Per-robot results, in configuration order.
     pub robots: Vec<RobotMetrics>,
 }

@@ -6,7 +6,7 @@ pub mod output;
 pub mod plot;
 mod runner;
 
-pub use metrics::{Metrics, RobotMetrics};
+pub use metrics::{ContactCounts, Metrics, RobotMetrics};
 pub use runner::{
     RunError, RunOptions, RunResult, TraceRow, TransitionEvent, run_scenario, subgoals as runner_subgoals,
 };

@@ -1,13 +1,13 @@
 //! Lock-step simulation of a scenario.
 
-use super::metrics::{Metrics, RobotMetrics, formation_error};
+use super::metrics::{ContactCounts, Metrics, RobotMetrics, formation_error};
 use formation_config::{Config, Role};
 use formation_control::automaton::Mode;
 use formation_control::chatter::chatter_stats;
 use formation_control::fleet::{FleetController, Observation, RobotCommand};
 use formation_control::params::AutomatonKind;
 use formation_control::vec2::Vec2;
-use formation_sim::{Collision, SimError, SimWorld};
+use formation_sim::{Collision, CollisionKind, SimError, SimWorld};
 
 /// Options of one run.
 #[derive(Debug, Clone, Copy)]
@@ -94,6 +94,19 @@ pub struct RunResult {
     pub arrival_time: Option<f64>,
     /// Control period, s.
     pub period: f64,
+}
+
+/// Robot `i`'s contacts by kind.
+fn contact_counts(collisions: &[Collision], i: usize) -> ContactCounts {
+    let mut c = ContactCounts::default();
+    for k in collisions.iter().filter(|k| k.robot == i) {
+        match k.kind {
+            CollisionKind::Obstacle(_) => c.obstacle += 1,
+            CollisionKind::Bounds => c.bounds += 1,
+            CollisionKind::Robot(_) => c.robot += 1,
+        }
+    }
+    c
 }
 
 /// Sub-goals of every robot: the mission's goals for leaders (planned when the mission says so).
@@ -211,7 +224,11 @@ pub fn run_scenario(
                 formation_error_rms_m: (err_sum[i] / ticks.max(1) as f64).sqrt(),
                 min_obstacle_clearance_m: world.min_obstacle_clearance(i).min(world.min_bounds_clearance(i)),
                 min_robot_clearance_m: world.min_robot_clearance(i),
+                min_bounds_clearance_m: world.min_bounds_clearance(i),
                 collisions: world.collision_count(i),
+                contacts: contact_counts(world.collisions(), i),
+                safety_interventions: 0,
+                safety_infeasible: 0,
                 mode_transitions: stats.transitions,
                 zeno_bursts: stats.bursts,
                 max_transitions_per_s: stats.max_in_window,
@@ -232,6 +249,7 @@ pub fn run_scenario(
         seed: cfg.sim.seed,
         rate_hz: cfg.control.rate_hz,
         arrival_time_s: arrival,
+        blocked: None,
         robots,
     };
     Ok(RunResult {
