@@ -1,8 +1,9 @@
 //! Distance queries on the map with parry2d: nearest obstacle boundary, clearance of points
 //! and segments. Built once per map; queries allocate nothing.
 
-use crate::map::{Map, Obstacle, point_in_polygon, signed_area2};
+use crate::map::{Bounds, Map, Obstacle, point_in_polygon, signed_area2};
 use formation_control::laws::obstacle::{FLAT_RADIUS, ObstacleObs};
+use formation_control::safety::{Boundary, BoundarySet};
 use formation_control::vec2::Vec2;
 use parry2d_f64::math::{Isometry, Point};
 use parry2d_f64::query::{self, PointQuery};
@@ -44,9 +45,14 @@ impl Nearest {
     }
 }
 
-/// Collision geometry of a map's obstacles.
+/// Obstacle id of the map's south side in [`MapGeometry::sense`]; west, north and east follow
+/// (`BOUNDS_ID + 1` to `BOUNDS_ID + 3`). Obstacles are numbered from 0 in map order.
+pub const BOUNDS_ID: u32 = u32::MAX - 3;
+
+/// Collision geometry of a map's obstacles and bounds.
 pub struct MapGeometry {
     shapes: Vec<Shape>,
+    bounds: Bounds,
 }
 
 impl std::fmt::Debug for MapGeometry {
@@ -81,7 +87,7 @@ impl MapGeometry {
                 }
             })
             .collect();
-        Self { shapes }
+        Self { shapes, bounds: map.bounds }
     }
 
     /// Number of obstacles.
@@ -126,6 +132,75 @@ impl MapGeometry {
             }
         }
         best
+    }
+
+    /// The sides of the bounds as boundary pieces seen from `p`: (id, signed distance inward,
+    /// unit normal toward the outside).
+    fn sides(&self, p: Vec2) -> [(u32, f64, Vec2); 4] {
+        let (lo, hi) = (self.bounds.min, self.bounds.max);
+        [
+            (BOUNDS_ID, p.y - lo.y, Vec2::new(0.0, -1.0)),
+            (BOUNDS_ID + 1, p.x - lo.x, Vec2::new(-1.0, 0.0)),
+            (BOUNDS_ID + 2, hi.y - p.y, Vec2::new(0.0, 1.0)),
+            (BOUNDS_ID + 3, hi.x - p.x, Vec2::new(1.0, 0.0)),
+        ]
+    }
+
+    /// What the obstacle sensor reports to the automaton: the nearest obstacle boundary or side
+    /// of the map from `p` within `range`, as its local circle (a side is a flat edge, id
+    /// [`BOUNDS_ID`] + side).
+    pub fn sense(&self, p: Vec2, range: f64) -> Option<ObstacleObs> {
+        let mut best = self.nearest(p, range).map(|n| (n.distance, n.observation(p)));
+        for (id, d, normal) in self.sides(p) {
+            if d <= range && best.is_none_or(|(b, _)| d < b) {
+                // The local circle of a side: radius FLAT_RADIUS, centre beyond it.
+                let center = p + normal * (d + FLAT_RADIUS);
+                best = Some((d, ObstacleObs { id, center, radius: FLAT_RADIUS }));
+            }
+        }
+        best.map(|(_, o)| o)
+    }
+
+    /// What the safety filter's sensor reports from `p`: the nearest convex boundary pieces
+    /// within `range` (each circle, each polygon edge, each side of the bounds), in the map
+    /// frame. Inside an obstacle a piece has a negative distance and a normal that points away
+    /// from its nearest boundary point (the way out is against the normal).
+    pub fn boundaries(&self, p: Vec2, range: f64) -> BoundarySet {
+        let mut set = BoundarySet::empty(range);
+        let mut offer = |point: Vec2, inside: bool| {
+            let w = point - p;
+            let d = w.norm();
+            if d > 0.0 {
+                let (distance, normal) = if inside { (-d, -w / d) } else { (d, w / d) };
+                set.offer(Boundary { distance, normal });
+            }
+        };
+        for s in &self.shapes {
+            match s {
+                Shape::Circle { center, radius, .. } => {
+                    let w = p - center;
+                    let n = w.norm();
+                    if n - radius > range {
+                        continue;
+                    }
+                    let dir = if n > 0.0 { w / n } else { Vec2::new(1.0, 0.0) };
+                    offer(center + dir * *radius, n < *radius);
+                }
+                Shape::Polygon { vertices, .. } => {
+                    let inside = point_in_polygon(p, vertices);
+                    for k in 0..vertices.len() {
+                        let (a, b) = (vertices[k], vertices[(k + 1) % vertices.len()]);
+                        let ab = b - a;
+                        let t = ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+                        offer(a + ab * t, inside);
+                    }
+                }
+            }
+        }
+        for (_, d, normal) in self.sides(p) {
+            set.offer(Boundary { distance: d, normal });
+        }
+        set
     }
 
     /// Signed distance from `p` to the nearest obstacle (infinity without obstacles).

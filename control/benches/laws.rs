@@ -15,6 +15,7 @@ use formation_control::laws::nav::navigate;
 use formation_control::laws::obstacle::{AvoidReference, ObstacleObs, avoid};
 use formation_control::laws::slide::slide;
 use formation_control::params::Params;
+use formation_control::safety::BoundarySet;
 use formation_control::vec2::Vec2;
 use std::hint::black_box;
 
@@ -83,6 +84,8 @@ fn fleet_tick(c: &mut Criterion) {
         pose: Pose::new(0.0, 0.0, 0.0),
         twist: Twist::new(0.3, 0.0),
         obstacle: None,
+        // An open site: the scan found nothing within 3 m.
+        boundaries: BoundarySet::empty(3.0),
         is_new: true,
         unhealthy: false,
     }];

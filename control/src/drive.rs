@@ -108,15 +108,26 @@ impl DriveLimiter {
     ///
     /// A non-finite raw command is treated as a stop request (the ramp to zero is still limited).
     pub fn apply(&mut self, raw: Twist, robot: &RobotParams, dt: f64) -> DriveCommand {
+        let out = self.limit(raw, robot, dt);
+        self.commit(&out);
+        out
+    }
+
+    /// What [`DriveLimiter::apply`] would return, without remembering it.
+    pub fn limit(&self, raw: Twist, robot: &RobotParams, dt: f64) -> DriveCommand {
         let raw = if raw.is_finite() { raw } else { Twist::ZERO };
         let limited_p = limit_point_speed(raw, robot);
         let wheels = wheels_from_twist(limited_p, robot);
         let saturated = saturate_wheels(wheels, robot.max_wheel_speed);
         let accel = limit_wheel_accel(saturated, self.prev, robot.max_wheel_accel, dt);
-        self.prev = accel;
         let twist = twist_from_wheels(accel, robot);
         let limited = (twist.v - raw.v).abs() > 1e-12 || (twist.omega - raw.omega).abs() > 1e-12;
         DriveCommand { wheels: accel, twist, limited }
+    }
+
+    /// Remembers `out` as the wheel speeds now applied.
+    pub fn commit(&mut self, out: &DriveCommand) {
+        self.prev = out.wheels;
     }
 }
 

@@ -7,11 +7,17 @@ use crate::automaton::{
     FollowerAutomaton, FollowerInput, FormationSpec, LeaderAutomaton, LeaderInput, LeaderView, Mode, StepOutput,
 };
 use crate::drive::{DriveCommand, DriveLimiter};
-use crate::kinematics::{Pose, Twist};
+use crate::kinematics::{Frame, Pose, Twist};
 use crate::laws::LeaderState;
 use crate::laws::obstacle::ObstacleObs;
 use crate::params::Params;
+use crate::safety::neighbours::NeighbourGrid;
+use crate::safety::{BoundarySet, Neighbour, Reach, SafetyInput, SafetyOutcome, filter};
 use crate::vec2::Vec2;
+
+/// Side of the neighbour grid's cells, m: about the distance within which another robot can
+/// constrain a command (two reaches and the speed over the barrier gain).
+const GRID_CELL: f64 = 1.5;
 
 /// How one robot is controlled.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,8 +53,11 @@ pub struct Observation {
     pub pose: Pose,
     /// Applied velocity.
     pub twist: Twist,
-    /// Nearest obstacle in the map frame, if one is within range.
+    /// Nearest obstacle in the map frame, if one is within range (what the automaton sees).
     pub obstacle: Option<ObstacleObs>,
+    /// The nearest obstacle-boundary pieces and map sides, normals in the robot frame (what the
+    /// safety filter sees).
+    pub boundaries: BoundarySet,
     /// The state arrived since the previous tick.
     pub is_new: bool,
     /// The source reports itself unhealthy (link loss, EKF not ready): treat as stale.
@@ -62,6 +71,8 @@ pub struct RobotCommand {
     pub drive: DriveCommand,
     /// The automaton's output (mode, raw command, events).
     pub step: Option<StepOutput>,
+    /// What the safety filter did to the command.
+    pub safety: SafetyOutcome,
 }
 
 impl RobotCommand {
@@ -93,6 +104,12 @@ pub struct FleetController {
     leaders: Vec<usize>,
     /// Per robot: how its followers see it this tick (filled for `leaders` only).
     views: Vec<Option<LeaderView>>,
+    /// Per robot: its offset point and reach this tick, for the safety filter (None: no state).
+    reaches: Vec<Option<Neighbour>>,
+    /// The largest reach of the fleet this tick, m.
+    fleet_reach: f64,
+    /// The offset points of the fleet, for each robot's nearest neighbours.
+    grid: NeighbourGrid,
 }
 
 impl FleetController {
@@ -124,7 +141,9 @@ impl FleetController {
         leaders.sort_unstable();
         leaders.dedup();
         let views = vec![None; slots.len()];
-        Self { slots, order: order.to_vec(), leaders, views }
+        let grid = NeighbourGrid::new(slots.len(), GRID_CELL);
+        let reaches = vec![None; slots.len()];
+        Self { slots, order: order.to_vec(), leaders, views, reaches, fleet_reach: 0.0, grid }
     }
 
     /// Number of robots.
@@ -191,7 +210,7 @@ impl FleetController {
         goals: &[G],
         out: &mut [RobotCommand],
     ) {
-        self.begin_tick(now, observations);
+        self.begin_tick(now, dt, observations);
         for k in 0..self.order.len() {
             let i = self.order[k];
             out[i] = self.step_robot(i, now, dt, &observations[i], goals[i].as_ref());
@@ -199,12 +218,25 @@ impl FleetController {
     }
 
     /// The first half of [`FleetController::tick`]: how every follower sees its leaders this
-    /// tick, dead-reckoned once per leader from `observations`.
+    /// tick, dead-reckoned once per leader from `observations`, and where every robot is for
+    /// the others' safety filters (its offset point and reach, in a neighbour grid).
     ///
     /// After it, the robots are independent: [`FleetController::step_robot`] may run them in any
     /// order (a follower uses its leader's observed state, not the leader's new command), for
     /// example interleaved with writing each command into a loaned sample.
-    pub fn begin_tick(&mut self, now: f64, observations: &[Observation]) {
+    pub fn begin_tick(&mut self, now: f64, dt: f64, observations: &[Observation]) {
+        self.fleet_reach = 0.0;
+        for (i, (slot, ob)) in self.slots.iter().zip(observations).enumerate() {
+            self.reaches[i] = (ob.valid && ob.pose.is_finite()).then(|| {
+                let w = slot.limiter.wheels();
+                let age = if ob.unhealthy { f64::INFINITY } else { now - ob.stamp };
+                let p = &slot.params;
+                let reach = Reach::new(&p.robot, &p.safety, w.left.abs().max(w.right.abs()), age, dt).total();
+                self.fleet_reach = self.fleet_reach.max(reach);
+                Neighbour { point: ob.pose.offset_point(p.robot.a), reach }
+            });
+        }
+        self.grid.rebuild(&self.reaches);
         for &j in &self.leaders {
             let lo = &observations[j];
             self.views[j] = lo.valid.then(|| {
@@ -219,7 +251,14 @@ impl FleetController {
     /// sub-goals.
     #[inline]
     pub fn step_robot(&mut self, i: usize, now: f64, dt: f64, obs: &Observation, goals: &[Vec2]) -> RobotCommand {
-        self.slots[i].step(&self.views, now, dt, obs, goals)
+        let world = Surroundings { grid: &self.grid, me: self.reaches[i], index: i, fleet_reach: self.fleet_reach };
+        self.slots[i].step(&self.views, &world, now, dt, obs, goals)
+    }
+
+    /// Where the others are, as robot `i`'s safety filter needs it.
+    #[inline]
+    fn world(&self, i: usize) -> Surroundings<'_> {
+        Surroundings { grid: &self.grid, me: self.reaches[i], index: i, fleet_reach: self.fleet_reach }
     }
 
     /// What [`FleetController::step_robot`] would return now (with the leader views of the
@@ -229,8 +268,16 @@ impl FleetController {
     #[inline]
     pub fn rehearse_robot(&self, i: usize, now: f64, dt: f64, obs: &Observation, goals: &[Vec2]) -> RobotCommand {
         let mut copy = self.slots[i];
-        copy.step(&self.views, now, dt, obs, goals)
+        copy.step(&self.views, &self.world(i), now, dt, obs, goals)
     }
+}
+
+/// Robot `i`'s view of the rest of the fleet in one tick.
+struct Surroundings<'a> {
+    grid: &'a NeighbourGrid,
+    me: Option<Neighbour>,
+    index: usize,
+    fleet_reach: f64,
 }
 
 impl Slot {
@@ -240,6 +287,7 @@ impl Slot {
     fn step(
         &mut self,
         views: &[Option<LeaderView>],
+        world: &Surroundings<'_>,
         now: f64,
         dt: f64,
         ob: &Observation,
@@ -262,7 +310,22 @@ impl Slot {
                 automaton.step(&input, &self.params)
             }
         };
-        let drive = self.limiter.apply(step.twist, &self.params.robot, dt);
-        RobotCommand { drive, step: Some(step) }
+        let nominal = self.limiter.limit(step.twist, &self.params.robot, dt);
+        let (drive, safety) = match world.me {
+            Some(me) if self.params.safety.enabled && step.mode != Mode::Failsafe => {
+                let frame = Frame::new(ob.pose);
+                let input = SafetyInput {
+                    me: world.index,
+                    frame: &frame,
+                    reach: me.reach,
+                    boundaries: &ob.boundaries,
+                    fleet_reach: world.fleet_reach,
+                };
+                filter(nominal, &self.limiter, &input, world.grid, &self.params.robot, &self.params.safety, dt)
+            }
+            _ => (nominal, SafetyOutcome::Off),
+        };
+        self.limiter.commit(&drive);
+        RobotCommand { drive, step: Some(step), safety }
     }
 }

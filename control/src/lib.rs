@@ -33,6 +33,7 @@ pub mod fleet;
 pub mod kinematics;
 pub mod laws;
 pub mod params;
+pub mod safety;
 pub mod solve;
 pub mod vec2;
 

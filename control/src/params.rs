@@ -153,6 +153,27 @@ impl Default for FailsafeParams {
     }
 }
 
+/// The safety filter (module `safety`): margins and barrier gain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetyParams {
+    /// Run the filter on this robot's commands.
+    pub enabled: bool,
+    /// Static margin beyond `R + a` that P keeps from every obstacle boundary, m (covers
+    /// measurement noise).
+    pub margin: f64,
+    /// Barrier gain gamma, 1/s: a barrier may shrink by at most `gamma dt` of itself per period.
+    pub gain: f64,
+    /// Data older than this is taken as this old in the reach (a robot without data for that
+    /// long has been stopped by its failsafe and its HAL's command timeout), s.
+    pub max_age: f64,
+}
+
+impl Default for SafetyParams {
+    fn default() -> Self {
+        Self { enabled: true, margin: 0.03, gain: 2.0, max_age: 1.0 }
+    }
+}
+
 /// Which hybrid automaton runs (spec §7; `Naive` is the chattering baseline of §7.4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum AutomatonKind {
@@ -178,6 +199,8 @@ pub struct Params {
     pub slide: SlideParams,
     /// Failsafe timing.
     pub failsafe: FailsafeParams,
+    /// The safety filter.
+    pub safety: SafetyParams,
     /// Sliding or naive automaton.
     pub automaton: AutomatonKind,
 }

@@ -14,7 +14,7 @@ use crate::laws::ll::{LegGeometry, LlSlot, ll_control};
 use crate::laws::lpsi::{LPsiGeometry, LPsiMemory, LPsiSlot, lpsi_control};
 use crate::laws::obstacle::ObstacleObs;
 use crate::params::{AutomatonKind, Params};
-use crate::test_support::{rng, uniform};
+use crate::test_support::{circle_boundaries, rng, uniform};
 use crate::vec2::{Vec2, e};
 use core::f64::consts::PI;
 
@@ -411,12 +411,13 @@ fn fleet_run(center: Vec2, radius: f64, kind: AutomatonKind, duration: f64) -> F
                 pose: poses[i],
                 twist: obs[i].twist,
                 obstacle: (d <= 3.0).then_some(ob),
+                boundaries: circle_boundaries(&ob, &poses[i], 0.1, 3.0),
                 is_new: true,
                 unhealthy: false,
             };
         }
         fleet.tick(t, DT, &obs, &goal_refs, &mut cmds);
-        mirror.begin_tick(t, &obs);
+        mirror.begin_tick(t, DT, &obs);
         for i in (0..4).rev() {
             // A rehearsal changes nothing: one with last tick's data, then one with this tick's,
             // which gives what the step then gives.

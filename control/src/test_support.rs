@@ -117,3 +117,18 @@ pub fn rk4_triple(
         combine(&s[2], [k1[2], k2[2], k3[2], k4[2]], h),
     )
 }
+
+/// What a range sensor of `range` reports about one circular obstacle to a robot at `pose`
+/// (offset `a`): normals in the robot frame.
+pub fn circle_boundaries(
+    ob: &crate::laws::obstacle::ObstacleObs,
+    pose: &Pose,
+    a: f64,
+    range: f64,
+) -> crate::safety::BoundarySet {
+    let mut set = crate::safety::BoundarySet::empty(range);
+    let p = pose.offset_point(a);
+    let (normal, _) = ob.normal(p);
+    set.offer(crate::safety::Boundary { distance: ob.distance(p), normal });
+    set.rotated(crate::vec2::e(-pose.theta))
+}

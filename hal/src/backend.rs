@@ -3,6 +3,7 @@
 
 use formation_control::drive::WheelSpeeds;
 use formation_control::kinematics::{Pose, Twist};
+use formation_control::safety::BoundarySet;
 
 /// An obstacle range reading, relative to the robot (see `wire::StateMsg`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -26,8 +27,10 @@ pub struct BackendState {
     pub pose: Pose,
     /// Applied velocity.
     pub twist: Twist,
-    /// Nearest obstacle, if one is in sensing range.
+    /// Nearest obstacle (or side of the map), if one is in sensing range.
     pub obstacle: Option<ObstacleReading>,
+    /// The safety filter's scan: nearest boundary pieces, normals in the robot frame.
+    pub boundaries: BoundarySet,
 }
 
 /// Health of one robot's backend.

@@ -167,6 +167,7 @@ impl<B: Backend> Bridge<B> {
                     msg.obstacle_id = o.id;
                     msg.flags |= state_flags::OBSTACLE;
                 }
+                msg.set_boundaries(&s.boundaries);
                 msg.publish_ns = now_ns.max(crate::clock::now_ns());
                 channels.put_state(port.slot, msg)?;
             }

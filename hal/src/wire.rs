@@ -1,6 +1,8 @@
 //! Payloads of the iceoryx2 channels: fixed-size `#[repr(C)]`, primitives and arrays only,
 //! each with a pinned type name so every binary agrees on it.
 
+use formation_control::safety::{Boundary, BoundarySet, MAX_BOUNDARIES};
+use formation_control::vec2::Vec2;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Most robots a status message describes.
@@ -51,10 +53,59 @@ pub struct StateMsg {
     pub obstacle_bearing: f64,
     /// Local radius of curvature of the boundary, m.
     pub obstacle_radius: f64,
+    /// The safety filter's scan: every boundary piece (obstacle circle or edge, side of the map)
+    /// nearer than this was reported, unless all [`MAX_BOUNDARIES`] entries are used, m
+    /// (0: no scan, nothing is known).
+    pub boundary_range: f64,
+    /// Signed distances from P of the nearest boundary pieces, nearest first, m.
+    pub boundary_distance: [f64; MAX_BOUNDARIES],
+    /// Unit directions from P toward those pieces in the robot frame: forward component.
+    pub boundary_normal_x: [f64; MAX_BOUNDARIES],
+    /// Unit directions from P toward those pieces in the robot frame: leftward component.
+    pub boundary_normal_y: [f64; MAX_BOUNDARIES],
     /// Map index of the obstacle.
     pub obstacle_id: u32,
     /// [`state_flags`].
     pub flags: u32,
+    /// Entries used in the `boundary_*` arrays.
+    pub boundary_count: u32,
+    /// Padding, zero.
+    pub reserved: u32,
+}
+
+impl StateMsg {
+    /// Writes a scan (normals in the robot frame) into the `boundary_*` fields.
+    pub fn set_boundaries(&mut self, scan: &BoundarySet) {
+        let pieces = scan.as_slice();
+        self.boundary_range = scan.range;
+        self.boundary_count = pieces.len() as u32;
+        for (k, b) in pieces.iter().enumerate() {
+            self.boundary_distance[k] = b.distance;
+            self.boundary_normal_x[k] = b.normal.x;
+            self.boundary_normal_y[k] = b.normal.y;
+        }
+    }
+
+    /// The scan of the `boundary_*` fields. A count beyond the capacity, a non-finite or
+    /// negative range and non-finite entries are refused (as no scan, or the entry left out):
+    /// a bad message can only make the filter more careful.
+    pub fn boundaries(&self) -> BoundarySet {
+        let range =
+            if self.boundary_range.is_finite() && self.boundary_range > 0.0 { self.boundary_range } else { 0.0 };
+        let mut scan = BoundarySet::empty(range);
+        if self.boundary_count as usize > MAX_BOUNDARIES {
+            return BoundarySet::empty(0.0);
+        }
+        for k in 0..self.boundary_count as usize {
+            let normal = Vec2::new(self.boundary_normal_x[k], self.boundary_normal_y[k]);
+            let norm = normal.norm();
+            if (norm - 1.0).abs() > 1e-6 {
+                return BoundarySet::empty(0.0);
+            }
+            scan.offer(Boundary { distance: self.boundary_distance[k], normal: normal / norm });
+        }
+        scan
+    }
 }
 
 /// Wheel command of one robot, published by the control loop on `.../command`.
@@ -129,8 +180,31 @@ mod tests {
     use super::*;
 
     #[test]
+    fn boundaries_round_trip_and_bad_scans_are_refused() {
+        let mut scan = BoundarySet::empty(3.0);
+        for k in 0..10 {
+            let a = k as f64;
+            scan.offer(Boundary { distance: 0.2 * a, normal: Vec2::new(a.cos(), a.sin()) });
+        }
+        let mut m = StateMsg::default();
+        m.set_boundaries(&scan);
+        assert_eq!(m.boundaries(), scan);
+        let mut bad = m;
+        bad.boundary_count = 99;
+        assert_eq!(bad.boundaries(), BoundarySet::empty(0.0));
+        let mut bad = m;
+        bad.boundary_normal_x[2] = f64::NAN;
+        assert_eq!(bad.boundaries(), BoundarySet::empty(0.0));
+        let mut bad = m;
+        bad.boundary_range = f64::NAN;
+        assert_eq!(bad.boundaries().horizon(), 0.0);
+        // The default message carries no scan: nothing is known.
+        assert_eq!(StateMsg::default().boundaries(), BoundarySet::empty(0.0));
+    }
+
+    #[test]
     fn payloads_have_fixed_sizes_without_implicit_padding() {
-        assert_eq!(std::mem::size_of::<StateMsg>(), 8 * 11 + 4 + 4);
+        assert_eq!(std::mem::size_of::<StateMsg>(), 8 * 12 + 3 * 8 * MAX_BOUNDARIES + 4 * 4);
         assert_eq!(std::mem::size_of::<CommandMsg>(), 8 * 8 + 8);
         assert_eq!(std::mem::size_of::<StatusMsg>(), 8 * 5 + 4 + 4 + MAX_STATUS_ROBOTS);
     }

@@ -82,6 +82,7 @@ impl Backend for SimBackend {
                         bearing: r.bearing,
                         radius: r.radius,
                     }),
+                    boundaries: m.boundaries,
                 });
             }
         }

@@ -2,6 +2,7 @@
 
 use formation_control::kinematics::{Pose, Twist};
 use formation_control::laws::obstacle::ObstacleObs;
+use formation_control::safety::BoundarySet;
 use formation_control::vec2::Vec2;
 
 /// The obstacle range sensor's reading, relative to the robot, measured from its offset point P.
@@ -39,8 +40,11 @@ pub struct Measurement {
     pub pose: Pose,
     /// Applied velocity (from the wheel encoders: exact).
     pub twist: Twist,
-    /// Nearest obstacle within the sensing range.
+    /// Nearest obstacle (or side of the map) within the sensing range.
     pub obstacle: Option<RangeReading>,
+    /// The nearest boundary pieces and map sides within the sensing range, normals in the
+    /// robot frame (rotate by the measured heading for the map frame).
+    pub boundaries: BoundarySet,
     /// Distance between this body outline and the nearest other robot's, m.
     pub nearest_robot: Option<f64>,
 }

@@ -9,7 +9,7 @@ use formation_config::{Config, SimConfig};
 use formation_control::drive::{WheelSpeeds, limit_wheel_accel, saturate_wheels, twist_from_wheels};
 use formation_control::kinematics::{Pose, Twist, integrate};
 use formation_control::params::RobotParams;
-use formation_control::vec2::Vec2;
+use formation_control::vec2::{Vec2, e};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -250,12 +250,11 @@ impl SimWorld {
         // The range sensor sees the true geometry from the true (delayed) pose, relative to the robot.
         let truth = sample.pose;
         let p = truth.offset_point(a);
-        let obstacle = self
-            .geometry
-            .nearest(p, self.sensing_range)
-            .map(|n| RangeReading::from_observation(&n.observation(p), &truth, a));
+        let obstacle =
+            self.geometry.sense(p, self.sensing_range).map(|o| RangeReading::from_observation(&o, &truth, a));
+        let boundaries = self.geometry.boundaries(p, self.sensing_range).rotated(e(-truth.theta));
         let nearest_robot = self.nearest[i].map(|n| n.clearance);
-        Some(Measurement { stamp: sample.time, pose, twist: sample.twist, obstacle, nearest_robot })
+        Some(Measurement { stamp: sample.time, pose, twist: sample.twist, obstacle, boundaries, nearest_robot })
     }
 
     /// Refreshes [`SimWorld::nearest`] from the current poses.

@@ -233,6 +233,7 @@ impl ControlLoop {
                 pose,
                 twist: Twist::new(s.v, s.omega),
                 obstacle,
+                boundaries: s.boundaries(),
                 is_new: true,
                 unhealthy: s.flags & state_flags::HEALTHY == 0,
             };
@@ -290,7 +291,7 @@ impl ControlLoop {
             ..
         } = self;
         let goals = if *paused { &*no_goals } else { &*goals };
-        controller.begin_tick(now, observations);
+        controller.begin_tick(now, *period_s, observations);
         ports.publish_commands(|i| {
             let c = controller.step_robot(i, now, *period_s, &observations[i], &goals[i]);
             // Not new any more: the next tick's states set it again (see `begin_tick`).

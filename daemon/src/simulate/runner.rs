@@ -6,6 +6,7 @@ use formation_control::automaton::Mode;
 use formation_control::chatter::chatter_stats;
 use formation_control::fleet::{FleetController, Observation, RobotCommand};
 use formation_control::params::AutomatonKind;
+use formation_control::safety::SafetyOutcome;
 use formation_control::vec2::Vec2;
 use formation_sim::{Collision, CollisionKind, SimError, SimWorld};
 
@@ -148,6 +149,8 @@ pub fn run_scenario(
     let mut transitions = Vec::new();
     let mut err_sum = vec![0.0; n];
     let mut err_last = vec![0.0; n];
+    let mut interventions = vec![0u64; n];
+    let mut infeasible = vec![0u64; n];
     let mut ticks = 0usize;
     let mut arrival: Option<f64> = None;
     let leaders: Vec<usize> = (0..n).filter(|&i| cfg.robots[i].role == Role::Leader).collect();
@@ -165,6 +168,7 @@ pub fn run_scenario(
                     pose: m.pose,
                     twist: m.twist,
                     obstacle: m.obstacle.map(|r| r.to_observation(&m.pose, a)),
+                    boundaries: m.boundaries,
                     is_new: true,
                     unhealthy: false,
                 };
@@ -173,6 +177,14 @@ pub fn run_scenario(
         controller.tick(now, dt, &obs, &goal_refs, &mut cmds);
         for (i, c) in cmds.iter().enumerate() {
             world.command(i, c.drive.wheels);
+            match c.safety {
+                SafetyOutcome::Modified => interventions[i] += 1,
+                SafetyOutcome::Braked => {
+                    interventions[i] += 1;
+                    infeasible[i] += 1;
+                }
+                SafetyOutcome::Off | SafetyOutcome::Nominal => {}
+            }
             if let Some(t) = c.step.and_then(|s| s.transition) {
                 let p = world.true_pose(i);
                 transitions.push(TransitionEvent { time: now, robot: i, from: t.from, to: t.to, position: p.origin() });
@@ -227,8 +239,8 @@ pub fn run_scenario(
                 min_bounds_clearance_m: world.min_bounds_clearance(i),
                 collisions: world.collision_count(i),
                 contacts: contact_counts(world.collisions(), i),
-                safety_interventions: 0,
-                safety_infeasible: 0,
+                safety_interventions: interventions[i],
+                safety_infeasible: infeasible[i],
                 mode_transitions: stats.transitions,
                 zeno_bursts: stats.bursts,
                 max_transitions_per_s: stats.max_in_window,

@@ -7,6 +7,8 @@
 
 use crate::backend::{BackendState, Health, ObstacleReading};
 use formation_control::kinematics::{Pose, Twist};
+use formation_control::safety::{Boundary, BoundarySet, MAX_BOUNDARIES};
+use formation_control::vec2::Vec2;
 use std::sync::atomic::{AtomicU8, AtomicU32, AtomicU64, Ordering, fence};
 
 /// Reads that raced a write are retried this many times before giving up.
@@ -101,13 +103,18 @@ impl CommandCell {
 
 /// The state cell of one vehicle: written by the link thread, read by `take_state`.
 #[derive(Debug, Default)]
-pub struct StateCell(SeqCell<11>);
+pub struct StateCell(SeqCell<STATE_WORDS>);
+
+/// Words of a state: 11 of pose, twist and obstacle, then the scan's range and count and three
+/// words per piece.
+const STATE_WORDS: usize = 13 + 3 * MAX_BOUNDARIES;
 
 impl StateCell {
     /// Stores a state sample.
     pub fn write(&self, s: &BackendState) {
         let o = s.obstacle;
-        self.0.write([
+        let mut words = [0u64; STATE_WORDS];
+        let head = [
             s.stamp_ns,
             s.pose.x.to_bits(),
             s.pose.y.to_bits(),
@@ -119,7 +126,16 @@ impl StateCell {
             o.map_or(0, |o| o.distance.to_bits()),
             o.map_or(0, |o| o.bearing.to_bits()),
             o.map_or(0, |o| o.radius.to_bits()),
-        ]);
+            s.boundaries.range.to_bits(),
+            s.boundaries.as_slice().len() as u64,
+        ];
+        words[..13].copy_from_slice(&head);
+        for (k, b) in s.boundaries.as_slice().iter().enumerate() {
+            words[13 + 3 * k] = b.distance.to_bits();
+            words[14 + 3 * k] = b.normal.x.to_bits();
+            words[15 + 3 * k] = b.normal.y.to_bits();
+        }
+        self.0.write(words);
     }
 
     /// The newest sample and its sequence number, if any was written.
@@ -128,11 +144,16 @@ impl StateCell {
         let f = |i: usize| f64::from_bits(w[i]);
         let obstacle =
             (w[6] != 0).then(|| ObstacleReading { id: w[7] as u32, distance: f(8), bearing: f(9), radius: f(10) });
+        let mut boundaries = BoundarySet::empty(f(11));
+        for k in 0..(w[12] as usize).min(MAX_BOUNDARIES) {
+            boundaries.offer(Boundary { distance: f(13 + 3 * k), normal: Vec2::new(f(14 + 3 * k), f(15 + 3 * k)) });
+        }
         let state = BackendState {
             stamp_ns: w[0],
             pose: Pose { x: f(1), y: f(2), theta: f(3) },
             twist: Twist { v: f(4), omega: f(5) },
             obstacle,
+            boundaries,
         };
         Some((seq, state))
     }
@@ -197,6 +218,12 @@ mod tests {
             pose: Pose { x: 1.0, y: -2.0, theta: 0.5 },
             twist: Twist::new(0.2, 0.1),
             obstacle: Some(ObstacleReading { id: 3, distance: 0.7, bearing: -1.0, radius: 1000.0 }),
+            boundaries: {
+                let mut b = BoundarySet::empty(3.0);
+                b.offer(Boundary { distance: 0.7, normal: Vec2::new(0.6, -0.8) });
+                b.offer(Boundary { distance: 0.2, normal: Vec2::new(0.0, 1.0) });
+                b
+            },
         };
         c.write(&s);
         assert_eq!(c.read().unwrap().1, s);

@@ -17,6 +17,8 @@ use formation_config::geometry::MapGeometry;
 use formation_config::{CommandMessage, MavlinkHalConfig};
 use formation_control::kinematics::Twist;
 use formation_control::params::RobotParams;
+use formation_control::safety::BoundarySet;
+use formation_control::vec2::e as unit;
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
 
@@ -413,15 +415,18 @@ impl Vehicle {
             return None;
         }
         let offset = self.spec.params.a;
+        let pp = pose.offset_point(offset);
+        let range = self.spec.sensing_range;
         let obstacle = map.and_then(|m| {
-            let pp = pose.offset_point(offset);
-            m.nearest(pp, self.spec.sensing_range).map(|n| {
-                let obs = n.observation(pp);
+            m.sense(pp, range).map(|obs| {
                 let (distance, bearing) = obs.range_from(&pose, offset);
                 ObstacleReading { id: obs.id, distance, bearing, radius: obs.radius }
             })
         });
-        Some(BackendState { stamp_ns: tp, pose, twist, obstacle })
+        // Without a map nothing is known of the surroundings: an empty scan of range 0, with
+        // which the safety filter holds the robot still.
+        let boundaries = map.map_or(BoundarySet::empty(0.0), |m| m.boundaries(pp, range).rotated(unit(-pose.theta)));
+        Some(BackendState { stamp_ns: tp, pose, twist, obstacle, boundaries })
     }
 
     fn send_action(&mut self, now: u64, action: Action, out: &mut Vec<MavMessage>) {

@@ -1,0 +1,334 @@
+//! The safety filter: control barrier functions on the offset point P, applied to every
+//! robot's command after its law and its drive limits, so that no robot touches an obstacle,
+//! the map bounds or another robot.
+//!
+//! Through the feedback linearization the offset point is a single integrator, `P' = q` with
+//! `q = M(theta) (v, omega)` (spec §2). The body (radius R around the axle) lies inside the disc
+//! of radius `R + a` around P, so a robot is safe while every obstacle boundary is farther than
+//! its *reach* from P, and every other robot's P farther than the sum of their reaches. The
+//! reach ([`Reach`]) is `R + a` plus a static margin, the distance P can move in one period
+//! beyond the straight-line model (the arc of a turning robot and the ramp of its wheels), the
+//! distance it needs to stop at the wheel-acceleration limit from the fastest speed it can reach
+//! in this period, and the data's age times that speed.
+//!
+//! For each constraint with barrier `D >= 0` (distance minus reach) and unit normal `n` toward
+//! the danger, the filter asks `n . q dt <= gamma_d D` with `gamma_d = min(1, gain dt)`: the
+//! discrete exponential barrier condition of Ames et al., in the form the Robotarium's barrier
+//! certificates use (Wang, Ames and Egerstedt 2017). An obstacle piece is convex (a circle, a
+//! polygon edge, a side of the map), so its tangent half-plane at the nearest point bounds it,
+//! and the condition keeps the true distance. A pair of robots splits the condition, each taking
+//! half (`n . q_i dt <= gamma_d D / 2`), so every robot's problem needs only its neighbours'
+//! positions and reaches.
+//!
+//! The problem is the quadratic program of [`qp`]: the point nearest to the nominal `q` inside
+//! the barrier half-planes, the drive limits of this period (the wheel-speed limit and the
+//! wheel-acceleration box around the last wheel speeds, as half-planes in `q`) and the disc of
+//! the point-speed limit. Its solution is therefore a command the limiter passes unchanged. When
+//! the nominal command is already safe it is returned bit for bit; when the program is
+//! infeasible the robot brakes at its limit (it never trades safety for progress): the braking
+//! distance in the reach guarantees that braking from the last feasible command stops in time.
+//! Sensing has a fixed capacity and a range; a robot never moves farther in one period than the
+//! nearest piece it may not have been told about (the speed cap of [`filter`]).
+
+pub mod neighbours;
+pub mod qp;
+
+use crate::drive::{DriveCommand, DriveLimiter};
+use crate::kinematics::{Frame, Twist};
+use crate::params::{RobotParams, SafetyParams};
+use crate::vec2::Vec2;
+use neighbours::{NeighbourList, NeighbourSource};
+use qp::{HalfPlane, PlaneSet, nearest_feasible};
+
+/// Most obstacle-boundary pieces one robot senses per tick.
+pub const MAX_BOUNDARIES: usize = 8;
+/// Most other robots one robot's filter takes into account per tick.
+pub const MAX_NEIGHBOURS: usize = 8;
+/// Half-planes of one robot's problem: boundaries, neighbours and the four drive-limit sides.
+const MAX_PLANES: usize = MAX_BOUNDARIES + MAX_NEIGHBOURS + 4;
+
+/// One sensed piece of obstacle boundary (or one side of the map), as seen from P.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Boundary {
+    /// Signed distance from P to the piece, m (negative: P is inside the obstacle).
+    pub distance: f64,
+    /// Unit vector from P toward the obstacle (away from free space): in the robot frame (x
+    /// forward, y left) as a range sensor reports it, or in the map frame after
+    /// [`BoundarySet::rotated`] by the heading.
+    pub normal: Vec2,
+}
+
+impl Default for Boundary {
+    fn default() -> Self {
+        Self { distance: f64::INFINITY, normal: Vec2::new(1.0, 0.0) }
+    }
+}
+
+/// The nearest boundary pieces a range sensor found, nearest first, and how far it looked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoundarySet {
+    items: [Boundary; MAX_BOUNDARIES],
+    len: usize,
+    /// Every piece nearer than this was reported (unless the set is full), m.
+    pub range: f64,
+}
+
+impl Default for BoundarySet {
+    fn default() -> Self {
+        Self::empty(0.0)
+    }
+}
+
+impl BoundarySet {
+    /// No piece found within `range`.
+    pub fn empty(range: f64) -> Self {
+        Self { items: [Boundary::default(); MAX_BOUNDARIES], len: 0, range }
+    }
+
+    /// Offers a piece; the set keeps the [`MAX_BOUNDARIES`] nearest, sorted. Pieces beyond the
+    /// range or with a non-finite distance are ignored.
+    pub fn offer(&mut self, b: Boundary) {
+        if !(b.distance <= self.range) || !b.normal.x.is_finite() || !b.normal.y.is_finite() {
+            return;
+        }
+        let mut k = self.len;
+        if k == MAX_BOUNDARIES {
+            if b.distance >= self.items[k - 1].distance {
+                return;
+            }
+            k -= 1;
+        } else {
+            self.len += 1;
+        }
+        while k > 0 && self.items[k - 1].distance > b.distance {
+            self.items[k] = self.items[k - 1];
+            k -= 1;
+        }
+        self.items[k] = b;
+    }
+
+    /// The pieces, nearest first.
+    pub fn as_slice(&self) -> &[Boundary] {
+        &self.items[..self.len]
+    }
+
+    /// True when the set holds [`MAX_BOUNDARIES`] pieces (a farther one may have been left out).
+    pub fn is_full(&self) -> bool {
+        self.len == MAX_BOUNDARIES
+    }
+
+    /// The distance beyond which a piece may be unknown to the filter, m: the range, or the
+    /// farthest piece of a full set.
+    pub fn horizon(&self) -> f64 {
+        if self.is_full() { self.items[MAX_BOUNDARIES - 1].distance } else { self.range }
+    }
+
+    /// The same pieces with their normals rotated by the angle whose unit vector is `by`
+    /// (`(cos, sin)`): from the robot frame to the map frame with the robot's heading, back
+    /// with its conjugate. A range sensor reports in the robot frame (its bearings are relative
+    /// to the body), the filter works in the map frame.
+    pub fn rotated(&self, by: Vec2) -> Self {
+        let mut out = *self;
+        for b in &mut out.items[..self.len] {
+            let n = b.normal;
+            b.normal = Vec2::new(by.x * n.x - by.y * n.y, by.y * n.x + by.x * n.y);
+        }
+        out
+    }
+
+    /// True when every stored value is finite.
+    pub fn is_finite(&self) -> bool {
+        self.as_slice().iter().all(|b| b.distance.is_finite() && b.normal.x.is_finite() && b.normal.y.is_finite())
+    }
+}
+
+/// Another robot as one robot's filter sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Neighbour {
+    /// Its offset point P, m.
+    pub point: Vec2,
+    /// Its reach ([`Reach::total`]), m.
+    pub reach: f64,
+}
+
+/// The disc around P that a robot may occupy before it can stop, and its parts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reach {
+    /// Fastest P speed reachable in this period, m/s.
+    pub speed: f64,
+    /// Distance P covers while braking at the wheel-acceleration limit from that speed, m.
+    pub braking: f64,
+    /// `R + a + margin` plus the one-period deviation from straight-line motion, m.
+    pub body: f64,
+    /// The data's age times `speed`, m.
+    pub age: f64,
+}
+
+impl Reach {
+    /// The reach of a robot whose wheels last turned at `wheels_max` (the larger of the two,
+    /// rad/s), with data `age` s old, for a period `dt`.
+    pub fn new(robot: &RobotParams, safety: &SafetyParams, wheels_max: f64, age: f64, dt: f64) -> Self {
+        let r = robot.wheel_radius;
+        // |q| <= r m sqrt(1 + (2a/b)^2) for wheel speeds of at most m.
+        let kappa = (1.0 + (2.0 * robot.a / robot.track_width).powi(2)).sqrt();
+        let wheel = (wheels_max.abs() + robot.max_wheel_accel * dt).min(robot.max_wheel_speed);
+        let speed = (r * wheel * kappa).min(robot.max_point_speed);
+        // Braking scales both wheels down linearly: P's speed falls linearly to zero.
+        let braking = speed * wheel / (2.0 * robot.max_wheel_accel);
+        // In one period P deviates from `q dt` by the arc of the turn and the wheels' ramp.
+        let max_turn = 2.0 * r * robot.max_wheel_speed / robot.track_width;
+        let max_accel = r * robot.max_wheel_accel * kappa;
+        let step = 0.5 * dt * dt * (speed * max_turn + max_accel);
+        let age = speed * age.clamp(0.0, safety.max_age);
+        Self { speed, braking, body: robot.radius + robot.a + safety.margin + step, age }
+    }
+
+    /// The whole reach, m.
+    pub fn total(&self) -> f64 {
+        self.body + self.braking + self.age
+    }
+}
+
+/// What the filter did to one command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum SafetyOutcome {
+    /// The filter did not run (disabled, or the robot is stopping anyway).
+    #[default]
+    Off = 0,
+    /// The nominal command was safe and passed unchanged.
+    Nominal = 1,
+    /// The nominal command was replaced by the nearest safe one.
+    Modified = 2,
+    /// No safe command existed within the drive limits: the robot brakes at its limit.
+    Braked = 3,
+}
+
+impl SafetyOutcome {
+    /// True when the filter changed the command.
+    pub fn intervened(self) -> bool {
+        matches!(self, SafetyOutcome::Modified | SafetyOutcome::Braked)
+    }
+}
+
+/// Everything one robot's filter needs in one tick, besides the other robots.
+#[derive(Debug, Clone, Copy)]
+pub struct SafetyInput<'a> {
+    /// The robot's index in the fleet (it is not its own neighbour).
+    pub me: usize,
+    /// The robot's measured pose, with its heading's unit vector.
+    pub frame: &'a Frame,
+    /// Its reach.
+    pub reach: f64,
+    /// The obstacle pieces its sensor reported, normals in the robot frame.
+    pub boundaries: &'a BoundarySet,
+    /// The largest reach of any robot of the fleet, m.
+    pub fleet_reach: f64,
+}
+
+/// The filtered command of one robot and what the filter did.
+///
+/// `nominal` is the limiter's output for the law's command (`limiter.limit(raw)`), `limiter`
+/// the robot's limiter before this tick, `others` the rest of the fleet. Only robots within
+/// `reach + fleet_reach + 2 vP_max / rate` can constrain a command of at most `vP_max` (their
+/// barrier allows `n . q <= rate D / 2`), so the filter looks no farther. Allocation-free;
+/// bounded time (one quadratic program of at most 20 half-planes).
+pub fn filter<S: NeighbourSource + ?Sized>(
+    nominal: DriveCommand,
+    limiter: &DriveLimiter,
+    input: &SafetyInput<'_>,
+    others: &S,
+    robot: &RobotParams,
+    safety: &SafetyParams,
+    dt: f64,
+) -> (DriveCommand, SafetyOutcome) {
+    let frame = input.frame;
+    let p = frame.offset_point(robot.a);
+    let q_nom = point_velocity(frame, robot.a, nominal.twist);
+    let rate = (safety.gain * dt).min(1.0) / dt;
+    let (c, s) = (frame.heading.x, frame.heading.y);
+    let obstacle_plane = |b: &Boundary| {
+        let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
+        HalfPlane::new(n, rate * (b.distance - input.reach))
+    };
+    let robot_plane = |nb: &Neighbour, dist: f64| {
+        // Coincident points: any direction is as good; this one is deterministic.
+        let n = if dist > 1e-9 { (nb.point - p) / dist } else { Vec2::new(1.0, 0.0) };
+        HalfPlane::new(n, 0.5 * rate * (dist - input.reach - nb.reach))
+    };
+    let relevance = input.reach + input.fleet_reach + 2.0 * robot.max_point_speed / rate;
+    // Pieces the sensor may have left out lie beyond its horizon (NaN counts as nothing known).
+    let cap_obstacles = rate * (input.boundaries.horizon().max(0.0) - input.reach);
+    // The fast path: is the nominal command inside every barrier?
+    let mut safe = q_nom.norm() <= cap_obstacles
+        && input.boundaries.as_slice().iter().all(|b| obstacle_plane(b).is_some_and(|h| h.violation(q_nom) <= 0.0));
+    if safe {
+        others.for_each_within(input.me, p, relevance, |nb, dist| {
+            safe &= robot_plane(&nb, dist).is_some_and(|h| h.violation(q_nom) <= 0.0);
+        });
+    }
+    if safe {
+        return (nominal, SafetyOutcome::Nominal);
+    }
+    let mut planes = PlaneSet::<MAX_PLANES>::new();
+    for h in input.boundaries.as_slice().iter().filter_map(obstacle_plane) {
+        planes.push(h);
+    }
+    let mut nearest = NeighbourList::default();
+    others.for_each_within(input.me, p, relevance, |nb, dist| nearest.offer(nb, dist));
+    let horizon = nearest.horizon(relevance);
+    for nb in nearest.as_slice() {
+        if let Some(h) = robot_plane(nb, (nb.point - p).norm()) {
+            planes.push(h);
+        }
+    }
+    // Robots beyond the horizon (left out of a full list) bound the speed.
+    let cap_robots = 0.5 * rate * (horizon - input.reach - input.fleet_reach);
+    push_drive_limits(&mut planes, frame, robot, limiter, dt);
+    let radius = cap_obstacles.min(cap_robots).clamp(0.0, robot.max_point_speed);
+    match nearest_feasible(planes.as_slice(), radius, q_nom) {
+        Some(q) => {
+            let twist = frame.twist_for_offset_velocity(robot.a, q);
+            (limiter.limit(twist, robot, dt), SafetyOutcome::Modified)
+        }
+        None => (limiter.limit(Twist::ZERO, robot, dt), SafetyOutcome::Braked),
+    }
+}
+
+/// `q = M(theta) u`.
+#[inline]
+fn point_velocity(frame: &Frame, a: f64, u: Twist) -> Vec2 {
+    let e = frame.heading;
+    let e_perp = Vec2::new(-e.y, e.x);
+    e * u.v + e_perp * (a * u.omega)
+}
+
+/// The wheel-speed limit and this period's wheel-acceleration box as half-planes in `q`:
+/// `omega_R = (e + (b/2a) e_perp) . q / r` and `omega_L = (e - (b/2a) e_perp) . q / r`.
+fn push_drive_limits<const N: usize>(
+    planes: &mut PlaneSet<N>,
+    frame: &Frame,
+    robot: &RobotParams,
+    limiter: &DriveLimiter,
+    dt: f64,
+) {
+    let e = frame.heading;
+    let e_perp = Vec2::new(-e.y, e.x) * (robot.track_width / (2.0 * robot.a));
+    let prev = limiter.wheels();
+    let step = robot.max_wheel_accel * dt;
+    let w_max = robot.max_wheel_speed;
+    let r = robot.wheel_radius;
+    for (g, last) in [(e + e_perp, prev.right), (e - e_perp, prev.left)] {
+        let hi = (last + step).min(w_max);
+        let lo = (last - step).max(-w_max);
+        if let Some(h) = HalfPlane::new(g, r * hi) {
+            planes.push(h);
+        }
+        if let Some(h) = HalfPlane::new(-g, -r * lo) {
+            planes.push(h);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,245 @@
+//! Property tests of the safety filter alone: random robots, obstacles and nominal commands.
+
+use super::*;
+use crate::drive::{WheelSpeeds, limit_wheel_accel, twist_from_wheels};
+use crate::kinematics::{Pose, integrate};
+use crate::test_support::{rng, uniform};
+use proptest::prelude::*;
+
+/// A convex obstacle piece of the test world.
+#[derive(Debug, Clone, Copy)]
+enum Piece {
+    Circle { c: Vec2, r: f64 },
+    Segment { a: Vec2, b: Vec2 },
+}
+
+impl Piece {
+    fn nearest(&self, p: Vec2) -> Vec2 {
+        match *self {
+            Piece::Circle { c, r } => {
+                let w = p - c;
+                c + w * (r / w.norm())
+            }
+            Piece::Segment { a, b } => {
+                let ab = b - a;
+                let t = ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+                a + ab * t
+            }
+        }
+    }
+
+    fn distance(&self, p: Vec2) -> f64 {
+        match *self {
+            Piece::Circle { c, r } => (p - c).norm() - r,
+            Piece::Segment { .. } => (p - self.nearest(p)).norm(),
+        }
+    }
+
+    fn boundary(&self, p: Vec2) -> Boundary {
+        let q = self.nearest(p);
+        Boundary { distance: self.distance(p), normal: (q - p) / (q - p).norm() }
+    }
+}
+
+fn robot() -> RobotParams {
+    RobotParams { max_point_speed: 0.6, ..RobotParams::default() }
+}
+
+/// Moves the robot for one period as the simulator does: the wheels ramp toward the command at
+/// the acceleration limit in small steps, the unicycle integrated exactly in each.
+fn drive(pose: Pose, from: WheelSpeeds, to: WheelSpeeds, robot: &RobotParams, dt: f64) -> (Pose, WheelSpeeds) {
+    let n = 20;
+    let h = dt / n as f64;
+    let (mut pose, mut w) = (pose, from);
+    for _ in 0..n {
+        w = limit_wheel_accel(to, w, robot.max_wheel_accel, h);
+        pose = integrate(&pose, twist_from_wheels(w, robot), h);
+    }
+    (pose, w)
+}
+
+fn reach_of(robot: &RobotParams, wheels: WheelSpeeds, dt: f64) -> f64 {
+    Reach::new(robot, &SafetyParams::default(), wheels.left.abs().max(wheels.right.abs()), 0.0, dt).total()
+}
+
+fn input<'a>(frame: &'a Frame, reach: f64, b: &'a BoundarySet) -> SafetyInput<'a> {
+    SafetyInput { me: 0, frame, reach, boundaries: b, fleet_reach: reach }
+}
+
+const NOBODY: [Neighbour; 0] = [];
+
+fn wheels_strategy() -> impl Strategy<Value = WheelSpeeds> {
+    (-12.0f64..12.0, -12.0f64..12.0).prop_map(|(l, r)| WheelSpeeds { left: l, right: r })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(3000))]
+
+    /// For random obstacles around a robot whose barriers hold, the filtered command keeps
+    /// every barrier non-negative over the next period (margins included), with the wheels
+    /// ramping as on the real drive; a command the filter calls safe is the nominal one, bit for
+    /// bit; a braking robot gets the limiter's stop.
+    #[test]
+    fn filtered_command_keeps_every_obstacle_barrier(
+        seed in 0u64..1_000_000, theta in -3.2f64..3.2, prev in wheels_strategy(),
+        v in -1.0f64..1.0, w in -6.0f64..6.0, dt_i in 0usize..3,
+    ) {
+        let dt = [0.001, 0.01, 0.05][dt_i];
+        let robot = robot();
+        let safety = SafetyParams::default();
+        let mut g = rng(seed);
+        let pose = Pose::new(0.0, 0.0, theta);
+        let frame = Frame::new(pose);
+        let p = frame.offset_point(robot.a);
+        let reach = reach_of(&robot, prev, dt);
+        let mut pieces = Vec::new();
+        let mut set = BoundarySet::empty(3.0);
+        for _ in 0..(seed % 12) {
+            let c = Vec2::new(uniform(&mut g, -2.5, 2.5), uniform(&mut g, -2.5, 2.5));
+            let piece = if uniform(&mut g, 0.0, 1.0) < 0.5 {
+                Piece::Circle { c, r: uniform(&mut g, 0.05, 1.0) }
+            } else {
+                let d = Vec2::new(uniform(&mut g, -1.5, 1.5), uniform(&mut g, -1.5, 1.5));
+                Piece::Segment { a: c, b: c + d }
+            };
+            // Only situations whose barriers hold now.
+            if piece.distance(p) < reach {
+                continue;
+            }
+            pieces.push(piece);
+            set.offer(piece.boundary(p));
+        }
+        let set = set.rotated(crate::vec2::e(-theta));
+        let limiter = DriveLimiter::with_wheels(prev);
+        let nominal = limiter.limit(Twist::new(v, w), &robot, dt);
+        let (out, outcome) = filter(nominal, &limiter, &input(&frame, reach, &set), &NOBODY[..], &robot, &safety, dt);
+        prop_assert!(out.twist.is_finite());
+        match outcome {
+            SafetyOutcome::Nominal => prop_assert_eq!(out, nominal),
+            SafetyOutcome::Braked => prop_assert_eq!(out, limiter.limit(Twist::ZERO, &robot, dt)),
+            SafetyOutcome::Modified => {
+                // The limiter passes the filtered command unchanged.
+                let again = limiter.limit(out.twist, &robot, dt);
+                prop_assert!((again.wheels.left - out.wheels.left).abs() < 1e-9);
+                prop_assert!((again.wheels.right - out.wheels.right).abs() < 1e-9);
+            }
+            SafetyOutcome::Off => prop_assert!(false, "filter reported Off"),
+        }
+        if outcome != SafetyOutcome::Braked {
+            let (next, _) = drive(pose, prev, out.wheels, &robot, dt);
+            let p1 = next.offset_point(robot.a);
+            for piece in pieces.iter().filter(|pc| pc.distance(p) <= set.horizon()) {
+                let d1 = piece.distance(p1);
+                prop_assert!(d1 - reach >= -1e-9, "{piece:?}: barrier {} -> {} ({outcome:?})", piece.distance(p) - reach, d1 - reach);
+            }
+        }
+    }
+
+    /// Two robots that both run the filter, each taking half of their pair's barrier, keep it.
+    #[test]
+    fn pair_barrier_holds_when_both_filter(
+        seed in 0u64..1_000_000, t1 in -3.2f64..3.2, t2 in -3.2f64..3.2,
+        w1 in wheels_strategy(), w2 in wheels_strategy(), dt_i in 0usize..3,
+    ) {
+        let dt = [0.001, 0.01, 0.05][dt_i];
+        let robot = robot();
+        let safety = SafetyParams::default();
+        let mut g = rng(seed);
+        let poses = [Pose::new(0.0, 0.0, t1), Pose::new(uniform(&mut g, -2.0, 2.0), uniform(&mut g, -2.0, 2.0), t2)];
+        let wheels = [w1, w2];
+        let frames = poses.map(Frame::new);
+        let pts = frames.map(|f| f.offset_point(robot.a));
+        let reach = [reach_of(&robot, w1, dt), reach_of(&robot, w2, dt)];
+        let gap = (pts[1] - pts[0]).norm() - reach[0] - reach[1];
+        prop_assume!(gap >= 0.0);
+        let empty = BoundarySet::empty(3.0);
+        let mut next = [Vec2::zeros(); 2];
+        let mut braked = false;
+        for k in 0..2 {
+            let other = [Neighbour { point: pts[1 - k], reach: reach[1 - k] }];
+            let limiter = DriveLimiter::with_wheels(wheels[k]);
+            // Nominal: straight at the other robot, fast.
+            let toward = pts[1 - k] - pts[k];
+            let nominal = limiter.limit(frames[k].twist_for_offset_velocity(robot.a, toward * 10.0), &robot, dt);
+            let fleet = SafetyInput { fleet_reach: reach[0].max(reach[1]), ..input(&frames[k], reach[k], &empty) };
+            let (out, outcome) = filter(nominal, &limiter, &fleet, &other[..], &robot, &safety, dt);
+            braked |= outcome == SafetyOutcome::Braked;
+            next[k] = drive(poses[k], wheels[k], out.wheels, &robot, dt).0.offset_point(robot.a);
+        }
+        let gap1 = (next[1] - next[0]).norm() - reach[0] - reach[1];
+        // A braking robot leaves its half undone: the braking distances in the reaches cover
+        // that over the following periods (tested in closed loop), not within this one.
+        prop_assert!(braked || gap1 >= -1e-9, "gap {gap} -> {gap1}");
+    }
+}
+
+/// A robot ordered at full speed into a wall, at every rate, head-on or oblique, never touches
+/// it: head-on it stops short, oblique it slides along; the filter works from the first tick
+/// the wall is in range.
+#[test]
+fn full_speed_into_a_wall_stops_short() {
+    for (&dt, &heading) in [0.001, 0.01, 0.05, 0.1].iter().flat_map(|dt| [(dt, &0.0), (dt, &0.4)]) {
+        let robot = robot();
+        let safety = SafetyParams::default();
+        let wall = Piece::Segment { a: Vec2::new(2.0, -5.0), b: Vec2::new(2.0, 5.0) };
+        let mut pose = Pose::new(-2.0, 0.3, heading);
+        let mut limiter = DriveLimiter::new();
+        let mut min_gap = f64::INFINITY;
+        let mut gap = f64::INFINITY;
+        for _ in 0..(20.0 / dt) as usize {
+            let frame = Frame::new(pose);
+            let p = frame.offset_point(robot.a);
+            let prev = limiter.wheels();
+            let reach = reach_of(&robot, prev, dt);
+            let mut set = BoundarySet::empty(3.0);
+            set.offer(wall.boundary(p));
+            let set = set.rotated(crate::vec2::e(-pose.theta));
+            let nominal = limiter.limit(Twist::new(2.0, 0.0), &robot, dt);
+            let (out, _) = filter(nominal, &limiter, &input(&frame, reach, &set), &NOBODY[..], &robot, &safety, dt);
+            limiter.commit(&out);
+            pose = drive(pose, prev, out.wheels, &robot, dt).0;
+            // Body clearance: the axle's distance to the wall minus R.
+            min_gap = min_gap.min(2.0 - pose.x - robot.radius);
+            gap = gap.min(2.0 - pose.offset_point(robot.a).x);
+        }
+        assert!(min_gap > 0.0, "dt {dt}: body reached the wall ({min_gap})");
+        // It got close, not stuck far away: within the reach of a robot at rest plus 5 cm.
+        // It came close (P within the reach of a robot at full speed plus 5 cm), it was not held
+        // back far from the wall; oblique, it slid along.
+        let fast = Reach::new(&robot, &safety, robot.max_wheel_speed, 0.0, dt).total();
+        assert!(gap < fast + 0.05, "dt {dt}: P stayed {gap} from the wall (reach at full speed {fast})");
+        if heading != 0.0 {
+            assert!(pose.y > 3.0, "dt {dt}: did not slide along the wall: {pose:?}");
+        }
+    }
+}
+
+/// Far from everything the filter passes the nominal command through unchanged.
+#[test]
+fn nothing_near_leaves_the_command_alone() {
+    let robot = robot();
+    let mut g = rng(5);
+    for _ in 0..1000 {
+        let pose = Pose::new(0.0, 0.0, uniform(&mut g, -3.0, 3.0));
+        let prev = WheelSpeeds { left: uniform(&mut g, -12.0, 12.0), right: uniform(&mut g, -12.0, 12.0) };
+        let limiter = DriveLimiter::with_wheels(prev);
+        let nominal = limiter.limit(Twist::new(uniform(&mut g, -1.0, 1.0), uniform(&mut g, -5.0, 5.0)), &robot, 0.05);
+        let frame = Frame::new(pose);
+        let empty = BoundarySet::empty(3.0);
+        let far = [Neighbour { point: Vec2::new(2.9, 0.0), reach: 0.4 }];
+        let (out, outcome) =
+            filter(nominal, &limiter, &input(&frame, 0.4, &empty), &far[..], &robot, &SafetyParams::default(), 0.05);
+        assert_eq!((out, outcome), (nominal, SafetyOutcome::Nominal));
+    }
+}
+
+#[test]
+fn boundary_set_keeps_the_nearest_sorted() {
+    let mut s = BoundarySet::empty(5.0);
+    for d in [4.0, 1.0, 3.0, 6.0, 0.5, 2.0, 2.5, 3.5, 1.5, 0.7, f64::NAN] {
+        s.offer(Boundary { distance: d, normal: Vec2::new(1.0, 0.0) });
+    }
+    let got: Vec<f64> = s.as_slice().iter().map(|b| b.distance).collect();
+    assert_eq!(got, vec![0.5, 0.7, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5]);
+    assert!(s.is_full() && s.horizon() == 3.5);
+}
