@@ -1,8 +1,9 @@
 //! # formationd
 //!
 //! The daemon and tools of Formation: `check-config`, `simulate` (the scenario runner),
-//! `plan`, and (with the real-time loop) `run`, `hal` and `jitter`. The library part holds
-//! everything the binary does, so the end-to-end tests can drive it in-process.
+//! `sweep` (many random scenarios), `plan`, and (with the real-time loop) `run`, `hal` and
+//! `jitter`. The library part holds everything the binary does, so the end-to-end tests can
+//! drive it in-process.
 
 pub mod check_config;
 pub mod cli;
@@ -17,3 +18,4 @@ pub mod rt;
 pub mod run_cmd;
 pub mod simulate;
 pub mod simulate_cmd;
+pub mod sweep;
