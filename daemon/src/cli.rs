@@ -49,6 +49,48 @@ pub enum Command {
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
+    /// Run many random scenarios on every core; write sweep.json and print how safe they were.
+    ///
+    /// The scenarios come from a documented generator, or are random maps around the fleet of
+    /// --base; each runs in lock-step time on the simulated backend. The table: goals reached,
+    /// BLOCKED runs and their reasons, contacts by kind, minimum clearances, Zeno bursts and
+    /// the safety filter's work.
+    ///
+    /// Exit code: 1 if any run had a contact (robot-obstacle, robot-bounds or robot-robot) or a
+    /// scenario could not run (a generator bug); 2 for bad input (--base); 0 otherwise. Zeno
+    /// bursts and unreached goals are reported but do not change the exit code.
+    ///
+    /// The generator's distribution is documented in the source (daemon/src/sweep/generator.rs)
+    /// and in the rustdoc of `formationd::sweep::generator`. Per-run log messages only with -v.
+    Sweep {
+        /// Scenarios to run.
+        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
+        count: u64,
+        /// Sweep seed: scenario I of seed S is always the same (`sweep-S-I`).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Keep this configuration's fleet (robots, starts, bodies, control, gains, map bounds)
+        /// and draw random obstacles and goals around it.
+        #[arg(long)]
+        base: Option<PathBuf>,
+        /// Output directory: sweep.json, and failures/ (whose earlier sweep-*.toml are removed).
+        #[arg(long, default_value = "sweep-out")]
+        out: PathBuf,
+        /// Worker threads (default: every available core).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..1025))]
+        jobs: Option<u64>,
+        /// Follower laws of generated fleets: `lpsi` only, or `mixed` with some l-l (not used
+        /// with --base).
+        #[arg(long, value_enum, default_value_t = crate::sweep::generator::FollowerLaws::Mixed)]
+        followers: crate::sweep::generator::FollowerLaws,
+        /// Measurement noise, delay and drops: `off`, `on` (every scenario) or `mixed` (40 %).
+        #[arg(long, value_enum, default_value_t = crate::sweep::generator::NoiseMode::Mixed)]
+        noise: crate::sweep::generator::NoiseMode,
+        /// Save the TOML of every run with a contact, a Zeno burst or a goal neither reached
+        /// nor BLOCKED in OUT/failures/ (re-run one with `formationd simulate --scenario`).
+        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+        save_failures: bool,
+    },
     /// Run the real-time control loop with the HAL bridge (the simulated backend). Without
     /// --config: the embedded demo, which ends by itself once the mission is done.
     Run {
@@ -232,6 +274,15 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 Err(e) => return bad_config(&e),
             };
             crate::simulate_cmd::run(&cfg, automaton, seed, &out)
+        }
+        Command::Sweep { count, seed, base, out, jobs, followers, noise, save_failures } => {
+            let jobs = match jobs {
+                Some(j) => j as usize,
+                None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            };
+            let options =
+                crate::sweep::report::SweepOptions { count, seed, base, jobs, followers, noise, save_failures };
+            crate::sweep::cmd::run(&options, &out)
         }
         Command::Run { config, no_hal, duration, no_goal_server } => {
             let cfg = match load_config(config.as_deref()) {

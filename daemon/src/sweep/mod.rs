@@ -6,6 +6,7 @@
 //! their own fleet, to see how safe a configuration is: contacts, clearances, Zeno bursts, the
 //! safety filter's work and the missions that ended BLOCKED.
 
+pub mod cmd;
 pub mod generator;
 pub mod report;
 
