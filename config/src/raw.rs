@@ -97,6 +97,7 @@ pub struct RawControl {
     pub slide: Option<RawSlide>,
     pub failsafe: Option<RawFailsafe>,
     pub realtime: Option<RawRealtime>,
+    pub safety: Option<RawSafety>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -107,6 +108,8 @@ pub struct RawNav {
     pub subgoal_distance: Option<f64>,
     pub arrive_tolerance: Option<f64>,
     pub leader_max_point_speed: Option<f64>,
+    pub stall_time: Option<f64>,
+    pub progress_step: Option<f64>,
     pub follower_max_point_speed: Option<f64>,
 }
 
@@ -136,6 +139,17 @@ pub struct RawObstacleGains {
     pub eps_sigma: Option<f64>,
     pub h_close: Option<f64>,
     pub sensing_range: Option<f64>,
+    pub look_ahead: Option<f64>,
+    pub min_dwell: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSafety {
+    pub enabled: Option<bool>,
+    pub margin: Option<f64>,
+    pub gain: Option<f64>,
+    pub max_age: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]

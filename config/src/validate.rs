@@ -129,8 +129,12 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
     let (mut leader_speed, mut follower_speed) = (0.40, 0.60);
     let mut d_safe_set = false;
     let Some(raw) = raw else {
+        params.obstacle.min_dwell_ticks = dwell_ticks(DEFAULT_MIN_DWELL, control.rate_hz);
+        params.nav.stall_ticks = dwell_ticks(DEFAULT_STALL_TIME, control.rate_hz);
         return Ok(Gains { params, leader_speed, follower_speed, d_safe_set, control });
     };
+    let mut min_dwell = DEFAULT_MIN_DWELL;
+    let mut stall_time = DEFAULT_STALL_TIME;
     let top = |k: &'static str| [Seg::Key("control"), Seg::Key(k)];
     let c = |k: &'static str, j: &'static str| vec![Seg::Key("control"), Seg::Key(k), Seg::Key(j)];
     if let Some(rate) = raw.rate_hz {
@@ -179,6 +183,9 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
         params.nav.arrive_tolerance =
             opt_pos(src, &c("nav", "arrive_tolerance"), n.arrive_tolerance, params.nav.arrive_tolerance)?;
         leader_speed = opt_pos(src, &c("nav", "leader_max_point_speed"), n.leader_max_point_speed, leader_speed)?;
+        stall_time = opt_pos(src, &c("nav", "stall_time"), n.stall_time, stall_time)?;
+        params.nav.progress_step =
+            opt_pos(src, &c("nav", "progress_step"), n.progress_step, params.nav.progress_step)?;
         follower_speed =
             opt_pos(src, &c("nav", "follower_max_point_speed"), n.follower_max_point_speed, follower_speed)?;
     }
@@ -211,6 +218,13 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
         g.eps_sigma = opt_pos(src, &c("obstacle", "eps_sigma"), o.eps_sigma, g.eps_sigma)?;
         g.h_close = opt_pos(src, &c("obstacle", "h_close"), o.h_close, g.h_close)?;
         control.sensing_range = opt_pos(src, &c("obstacle", "sensing_range"), o.sensing_range, control.sensing_range)?;
+        g.look_ahead = opt_pos(src, &c("obstacle", "look_ahead"), o.look_ahead, g.look_ahead)?;
+        if let Some(d) = o.min_dwell {
+            if !(d.is_finite() && (0.0..=5.0).contains(&d)) {
+                return Err(src.invalid(&c("obstacle", "min_dwell"), format!("min_dwell must be 0 to 5 s, got {d}")));
+            }
+            min_dwell = d;
+        }
         if g.d_off <= g.d_act {
             return Err(
                 src.invalid(&c("obstacle", "d_off"), format!("d_off ({}) must exceed d_act ({})", g.d_off, g.d_act))
@@ -275,8 +289,33 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
             format!("stale_after ({} s) must exceed the control period ({period} s)", params.failsafe.stale_after),
         ));
     }
+    if let Some(sf) = &raw.safety {
+        let g = &mut params.safety;
+        g.enabled = sf.enabled.unwrap_or(g.enabled);
+        if let Some(m) = sf.margin {
+            if !(m.is_finite() && (0.0..=1.0).contains(&m)) {
+                return Err(src.invalid(&c("safety", "margin"), format!("margin must be 0 to 1 m, got {m}")));
+            }
+            g.margin = m;
+        }
+        g.gain = opt_pos(src, &c("safety", "gain"), sf.gain, g.gain)?;
+        g.max_age = opt_pos(src, &c("safety", "max_age"), sf.max_age, g.max_age)?;
+    }
+    params.obstacle.min_dwell_ticks = dwell_ticks(min_dwell, control.rate_hz);
+    params.nav.stall_ticks = dwell_ticks(stall_time, control.rate_hz);
     params.automaton = control.automaton;
     Ok(Gains { params, leader_speed, follower_speed, d_safe_set, control })
+}
+
+/// Default time without progress after which a leader has stalled, s.
+const DEFAULT_STALL_TIME: f64 = 20.0;
+
+/// Default minimum dwell of the sliding automaton's obstacle phases, s.
+const DEFAULT_MIN_DWELL: f64 = 0.4;
+
+/// A dwell time in whole ticks (rounded up) at `rate_hz`.
+fn dwell_ticks(seconds: f64, rate_hz: f64) -> u32 {
+    (seconds * rate_hz - 1e-9).ceil().max(0.0) as u32
 }
 
 /// `clock` or `state`.

@@ -165,6 +165,21 @@ impl FleetController {
         }
     }
 
+    /// Restarts leader `i`'s mission from its first sub-goal (after a replan); followers are
+    /// left alone.
+    pub fn restart_leader(&mut self, i: usize) {
+        if let Automaton::Leader(l) = &mut self.slots[i].automaton {
+            l.start_mission();
+        }
+    }
+
+    /// Stops leader `i` in BLOCKED until its next mission; followers are left alone.
+    pub fn block(&mut self, i: usize) {
+        if let Automaton::Leader(l) = &mut self.slots[i].automaton {
+            l.block();
+        }
+    }
+
     /// Current mode of robot `i`.
     pub fn mode(&self, i: usize) -> Mode {
         match &self.slots[i].automaton {

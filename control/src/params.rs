@@ -46,11 +46,16 @@ pub struct NavParams {
     pub subgoal_distance: f64,
     /// Distance from P to the last goal that counts as arrived, m.
     pub arrive_tolerance: f64,
+    /// A leader that has not come this much closer to its sub-goal ...
+    pub progress_step: f64,
+    /// ... within this many ticks has stalled (0: never).
+    pub stall_ticks: u32,
 }
 
 impl Default for NavParams {
     fn default() -> Self {
-        Self { c1: 1.0, c2: 1.0, subgoal_distance: 0.20, arrive_tolerance: 0.05 }
+        // 20 s at the spec's 20 Hz; the configuration sets it from its rate.
+        Self { c1: 1.0, c2: 1.0, subgoal_distance: 0.20, arrive_tolerance: 0.05, progress_step: 0.1, stall_ticks: 400 }
     }
 }
 
@@ -102,6 +107,13 @@ pub struct ObstacleParams {
     pub eps_sigma: f64,
     /// SLIDE <-> AVOID distance band, m.
     pub h_close: f64,
+    /// A follower's `blocked` test looks this far ahead in time along its nominal motion (at
+    /// most at its point-speed limit), s. The spec's infinite look-ahead makes a follower that
+    /// rides beside a flat edge flip between blocked and clear on heading noise.
+    pub look_ahead: f64,
+    /// The sliding automaton stays at least this many ticks in an obstacle phase (NAV or
+    /// FORMATION, AVOID, SLIDE) before the next obstacle transition (0: no dwell).
+    pub min_dwell_ticks: u32,
 }
 
 impl Default for ObstacleParams {
@@ -117,6 +129,9 @@ impl Default for ObstacleParams {
             h_p: 0.10,
             eps_sigma: 0.15,
             h_close: 0.05,
+            look_ahead: 3.0,
+            // 0.4 s at the spec's 20 Hz; the configuration sets it from its rate.
+            min_dwell_ticks: 8,
         }
     }
 }

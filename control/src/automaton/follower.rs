@@ -174,7 +174,7 @@ impl FollowerAutomaton {
             view.as_ref(),
             p,
             u_nom,
-            f64::INFINITY,
+            params.obstacle.look_ahead * u_nom.norm().min(params.robot.max_point_speed),
             &params.obstacle,
             params.automaton,
         );
@@ -239,6 +239,7 @@ impl FollowerAutomaton {
                 guarded: o.guarded,
                 subgoal: 0,
                 subgoal_advanced: false,
+                stalled: false,
                 fault: None,
             },
             Err(e) => {

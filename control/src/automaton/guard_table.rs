@@ -34,11 +34,20 @@ impl ObstacleView {
     }
 }
 
-/// The latched side and the obstacle it was latched for.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// The latched side, the obstacle it was latched for, and the ticks since the last obstacle
+/// transition.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct AvoidMemory {
     pub side: f64,
     pub obstacle_id: Option<u32>,
+    pub dwell: u32,
+}
+
+impl Default for AvoidMemory {
+    /// No side latched; the last transition long ago (the first one may fire at once).
+    fn default() -> Self {
+        Self { side: 0.0, obstacle_id: None, dwell: u32::MAX }
+    }
 }
 
 fn side_on_entry(view: &ObstacleView, u_nom: Vec2) -> f64 {
@@ -61,6 +70,7 @@ pub(crate) fn next_phase(
     params: &ObstacleParams,
     kind: AutomatonKind,
 ) -> Phase {
+    memory.dwell = memory.dwell.saturating_add(1);
     let Some(v) = view else {
         memory.obstacle_id = None;
         return Phase::Nominal;
@@ -70,6 +80,30 @@ pub(crate) fn next_phase(
         memory.side = if phase == Phase::Slide { side_on_slide(v) } else { side_on_entry(v, u_nom) };
         memory.obstacle_id = Some(v.obstacle.id);
     }
+    // Minimum dwell (sliding automaton only): no obstacle transition within `min_dwell_ticks` of
+    // the last one, so noise cannot make the modes chatter (the safety filter keeps the robot
+    // safe meanwhile).
+    if kind == AutomatonKind::Sliding && memory.dwell < params.min_dwell_ticks {
+        return phase;
+    }
+    let next = guards(phase, memory, v, p, u_nom, l_ahead, params, kind);
+    if next != phase {
+        memory.dwell = 0;
+    }
+    next
+}
+
+#[allow(clippy::too_many_arguments)]
+fn guards(
+    phase: Phase,
+    memory: &mut AvoidMemory,
+    v: &ObstacleView,
+    p: Vec2,
+    u_nom: Vec2,
+    l_ahead: f64,
+    params: &ObstacleParams,
+    kind: AutomatonKind,
+) -> Phase {
     let d = v.distance;
     let is_blocked = || blocked(p, u_nom, &v.obstacle, params.d_safe, l_ahead);
     let is_clear = || clear(p, u_nom, &v.obstacle, params.d_safe, l_ahead, params.eta_b, params.h_p);

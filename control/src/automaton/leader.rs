@@ -31,6 +31,35 @@ pub struct LeaderAutomaton {
     subgoal: usize,
     fresh_ticks: u32,
     memory: AvoidMemory,
+    progress: Progress,
+    /// [`LeaderAutomaton::block`] was called: the next step goes to BLOCKED.
+    block_requested: bool,
+}
+
+/// The closest the leader came to its current sub-goal, and the ticks since it last came
+/// `progress_step` closer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Progress {
+    best: f64,
+    ticks: u32,
+}
+
+impl Progress {
+    const NEW: Progress = Progress { best: f64::INFINITY, ticks: 0 };
+
+    /// One tick at distance `d` from the sub-goal; true once per `limit` ticks without progress.
+    fn update(&mut self, d: f64, step: f64, limit: u32) -> bool {
+        if d < self.best - step {
+            *self = Progress { best: d, ticks: 0 };
+            return false;
+        }
+        self.ticks += 1;
+        if limit > 0 && self.ticks >= limit {
+            self.ticks = 0;
+            return true;
+        }
+        false
+    }
 }
 
 impl Default for LeaderAutomaton {
@@ -42,7 +71,14 @@ impl Default for LeaderAutomaton {
 impl LeaderAutomaton {
     /// A leader that starts navigating its first sub-goal (or idles without goals).
     pub fn new() -> Self {
-        Self { mode: Mode::Navigate, subgoal: 0, fresh_ticks: 0, memory: AvoidMemory::default() }
+        Self {
+            mode: Mode::Navigate,
+            subgoal: 0,
+            fresh_ticks: 0,
+            memory: AvoidMemory::default(),
+            progress: Progress::NEW,
+            block_requested: false,
+        }
     }
 
     /// Current mode.
@@ -58,9 +94,17 @@ impl LeaderAutomaton {
     /// Starts a new mission from its first sub-goal. A FAILSAFE stays until data is fresh.
     pub fn start_mission(&mut self) {
         self.subgoal = 0;
+        self.progress = Progress::NEW;
+        self.block_requested = false;
         if self.mode != Mode::Failsafe {
             self.mode = Mode::Navigate;
         }
+    }
+
+    /// Stops in BLOCKED (no path from where the leader stands) from the next step on, until
+    /// the next mission.
+    pub fn block(&mut self) {
+        self.block_requested = true;
     }
 
     fn phase(&self) -> Phase {
@@ -92,12 +136,15 @@ impl LeaderAutomaton {
             let out = self.flow(input, params);
             return self.finish(from, out, false);
         }
-        if input.goals.is_empty() {
+        if self.block_requested {
+            self.mode = Mode::Blocked;
+        }
+        if input.goals.is_empty() && self.mode != Mode::Blocked {
             self.mode = Mode::Idle;
             return StepOutput::stopped(Mode::Idle, transition(from, Mode::Idle), 0, None);
         }
-        if matches!(self.mode, Mode::Arrived) {
-            return StepOutput::stopped(Mode::Arrived, None, self.subgoal, None);
+        if matches!(self.mode, Mode::Arrived | Mode::Blocked) {
+            return StepOutput::stopped(self.mode, transition(from, self.mode), self.subgoal, None);
         }
         if self.mode == Mode::Idle {
             // Resuming (goals came back after a pause) keeps the progress; a new mission
@@ -110,7 +157,11 @@ impl LeaderAutomaton {
         let before = self.subgoal;
         self.subgoal = advance_subgoal(self.subgoal, input.goals, p, params.nav.subgoal_distance);
         let advanced = self.subgoal != before;
+        if advanced {
+            self.progress = Progress::NEW;
+        }
         let goal = input.goals[self.subgoal];
+        let stalled = self.progress.update((goal - p).norm(), params.nav.progress_step, params.nav.stall_ticks);
         let last = self.subgoal + 1 == input.goals.len();
         // L2: arrival at the last goal.
         if last && (goal - p).norm() <= params.nav.arrive_tolerance {
@@ -137,7 +188,9 @@ impl LeaderAutomaton {
             Phase::Slide => Mode::Slide,
         };
         let out = self.flow(input, params);
-        self.finish(from, out, advanced)
+        let mut step = self.finish(from, out, advanced);
+        step.stalled = stalled;
+        step
     }
 
     fn finish(&mut self, from: Mode, out: Result<LawOutput, ControlError>, advanced: bool) -> StepOutput {
@@ -149,6 +202,7 @@ impl LeaderAutomaton {
                 guarded: o.guarded,
                 subgoal: self.subgoal,
                 subgoal_advanced: advanced,
+                stalled: false,
                 fault: None,
             },
             Err(e) => {

@@ -35,12 +35,23 @@ pub enum Mode {
     Arrived = 5,
     /// Stale or invalid data: commands zero, the limits ramp the robot down.
     Failsafe = 6,
+    /// Leader that made no progress and has no path from where it stands: holds still until a
+    /// new mission (the reason is reported by whoever drives the fleet).
+    Blocked = 7,
 }
 
 impl Mode {
     /// Every mode, in wire order.
-    pub const ALL: [Mode; 7] =
-        [Mode::Idle, Mode::Navigate, Mode::Formation, Mode::Avoid, Mode::Slide, Mode::Arrived, Mode::Failsafe];
+    pub const ALL: [Mode; 8] = [
+        Mode::Idle,
+        Mode::Navigate,
+        Mode::Formation,
+        Mode::Avoid,
+        Mode::Slide,
+        Mode::Arrived,
+        Mode::Failsafe,
+        Mode::Blocked,
+    ];
 
     /// Short upper-case name, as in logs and traces.
     pub fn name(self) -> &'static str {
@@ -52,6 +63,7 @@ impl Mode {
             Mode::Slide => "SLIDE",
             Mode::Arrived => "ARRIVED",
             Mode::Failsafe => "FAILSAFE",
+            Mode::Blocked => "BLOCKED",
         }
     }
 
@@ -85,6 +97,9 @@ pub struct StepOutput {
     pub subgoal: usize,
     /// The sub-goal index advanced this tick.
     pub subgoal_advanced: bool,
+    /// A leader made no progress toward its sub-goal for the configured stall time (raised
+    /// once per stall time): the driver replans from where it stands, or blocks it.
+    pub stalled: bool,
     /// Why the robot is in FAILSAFE because of invalid input, if it is.
     pub fault: Option<ControlError>,
 }
@@ -96,7 +111,16 @@ impl StepOutput {
         subgoal: usize,
         fault: Option<ControlError>,
     ) -> Self {
-        Self { mode, twist: Twist::ZERO, transition, guarded: false, subgoal, subgoal_advanced: false, fault }
+        Self {
+            mode,
+            twist: Twist::ZERO,
+            transition,
+            guarded: false,
+            subgoal,
+            subgoal_advanced: false,
+            stalled: false,
+            fault,
+        }
     }
 }
 

@@ -37,6 +37,7 @@ fn mode_color(m: Mode) -> RGBColor {
         Mode::Arrived => RGBColor(0, 0, 0),
         Mode::Failsafe => RGBColor(160, 0, 160),
         Mode::Idle => RGBColor(120, 120, 120),
+        Mode::Blocked => RGBColor(90, 40, 0),
     }
 }
 

@@ -1,6 +1,8 @@
 //! Lock-step simulation of a scenario.
 
 use super::metrics::{ContactCounts, Metrics, RobotMetrics, formation_error};
+use crate::planning::{self, MissionPlanner};
+use formation_config::geometry::MapGeometry;
 use formation_config::{Config, Role};
 use formation_control::automaton::Mode;
 use formation_control::chatter::chatter_stats;
@@ -97,6 +99,53 @@ pub struct RunResult {
     pub period: f64,
 }
 
+/// Most replans of one leader in one run before a stall means BLOCKED.
+const MAX_REPLANS: usize = 5;
+
+/// A leader's mission and its roadmap, for replanning from where it stands when it stalls.
+struct Replanner {
+    planner: MissionPlanner,
+    geometry: MapGeometry,
+    robot: usize,
+    subgoals: Vec<Vec2>,
+    /// For each mission goal, the index of its sub-goal.
+    ends: Vec<usize>,
+    replans: usize,
+}
+
+impl Replanner {
+    /// The first plan of leader `robot` (straight legs when the mission does not plan).
+    fn new(cfg: &Config, robot: usize) -> Result<Self, RunError> {
+        let r = &cfg.robots[robot];
+        let planner = MissionPlanner::new(cfg, r).map_err(|e| RunError::Plan(format!("roadmap: {e}")))?;
+        let geometry = MapGeometry::new(&cfg.map);
+        let used = cfg.mission.plan.then_some(&planner);
+        let (subgoals, ends) = planning::plan_legs(cfg, &geometry, r, used, r.start.origin(), &cfg.mission.goals)
+            .map_err(|e| RunError::Plan(e.to_string()))?;
+        Ok(Self { planner, geometry, robot, subgoals, ends, replans: 0 })
+    }
+
+    /// Replans from `from` (the leader's P) through the goals not yet reached at sub-goal
+    /// index `subgoal`, on the roadmap (also for a reactive mission: its stall falls back to
+    /// the planner). An error is the reason to block.
+    fn replan(&mut self, cfg: &Config, from: Vec2, subgoal: usize) -> Result<(), String> {
+        let stall = cfg.robots[self.robot].params.nav.stall_ticks as f64 / cfg.control.rate_hz;
+        if self.replans >= MAX_REPLANS {
+            return Err(format!("no progress for {stall:.0} s after {MAX_REPLANS} replans"));
+        }
+        self.replans += 1;
+        let leg = self.ends.iter().position(|&e| e >= subgoal).unwrap_or(self.ends.len().saturating_sub(1));
+        let remaining = &cfg.mission.goals[leg.min(cfg.mission.goals.len())..];
+        let r = &cfg.robots[self.robot];
+        let (subgoals, ends) = planning::plan_legs(cfg, &self.geometry, r, Some(&self.planner), from, remaining)
+            .map_err(|e| format!("no progress for {stall:.0} s and no path from ({:.2}, {:.2}): {e}", from.x, from.y))?;
+        tracing::info!(robot = r.id, replans = self.replans, "no progress for {stall:.0} s: replanned from ({:.2}, {:.2})", from.x, from.y);
+        self.subgoals = subgoals;
+        self.ends = ends;
+        Ok(())
+    }
+}
+
 /// Robot `i`'s contacts by kind.
 fn contact_counts(collisions: &[Collision], i: usize) -> ContactCounts {
     let mut c = ContactCounts::default();
@@ -138,8 +187,13 @@ pub fn run_scenario(
         cfg.sim.seed = s;
     }
     let mut world = SimWorld::new(&cfg)?;
-    let goals = subgoals(&cfg)?;
-    let goal_refs: Vec<&[Vec2]> = goals.iter().map(|g| g.as_slice()).collect();
+    let mut replanners = (0..cfg.robots.len())
+        .map(|i| (cfg.robots[i].role == Role::Leader).then(|| Replanner::new(&cfg, i)).transpose())
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut goals: Vec<Vec<Vec2>> =
+        replanners.iter().map(|r| r.as_ref().map_or_else(Vec::new, |r| r.subgoals.clone())).collect();
+    let first_goals = goals.clone();
+    let mut blocked: Option<String> = None;
     let n = cfg.robots.len();
     let mut controller = FleetController::new(&cfg.robot_setups(), &cfg.control_order());
     let dt = cfg.control.period();
@@ -153,6 +207,7 @@ pub fn run_scenario(
     let mut infeasible = vec![0u64; n];
     let mut ticks = 0usize;
     let mut arrival: Option<f64> = None;
+    let mut end_of_mission: Option<f64> = None;
     let leaders: Vec<usize> = (0..n).filter(|&i| cfg.robots[i].role == Role::Leader).collect();
     let limit = cfg.scenario.time_limit;
     let wall = std::time::Instant::now();
@@ -174,8 +229,22 @@ pub fn run_scenario(
                 };
             }
         }
-        controller.tick(now, dt, &obs, &goal_refs, &mut cmds);
+        controller.tick(now, dt, &obs, &goals, &mut cmds);
         for (i, c) in cmds.iter().enumerate() {
+            if let (Some(step), Some(r)) = (c.step.filter(|s| s.stalled), replanners[i].as_mut()) {
+                let from = obs[i].pose.offset_point(cfg.robots[i].params.robot.a);
+                match r.replan(&cfg, from, step.subgoal) {
+                    Ok(()) => {
+                        goals[i].clone_from(&r.subgoals);
+                        controller.restart_leader(i);
+                    }
+                    Err(why) => {
+                        tracing::warn!(robot = cfg.robots[i].id, "BLOCKED: {why}");
+                        blocked.get_or_insert(format!("{}: {why}", cfg.robots[i].id));
+                        controller.block(i);
+                    }
+                }
+            }
             world.command(i, c.drive.wheels);
             match c.safety {
                 SafetyOutcome::Modified => interventions[i] += 1,
@@ -216,10 +285,14 @@ pub fn run_scenario(
         if arrival.is_none() && leaders.iter().all(|&i| controller.mode(i) == Mode::Arrived) {
             arrival = Some(t);
         }
+        let stopped = |m: Mode| matches!(m, Mode::Arrived | Mode::Blocked);
+        if end_of_mission.is_none() && leaders.iter().all(|&i| stopped(controller.mode(i))) {
+            end_of_mission = Some(t);
+        }
         if ticks.is_multiple_of(200) {
             progress(t, limit);
         }
-        let settled = arrival.is_some_and(|a| t >= a + opts.settle_time);
+        let settled = end_of_mission.is_some_and(|a| t >= a + opts.settle_time);
         if settled || t >= limit - 1e-9 {
             break;
         }
@@ -261,14 +334,14 @@ pub fn run_scenario(
         seed: cfg.sim.seed,
         rate_hz: cfg.control.rate_hz,
         arrival_time_s: arrival,
-        blocked: None,
+        blocked,
         robots,
     };
     Ok(RunResult {
         metrics,
         trace,
         transitions,
-        subgoals: goals,
+        subgoals: first_goals,
         collisions: world.collisions().to_vec(),
         arrival_time: arrival,
         period: dt,
