@@ -20,6 +20,7 @@ pub mod geometry;
 pub mod map;
 mod model;
 mod raw;
+pub mod slots;
 mod span;
 mod validate;
 

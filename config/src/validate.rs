@@ -184,8 +184,7 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
             opt_pos(src, &c("nav", "arrive_tolerance"), n.arrive_tolerance, params.nav.arrive_tolerance)?;
         leader_speed = opt_pos(src, &c("nav", "leader_max_point_speed"), n.leader_max_point_speed, leader_speed)?;
         stall_time = opt_pos(src, &c("nav", "stall_time"), n.stall_time, stall_time)?;
-        params.nav.progress_step =
-            opt_pos(src, &c("nav", "progress_step"), n.progress_step, params.nav.progress_step)?;
+        params.nav.progress_step = opt_pos(src, &c("nav", "progress_step"), n.progress_step, params.nav.progress_step)?;
         follower_speed =
             opt_pos(src, &c("nav", "follower_max_point_speed"), n.follower_max_point_speed, follower_speed)?;
     }
@@ -631,6 +630,9 @@ pub(crate) fn config(
         robots.push(RobotConfig { id: r.id.clone(), role: r.role.into(), start, params, formation, hal });
     }
     check_cycles(src, &robots)?;
+    if let Some(p) = crate::slots::slot_problem(&robots, |i| robots[i].formation.map(|f| f.spec)) {
+        return Err(src.invalid(&[Seg::Key("robots"), Seg::Index(p.robot), Seg::Key("slot")], p.message));
+    }
     if !robots.iter().any(|r| r.role == Role::Leader) {
         return Err(src.invalid(&[Seg::Key("robots")], "the fleet has no leader"));
     }

@@ -6,7 +6,9 @@ use formation_control::automaton::{
     FollowerAutomaton, FollowerInput, FormationSpec, LeaderAutomaton, LeaderInput, LeaderView,
 };
 use formation_control::drive::DriveLimiter;
+use formation_control::drive::WheelSpeeds;
 use formation_control::fleet::{FleetController, Observation, RobotCommand, RobotRole, RobotSetup};
+use formation_control::kinematics::Frame;
 use formation_control::kinematics::{Pose, Twist};
 use formation_control::laws::LeaderState;
 use formation_control::laws::ll::{LlSlot, ll_control};
@@ -15,7 +17,7 @@ use formation_control::laws::nav::navigate;
 use formation_control::laws::obstacle::{AvoidReference, ObstacleObs, avoid};
 use formation_control::laws::slide::slide;
 use formation_control::params::Params;
-use formation_control::safety::BoundarySet;
+use formation_control::safety::{Boundary, BoundarySet, Neighbour, SafetyInput, SafetyOutcome, filter};
 use formation_control::vec2::Vec2;
 use std::hint::black_box;
 
@@ -113,5 +115,40 @@ fn fleet_tick(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, laws, fleet_tick);
+/// The safety filter of one robot with 8 boundary pieces and 8 neighbours (issue target:
+/// <= 1 us): a nominal command that is safe (the check alone), and one that drives into the
+/// nearest wall (the check, then the quadratic program of 20 half-planes).
+fn safety_filter(c: &mut Criterion) {
+    let p = Params {
+        robot: formation_control::params::RobotParams { max_point_speed: 0.6, ..Default::default() },
+        ..Params::default()
+    };
+    let frame = Frame::new(Pose::new(0.0, 0.0, 0.3));
+    let mut boundaries = BoundarySet::empty(3.0);
+    for k in 0..8 {
+        let a = k as f64 * 0.785 + 0.1;
+        boundaries.offer(Boundary { distance: 0.6 + 0.15 * k as f64, normal: Vec2::new(a.cos(), a.sin()) });
+    }
+    let neighbours: Vec<Neighbour> = (0..8)
+        .map(|k| {
+            let a = k as f64 * 0.785 + 0.4;
+            Neighbour { point: Vec2::new(a.cos(), a.sin()) * (1.0 + 0.05 * k as f64), reach: 0.35 }
+        })
+        .collect();
+    let limiter = DriveLimiter::with_wheels(WheelSpeeds { left: 6.0, right: 6.0 });
+    let input = SafetyInput { me: usize::MAX, frame: &frame, reach: 0.35, boundaries: &boundaries, fleet_reach: 0.35 };
+    let dt = 0.01;
+    let mut run = |name: &str, twist: Twist, expect: SafetyOutcome| {
+        let nominal = limiter.limit(twist, &p.robot, dt);
+        let (_, outcome) = filter(nominal, &limiter, &input, &neighbours[..], &p.robot, &p.safety, dt);
+        assert_eq!(outcome, expect, "{name}");
+        c.bench_function(name, |b| {
+            b.iter(|| filter(black_box(nominal), &limiter, black_box(&input), &neighbours[..], &p.robot, &p.safety, dt))
+        });
+    };
+    run("safety_filter_8_8_nominal", Twist::new(0.02, 0.0), SafetyOutcome::Nominal);
+    run("safety_filter_8_8_qp", Twist::new(0.6, 0.0), SafetyOutcome::Modified);
+}
+
+criterion_group!(benches, laws, fleet_tick, safety_filter);
 criterion_main!(benches);

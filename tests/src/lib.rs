@@ -48,4 +48,6 @@ mod goals;
 #[cfg(test)]
 mod rt;
 #[cfg(test)]
+mod safety;
+#[cfg(test)]
 mod scenarios;

@@ -63,10 +63,24 @@ fn fig2_reaches_the_goal_in_formation_without_collision() {
     assert!(checked >= 3, "no straight stretch long enough was found ({checked} checks)");
 }
 
+/// The spec's baseline of §7.4: the naive automaton of the paper's laws alone, without the
+/// safety filter (which is not part of the automaton and damps its chatter too).
+fn run_naive_without_filter(name: &str) -> RunResult {
+    let mut cfg = formation_config::load_file(&scenario(name)).unwrap_or_else(|e| panic!("{e}"));
+    for r in &mut cfg.robots {
+        r.params.safety.enabled = false;
+    }
+    let opts = RunOptions { automaton: Some(AutomatonKind::Naive), ..RunOptions::default() };
+    run_scenario(&cfg, &opts, |_, _| {}).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
 #[test]
 fn chatter_sliding_removes_zeno_bursts() {
     let (_, s) = run("chatter", Some(AutomatonKind::Sliding));
-    let (_, n) = run("chatter", Some(AutomatonKind::Naive));
+    let n = run_naive_without_filter("chatter");
+    // With the filter on, the naive baseline still chatters.
+    let (_, filtered) = run("chatter", Some(AutomatonKind::Naive));
+    assert!(filtered.metrics.robots[0].zeno_bursts >= 1, "naive with the filter: {:?}", filtered.metrics.robots[0]);
     assert!(s.metrics.goal_reached);
     let (sl, nl) = (&s.metrics.robots[0], &n.metrics.robots[0]);
     assert_eq!(sl.zeno_bursts, 0, "sliding bursts");

@@ -7,7 +7,7 @@
 //! index `k` (the order of `[[robots]]`): `F<k>_L_D` and `F<k>_PSI_D` (l-psi) or `F<k>_L13_D`
 //! and `F<k>_L23_D` (l-l).
 
-use formation_config::{Config, Role};
+use formation_config::{Config, RobotConfig, Role};
 use formation_control::angle::wrap;
 use formation_control::automaton::FormationSpec;
 use formation_control::params::Params;
@@ -40,7 +40,7 @@ pub struct ParamTable {
     params: Vec<Params>,
     base_slots: Vec<Option<FormationSpec>>,
     spacing: f64,
-    min_separation: Vec<f64>,
+    robots: Vec<RobotConfig>,
     roles: Vec<Role>,
 }
 
@@ -78,14 +78,8 @@ impl ParamTable {
         .map(|(n, k)| (n.to_string(), *k))
         .collect();
         let mut base_slots = Vec::new();
-        let mut min_separation = Vec::new();
         for (i, r) in cfg.robots.iter().enumerate() {
             base_slots.push(r.formation.map(|f| f.spec));
-            let sep = r.formation.map_or(0.0, |f| {
-                f.leaders.iter().flatten().map(|&l| cfg.robots[l].params.robot.radius).fold(0.0, f64::max)
-                    + r.params.robot.radius
-            });
-            min_separation.push(sep);
             match r.formation.map(|f| f.spec) {
                 Some(FormationSpec::LPsi(_)) => {
                     keys.push((format!("F{i}_L_D"), Key::SlotL(i)));
@@ -103,7 +97,7 @@ impl ParamTable {
             params: cfg.robots.iter().map(|r| r.params).collect(),
             base_slots,
             spacing: 1.0,
-            min_separation,
+            robots: cfg.robots.clone(),
             roles: cfg.robots.iter().map(|r| r.role).collect(),
         }
     }
@@ -282,7 +276,7 @@ impl ParamTable {
 
     /// The checks the configuration makes, for the whole table.
     fn check(&self) -> Result<(), String> {
-        for (i, p) in self.params.iter().enumerate() {
+        for p in &self.params {
             let o = &p.obstacle;
             if o.d_act <= o.d_safe {
                 return Err(format!("needs OBS_D_ACT > OBS_D_SAFE {:.2}", o.d_safe));
@@ -290,16 +284,9 @@ impl ParamTable {
             if o.d_off <= o.d_act {
                 return Err(format!("needs OBS_D_OFF > OBS_D_ACT {:.2}", o.d_act));
             }
-            let too_close = |l: f64| l <= self.min_separation[i];
-            match self.effective_slot(i) {
-                Some(FormationSpec::LPsi(s)) if too_close(s.l_d) => {
-                    return Err(format!("F{i} slot {:.2} m: overlap (min {:.2})", s.l_d, self.min_separation[i]));
-                }
-                Some(FormationSpec::Ll(s)) if too_close(s.l13_d) || too_close(s.l23_d) => {
-                    return Err(format!("F{i} slots: overlap (min {:.2} m)", self.min_separation[i]));
-                }
-                _ => {}
-            }
+        }
+        if let Some(p) = formation_config::slots::slot_problem(&self.robots, |i| self.effective_slot(i)) {
+            return Err(p.short());
         }
         Ok(())
     }
@@ -320,7 +307,7 @@ mod tests {
             FormationSpec::LPsi(s) => assert!((s.l_d - 2.4).abs() < 1e-12),
             other => panic!("{other:?}"),
         }
-        assert!(t.set("FORM_SPACING", 0.2).unwrap_err().contains("overlap"));
+        assert!(t.set("FORM_SPACING", 0.2).unwrap_err().contains("closer than"));
         assert!(t.set("FORM_SPACING", f64::NAN).is_err());
         assert!(t.set("OBS_D_ACT", 0.3).unwrap_err().contains("OBS_D_ACT > OBS_D_SAFE"));
         assert!(t.set("NO_SUCH", 1.0).is_err());

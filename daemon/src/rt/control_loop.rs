@@ -298,10 +298,14 @@ impl ControlLoop {
             observations[i].is_new = false;
             unstepped[i] = false;
             commands_out[i] = c;
-            if let Some(step) = c.step
-                && let Some(t) = step.transition
-            {
-                queue_transition(events, goal_port.as_mut(), dropped_events, now_ns, i, t, step.fault);
+            if let Some(step) = c.step {
+                if let Some(t) = step.transition {
+                    queue_transition(events, goal_port.as_mut(), dropped_events, now_ns, i, t, step.fault);
+                }
+                // A stalled leader holds in BLOCKED (the next tick reports the transition).
+                if step.stalled {
+                    controller.block(i);
+                }
             }
             command_seq[i] += 1;
             command_msg(&c, now_ns, command_seq[i], state_seq[i], state_publish_ns[i])

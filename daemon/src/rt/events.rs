@@ -67,6 +67,11 @@ fn log(e: &LoopEvent, ids: &[String]) {
                 (Mode::Failsafe, None) => {
                     tracing::warn!(robot = id, from = from.name(), "FAILSAFE: stale or unhealthy data, stopping")
                 }
+                (Mode::Blocked, _) => tracing::warn!(
+                    robot = id,
+                    from = from.name(),
+                    "BLOCKED: no progress toward the sub-goal for the stall time ([control.nav] stall_time); holding until a new mission"
+                ),
                 _ => tracing::info!(robot = id, "{} -> {}", from.name(), to.name()),
             }
         }

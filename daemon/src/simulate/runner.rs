@@ -138,8 +138,16 @@ impl Replanner {
         let remaining = &cfg.mission.goals[leg.min(cfg.mission.goals.len())..];
         let r = &cfg.robots[self.robot];
         let (subgoals, ends) = planning::plan_legs(cfg, &self.geometry, r, Some(&self.planner), from, remaining)
-            .map_err(|e| format!("no progress for {stall:.0} s and no path from ({:.2}, {:.2}): {e}", from.x, from.y))?;
-        tracing::info!(robot = r.id, replans = self.replans, "no progress for {stall:.0} s: replanned from ({:.2}, {:.2})", from.x, from.y);
+            .map_err(|e| {
+                format!("no progress for {stall:.0} s and no path from ({:.2}, {:.2}): {e}", from.x, from.y)
+            })?;
+        tracing::info!(
+            robot = r.id,
+            replans = self.replans,
+            "no progress for {stall:.0} s: replanned from ({:.2}, {:.2})",
+            from.x,
+            from.y
+        );
         self.subgoals = subgoals;
         self.ends = ends;
         Ok(())

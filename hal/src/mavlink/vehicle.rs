@@ -826,9 +826,13 @@ mod tests {
         assert!((s.pose.x - 1.0).abs() < 1e-6 && (s.pose.y - 1.0).abs() < 1e-6, "{s:?}");
         assert!((s.pose.theta - 0.001).abs() < 1e-6, "advanced by 10 ms of yaw rate: {s:?}");
         assert!((s.twist.v - 0.4).abs() < 1e-5 && (s.twist.omega - 0.1).abs() < 1e-6, "{s:?}");
-        let o = s.obstacle.expect("the circle is 1.4 m ahead of P");
-        assert!((o.distance - (2.0 - 0.1 - 0.5)).abs() < 1e-3, "{o:?}");
-        assert!(o.bearing.abs() < 0.01 && o.radius == 0.5);
+        // The nearest obstacle is the map's side 1.0 m to the south (a flat edge, on the right).
+        let o = s.obstacle.expect("a side of the map within range");
+        assert!(o.id >= formation_config::geometry::BOUNDS_ID && (o.distance - 1.0).abs() < 1e-3, "{o:?}");
+        // The filter's scan has the circle 1.4 m ahead of P (straight ahead in the robot frame).
+        let ahead = s.boundaries.as_slice().iter().find(|b| (b.distance - (2.0 - 0.1 - 0.5)).abs() < 1e-3);
+        let ahead = ahead.unwrap_or_else(|| panic!("circle in the scan: {:?}", s.boundaries));
+        assert!((ahead.normal.x - 1.0).abs() < 1e-3 && ahead.normal.y.abs() < 1e-2, "{ahead:?}");
         // Non-finite telemetry never makes a state.
         v.handle(30 * MS, &attitude(f32::NAN, 0.0), None);
         assert!(v.handle(40 * MS, &position(1.0, 1.0, 0.0, 0.4), None).is_none());

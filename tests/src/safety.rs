@@ -1,0 +1,122 @@
+//! The safety layer end to end: `formationd sweep` on random scenarios of both follower laws,
+//! with and without noise, and every reproduction of a failure found before the layer existed.
+
+use crate::{formationd, workspace};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("formation-safety-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Runs `formationd sweep` and returns its `sweep.json`.
+fn sweep(seed: u64, count: usize, followers: &str, noise: &str) -> serde_json::Value {
+    let out = out_dir(&format!("sweep-{seed}"));
+    let (c, s) = (count.to_string(), seed.to_string());
+    let run = Command::new(formationd())
+        .args(["sweep", "--count", &c, "--seed", &s, "--followers", followers, "--noise", noise, "--out"])
+        .arg(&out)
+        .output()
+        .expect("running formationd sweep");
+    let text = String::from_utf8_lossy(&run.stdout).into_owned();
+    assert!(
+        run.status.success(),
+        "sweep seed {seed} exited {:?}:\n{text}{}",
+        run.status,
+        String::from_utf8_lossy(&run.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).expect("sweep.json")).expect("JSON")
+}
+
+/// The acceptance of the safety issue on one sweep: no contact of any kind, no Zeno burst, at
+/// least 97 % of the missions arrive and every other one is BLOCKED with a reason.
+fn assert_safe(label: &str, j: &serde_json::Value) {
+    let t = &j["totals"];
+    for kind in ["contacts_obstacle", "contacts_bounds", "contacts_robot"] {
+        assert_eq!(t[kind]["contacts"], 0, "{label}: {kind} {}", t[kind]);
+    }
+    assert_eq!(t["zeno_bursts"], 0, "{label}: Zeno bursts");
+    assert_eq!(t["rejected"], 0, "{label}: scenarios that did not run");
+    let runs = t["runs"].as_u64().unwrap();
+    let arrived = t["arrived"].as_u64().unwrap();
+    assert!(arrived * 100 >= runs * 97, "{label}: {arrived} of {runs} arrived");
+    for r in j["runs"].as_array().unwrap() {
+        if r["goal_reached"] != true {
+            let why = r["blocked"].as_str().unwrap_or_default();
+            assert!(!why.is_empty(), "{label}: {} neither arrived nor BLOCKED with a reason: {r}", r["name"]);
+        }
+        assert!(r["min_obstacle_clearance_m"].as_f64().unwrap() > 0.0, "{label}: {r}");
+        assert!(r["min_robot_clearance_m"].as_f64().unwrap() > 0.0, "{label}: {r}");
+    }
+}
+
+#[test]
+fn sweep_lpsi_without_noise_is_safe() {
+    assert_safe("l-psi, no noise", &sweep(101, 80, "lpsi", "off"));
+}
+
+#[test]
+fn sweep_lpsi_with_noise_is_safe() {
+    assert_safe("l-psi, noise", &sweep(102, 80, "lpsi", "on"));
+}
+
+#[test]
+fn sweep_mixed_laws_without_noise_is_safe() {
+    assert_safe("mixed, no noise", &sweep(103, 80, "mixed", "off"));
+}
+
+#[test]
+fn sweep_mixed_laws_with_noise_is_safe() {
+    assert_safe("mixed, noise", &sweep(104, 80, "mixed", "on"));
+}
+
+fn repro_dir() -> PathBuf {
+    workspace().join("../shared/repro/safety")
+}
+
+fn simulate(file: &Path, automaton: &str) -> (i32, String, Option<serde_json::Value>) {
+    let out = out_dir(file.file_stem().unwrap().to_str().unwrap());
+    let run = Command::new(formationd())
+        .args(["simulate", "--automaton", automaton, "--scenario"])
+        .arg(file)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("running formationd simulate");
+    let text = format!("{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    let metrics = std::fs::read_to_string(out.join("metrics.json")).ok().map(|s| serde_json::from_str(&s).unwrap());
+    (run.status.code().unwrap_or(-1), text, metrics)
+}
+
+/// Every reproduction in `shared/repro/safety/`: the slot file is refused with a located
+/// error, every other one runs without contact and without Zeno bursts, and arrives or ends
+/// BLOCKED with a reason.
+#[test]
+fn every_safety_reproduction_is_safe_or_refused() {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(repro_dir())
+        .expect("shared/repro/safety beside the checkout")
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 11, "{files:?}");
+    for f in &files {
+        let name = f.file_stem().unwrap().to_str().unwrap();
+        let (code, text, metrics) = simulate(f, "sliding");
+        if name.starts_with("slot_too_close") {
+            assert_eq!(code, 2, "{name}: {text}");
+            assert!(text.contains("robots[1].slot") && text.contains("closer to leader"), "{name}: {text}");
+            continue;
+        }
+        assert_eq!(code, 0, "{name}: {text}");
+        let m = metrics.unwrap();
+        assert!(m["goal_reached"] == true || m["blocked"].as_str().is_some_and(|s| !s.is_empty()), "{name}: {m}");
+        for r in m["robots"].as_array().unwrap() {
+            assert_eq!(r["collisions"], 0, "{name}: {r}");
+            assert_eq!(r["zeno_bursts"], 0, "{name}: {r}");
+            assert!(r["min_obstacle_clearance_m"].as_f64().unwrap() > 0.0, "{name}: {r}");
+        }
+    }
+}
