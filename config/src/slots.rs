@@ -26,12 +26,29 @@ pub fn min_slot_distance(leader: &Params, follower: &Params) -> f64 {
     rest_reach(leader) + rest_reach(follower) + leader.robot.a + SLOT_MARGIN
 }
 
+/// Why a slot is refused.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SlotProblem {
+    /// Index of the follower.
+    pub robot: usize,
+    /// The distance its slot keeps, m.
+    pub distance: f64,
+    /// The least it must keep, m.
+    pub min: f64,
+    /// The whole explanation.
+    pub message: String,
+}
+
+impl SlotProblem {
+    /// A form short enough for one STATUSTEXT after a parameter name.
+    pub fn short(&self) -> String {
+        format!("F{} slot {:.2} m < {:.2} m", self.robot, self.distance, self.min)
+    }
+}
+
 /// The first follower whose slot (`slot_of(i)`, the configured or a changed one) is too close
-/// to its leader or to a sibling's slot: its index and why.
-pub fn slot_problem(
-    robots: &[RobotConfig],
-    slot_of: impl Fn(usize) -> Option<FormationSpec>,
-) -> Option<(usize, String)> {
+/// to its leader or to a sibling's slot.
+pub fn slot_problem(robots: &[RobotConfig], slot_of: impl Fn(usize) -> Option<FormationSpec>) -> Option<SlotProblem> {
     for (i, r) in robots.iter().enumerate() {
         let (Some(f), Some(spec)) = (r.formation, slot_of(i)) else { continue };
         let distances = match spec {
@@ -41,7 +58,7 @@ pub fn slot_problem(
         for (k, (leader, dist)) in f.leaders.iter().zip(distances).enumerate() {
             let (Some(l), Some(d)) = (leader, dist) else { continue };
             let min = min_slot_distance(&robots[*l].params, &r.params);
-            if !(d >= min) {
+            if d.is_nan() || d < min {
                 let name = match spec {
                     FormationSpec::LPsi(_) => "l_d".to_string(),
                     FormationSpec::Ll(_) => format!("l{}3_d", k + 1),
@@ -61,7 +78,7 @@ pub fn slot_problem(
             }
             let gap = (mine.l_d * e(mine.psi_d) - theirs.l_d * e(theirs.psi_d)).norm();
             let min = rest_reach(&r.params) + rest_reach(&other.params);
-            if !(gap >= min) {
+            if gap.is_nan() || gap < min {
                 let message = format!(
                     "slot of `{}` is {gap:.3} m from the slot of `{}`, closer than {min:.3} m (both robots' radius, offset and safety margin)",
                     r.id, other.id

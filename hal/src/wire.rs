@@ -99,7 +99,7 @@ impl StateMsg {
         for k in 0..self.boundary_count as usize {
             let normal = Vec2::new(self.boundary_normal_x[k], self.boundary_normal_y[k]);
             let norm = normal.norm();
-            if !((norm - 1.0).abs() <= 1e-6) {
+            if norm.is_nan() || (norm - 1.0).abs() > 1e-6 {
                 return BoundarySet::empty(0.0);
             }
             scan.offer(Boundary { distance: self.boundary_distance[k], normal });

@@ -96,7 +96,7 @@ fn pymavlink_examples_drive_the_fleet() {
     let (code, out) = example("spacing.py", port, &["--value", "0.1"]);
     assert_eq!(code, 2, "spacing 0.1 should be refused: {out}");
     assert!(
-        out.contains("FORM_SPACING = 1.2") && out.contains("FORM_SPACING denied: F1 slot 0.10 m: closer than 0.86 m"),
+        out.contains("FORM_SPACING = 1.2") && out.contains("FORM_SPACING denied: F1 slot 0.10 m < 0.86 m"),
         "{out}"
     );
     // A goal inside an obstacle is denied with its reason; one in the open is reached

@@ -88,7 +88,7 @@ impl BoundarySet {
     /// Offers a piece; the set keeps the [`MAX_BOUNDARIES`] nearest, sorted. Pieces beyond the
     /// range or with a non-finite distance are ignored.
     pub fn offer(&mut self, b: Boundary) {
-        if !(b.distance <= self.range) || !b.normal.x.is_finite() || !b.normal.y.is_finite() {
+        if b.distance.is_nan() || b.distance > self.range || !b.normal.x.is_finite() || !b.normal.y.is_finite() {
             return;
         }
         let mut k = self.len;

@@ -163,7 +163,7 @@ impl NeighbourGrid {
 
 impl NeighbourSource for NeighbourGrid {
     fn for_each_within(&self, me: usize, p: Vec2, range: f64, mut f: impl FnMut(Neighbour, f64)) {
-        if !(range >= 0.0) || !p.x.is_finite() || !p.y.is_finite() {
+        if range.is_nan() || range < 0.0 || !p.x.is_finite() || !p.y.is_finite() {
             return;
         }
         let (lo, hi) = (self.cell_of(p - Vec2::repeat(range)), self.cell_of(p + Vec2::repeat(range)));

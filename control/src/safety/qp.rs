@@ -93,7 +93,7 @@ impl<const N: usize> PlaneSet<N> {
 /// The point nearest to `target` that lies in the disc `|q| <= radius` and in every half-plane
 /// of `planes`, or `None` when no point does.
 pub fn nearest_feasible(planes: &[HalfPlane], radius: f64, target: Vec2) -> Option<Vec2> {
-    if !(radius >= 0.0) || !target.x.is_finite() || !target.y.is_finite() {
+    if radius.is_nan() || radius < 0.0 || !target.x.is_finite() || !target.y.is_finite() {
         return None;
     }
     let scale = 1.0 + radius + target.norm();

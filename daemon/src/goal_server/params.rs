@@ -307,7 +307,7 @@ mod tests {
             FormationSpec::LPsi(s) => assert!((s.l_d - 2.4).abs() < 1e-12),
             other => panic!("{other:?}"),
         }
-        assert!(t.set("FORM_SPACING", 0.2).unwrap_err().contains("closer than"));
+        assert!(t.set("FORM_SPACING", 0.2).unwrap_err().contains("slot 0.20 m < 0.86 m"));
         assert!(t.set("FORM_SPACING", f64::NAN).is_err());
         assert!(t.set("OBS_D_ACT", 0.3).unwrap_err().contains("OBS_D_ACT > OBS_D_SAFE"));
         assert!(t.set("NO_SUCH", 1.0).is_err());
