@@ -204,7 +204,8 @@ impl ControlConfig {
 pub struct MissionConfig {
     /// Goals (sub-goals if `plan` is false), m.
     pub goals: Vec<Vec2>,
-    /// Plan sub-goals with the roadmap planner from the leader's start to each goal.
+    /// Plan sub-goals with the roadmap planner from the leader's start to each goal (the default;
+    /// `plan = false` drives the goals on straight legs, the automaton alone avoiding obstacles).
     pub plan: bool,
 }
 

@@ -725,7 +725,7 @@ fn mission(
         }
         goals.push(p);
     }
-    Ok(MissionConfig { goals, plan: raw.plan.unwrap_or(false) })
+    Ok(MissionConfig { goals, plan: raw.plan.unwrap_or(true) })
 }
 
 fn goal_server(src: &Source<'_>, raw: Option<&RawGoalServer>) -> Result<GoalServerConfig, ConfigError> {

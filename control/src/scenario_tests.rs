@@ -550,3 +550,35 @@ fn d6b_short_dropout_is_dead_reckoned() {
     assert!(fs.is_none(), "no FAILSAFE for a 0.2 s gap");
     assert!(max_el < 0.01, "|e_l| {max_el}");
 }
+
+/// A leader held still (as the safety filter holds one that can only go through an obstacle)
+/// raises `stalled` once per stall time, and after `block` stops in BLOCKED with the
+/// transition reported, until a new mission.
+#[test]
+fn stalled_leader_is_reported_and_blocks() {
+    let mut p = leader_params();
+    p.nav.stall_ticks = 40;
+    let goals = [Vec2::new(5.0, 0.0)];
+    let mut aut = LeaderAutomaton::new();
+    let pose = Pose::new(0.0, 0.0, 0.0);
+    let input = LeaderInput { pose, data_age: 0.0, obstacle: None, goals: &goals };
+    let stalls: Vec<usize> = (0..100).filter(|_| aut.step(&input, &p).stalled).collect();
+    assert_eq!(stalls.len(), 2, "{stalls:?}");
+    aut.block();
+    let out = aut.step(&input, &p);
+    assert_eq!(out.mode, Mode::Blocked);
+    assert_eq!(out.transition.map(|t| t.to), Some(Mode::Blocked));
+    assert_eq!(out.twist, Twist::ZERO);
+    assert_eq!(aut.step(&input, &p).transition, None, "BLOCKED holds");
+    aut.start_mission();
+    assert_eq!(aut.step(&input, &p).mode, Mode::Navigate);
+    // A moving leader does not stall.
+    let mut aut = LeaderAutomaton::new();
+    let mut lim = DriveLimiter::new();
+    let mut pose = Pose::new(0.0, 0.0, 0.0);
+    for _ in 0..200 {
+        let out = aut.step(&LeaderInput { pose, data_age: 0.0, obstacle: None, goals: &goals }, &p);
+        assert!(!out.stalled);
+        pose = integrate(&pose, lim.apply(out.twist, &p.robot, DT).twist, DT);
+    }
+}

@@ -25,6 +25,12 @@ pub fn init(verbose: u8) {
             Err(e) => eprintln!("formationd: journald unavailable ({e}); logging to stderr"),
         }
     }
-    let _ =
-        tracing_subscriber::fmt().with_env_filter(filter()).with_writer(std::io::stderr).with_target(false).try_init();
+    // Colour codes only for a terminal: a log written to a file or a pipe stays plain text.
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter())
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .with_ansi(ansi)
+        .try_init();
 }

@@ -156,9 +156,21 @@ pub struct StatusMsg {
     pub robots: u32,
     /// Robots in FAILSAFE.
     pub failsafe: u32,
+    /// The robot that went to BLOCKED last ([`NO_ROBOT`]: none).
+    pub blocked_robot: u32,
+    /// Padding, zero.
+    pub reserved: u32,
+    /// Why it is BLOCKED: UTF-8, zero-padded.
+    pub blocked_reason: [u8; BLOCKED_REASON_BYTES],
     /// Mode of each robot, in configuration order.
     pub modes: [u8; MAX_STATUS_ROBOTS],
 }
+
+/// [`StatusMsg::blocked_robot`] when no robot is BLOCKED.
+pub const NO_ROBOT: u32 = u32::MAX;
+
+/// Bytes of [`StatusMsg::blocked_reason`].
+pub const BLOCKED_REASON_BYTES: usize = 96;
 
 impl Default for StatusMsg {
     fn default() -> Self {
@@ -170,6 +182,9 @@ impl Default for StatusMsg {
             max_wakeup_ns: 0,
             robots: 0,
             failsafe: 0,
+            blocked_robot: NO_ROBOT,
+            reserved: 0,
+            blocked_reason: [0; BLOCKED_REASON_BYTES],
             modes: [0; MAX_STATUS_ROBOTS],
         }
     }
@@ -206,6 +221,6 @@ mod tests {
     fn payloads_have_fixed_sizes_without_implicit_padding() {
         assert_eq!(std::mem::size_of::<StateMsg>(), 8 * 12 + 3 * 8 * MAX_BOUNDARIES + 4 * 4);
         assert_eq!(std::mem::size_of::<CommandMsg>(), 8 * 8 + 8);
-        assert_eq!(std::mem::size_of::<StatusMsg>(), 8 * 5 + 4 + 4 + MAX_STATUS_ROBOTS);
+        assert_eq!(std::mem::size_of::<StatusMsg>(), 8 * 5 + 4 * 4 + BLOCKED_REASON_BYTES + MAX_STATUS_ROBOTS);
     }
 }

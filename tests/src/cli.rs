@@ -157,3 +157,14 @@ fn plan_prints_json_and_draws_the_roadmap() {
     let (code, _, err) = run(&["plan", "--map", "/nonexistent.toml", "--from", "1,1", "--to", "2,2"]);
     assert!(code != 0 && err.contains("bad map file"), "{err}");
 }
+
+/// Logs written to a pipe carry no terminal colour codes.
+#[test]
+fn logs_to_a_pipe_are_plain_text() {
+    let file = workspace().join("../shared/repro/safety/follower_hits_cluster_planned.toml");
+    let out = std::env::temp_dir().join(format!("formation-cli-plain-{}", std::process::id()));
+    let (code, _, err) = run(&["simulate", "--scenario", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("WARN"), "the run logs a warning: {err}");
+    assert!(!err.contains('\u{1b}'), "colour codes in a piped log: {err:?}");
+}

@@ -120,3 +120,65 @@ fn every_safety_reproduction_is_safe_or_refused() {
         }
     }
 }
+
+/// The filter allocates nothing, on its fast path and through the quadratic program and the
+/// brake, and neither does a fleet tick whose robots crowd each other and an obstacle.
+#[test]
+fn filter_and_crowded_fleet_tick_allocate_nothing() {
+    use formation_control::automaton::FormationSpec;
+    use formation_control::drive::{DriveLimiter, WheelSpeeds};
+    use formation_control::fleet::{FleetController, Observation, RobotCommand, RobotRole, RobotSetup};
+    use formation_control::kinematics::{Frame, Pose, Twist};
+    use formation_control::laws::lpsi::LPsiSlot;
+    use formation_control::params::Params;
+    use formation_control::safety::{Boundary, BoundarySet, Neighbour, SafetyInput, SafetyOutcome, filter};
+    use formation_control::vec2::Vec2;
+    let p = Params::default();
+    let frame = Frame::new(Pose::new(0.0, 0.0, 0.0));
+    let mut wall = BoundarySet::empty(3.0);
+    wall.offer(Boundary { distance: 0.36, normal: Vec2::new(1.0, 0.0) });
+    let others = [Neighbour { point: Vec2::new(0.0, 0.9), reach: 0.35 }];
+    let input = SafetyInput { me: 9, frame: &frame, reach: 0.34, boundaries: &wall, fleet_reach: 0.35 };
+    let mut outcomes = Vec::with_capacity(16);
+    let before = crate::alloc_count::allocations();
+    for (v, wheels) in [(0.0, 0.0), (0.4, 2.0), (0.4, 8.0)] {
+        let limiter = DriveLimiter::with_wheels(WheelSpeeds { left: wheels, right: wheels });
+        let nominal = limiter.limit(Twist::new(v, 0.0), &p.robot, 0.05);
+        outcomes.push(filter(nominal, &limiter, &input, &others[..], &p.robot, &p.safety, 0.05).1);
+    }
+    let filter_allocations = crate::alloc_count::allocations() - before;
+    assert_eq!(outcomes, [SafetyOutcome::Nominal, SafetyOutcome::Modified, SafetyOutcome::Braked]);
+    assert_eq!(filter_allocations, 0);
+    // A leader and 12 followers packed around it, next to a wall: neighbours and the QP in use.
+    let mut setups = vec![RobotSetup { params: p, role: RobotRole::Leader }];
+    let mut obs = vec![Observation {
+        valid: true,
+        pose: Pose::new(0.0, 0.0, 0.0),
+        boundaries: wall,
+        is_new: true,
+        ..Observation::default()
+    }];
+    for k in 1..13 {
+        let a = k as f64 * 0.5;
+        let spec = FormationSpec::LPsi(LPsiSlot { l_d: 1.2, psi_d: a });
+        setups.push(RobotSetup { params: p, role: RobotRole::Follower { spec, leaders: [Some(0), None] } });
+        obs.push(Observation { pose: Pose::new(0.8 * a.cos(), 0.8 * a.sin(), a), ..obs[0] });
+    }
+    let order: Vec<usize> = (0..setups.len()).collect();
+    let mut fleet = FleetController::new(&setups, &order);
+    let goals: Vec<Vec<Vec2>> =
+        (0..setups.len()).map(|i| if i == 0 { vec![Vec2::new(9.0, 0.0)] } else { vec![] }).collect();
+    let mut out = vec![RobotCommand::default(); setups.len()];
+    let before = crate::alloc_count::allocations();
+    let mut intervened = 0;
+    for k in 0..200 {
+        let now = k as f64 * 0.05;
+        for o in &mut obs {
+            o.stamp = now;
+        }
+        fleet.tick(now, 0.05, &obs, &goals, &mut out);
+        intervened += out.iter().filter(|c| c.safety.intervened()).count();
+    }
+    assert_eq!(crate::alloc_count::allocations() - before, 0, "allocations in 200 crowded ticks");
+    assert!(intervened > 100, "the crowd must make the filter work: {intervened}");
+}

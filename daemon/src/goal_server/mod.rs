@@ -30,7 +30,7 @@ pub mod transport;
 
 use crate::planning::{MissionError, MissionPlanner, check_goals, plan_legs};
 use crate::rt::events::LoopEvent;
-use crate::rt::goal_port::{GoalList, LoopReport, LoopRequest, RobotReport, ServerSide};
+use crate::rt::goal_port::{GoalList, LoopReport, LoopRequest, Reason, RobotReport, ServerSide};
 use formation_config::Config;
 use formation_config::geometry::MapGeometry;
 use formation_control::automaton::Mode;
@@ -89,7 +89,12 @@ pub struct GoalServer {
     denial_window: Instant,
     denials_in_window: u32,
     denials_suppressed: u32,
+    /// Replans of the running mission after stalls.
+    replans: usize,
 }
+
+/// Most replans of one mission after stalls before the leader is BLOCKED.
+const MAX_REPLANS: usize = 5;
 
 impl std::fmt::Debug for GoalServer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -159,6 +164,7 @@ impl GoalServer {
             denial_window: now,
             denials_in_window: 0,
             denials_suppressed: 0,
+            replans: 0,
         })
     }
 
@@ -345,6 +351,7 @@ impl GoalServer {
             });
         };
         self.request(LoopRequest::SetGoals { robot: self.leader, goals: list });
+        self.replans = 0;
         self.mission = ActiveMission {
             items,
             item_end: ends,
@@ -659,6 +666,43 @@ impl GoalServer {
                     self.statustext(sev, &s);
                 }
                 LoopReport::Event(LoopEvent::Arrived { .. }) => {}
+                LoopReport::Event(LoopEvent::Stalled { robot, .. }) => self.on_stall(robot),
+            }
+        }
+    }
+
+    /// A leader made no progress for the stall time: replan the running mission from where it
+    /// stands (at most [`MAX_REPLANS`] times per mission), or stop it in BLOCKED with the reason.
+    fn on_stall(&mut self, robot: usize) {
+        let id = self.cfg.robots.get(robot).map_or("?", |r| r.id.as_str()).to_string();
+        let active = robot == self.leader && self.mission.started && !self.mission.complete;
+        let why = if !active {
+            Err("no progress, and no mission of the goal server to replan".to_string())
+        } else if self.replans >= MAX_REPLANS {
+            Err(format!("no progress after {MAX_REPLANS} replans"))
+        } else {
+            let replans = self.replans + 1;
+            let subgoal = self.reports[robot].map_or(0, |r| r.subgoal);
+            let item = self.mission.current_item(subgoal);
+            let items = self.mission.items.clone();
+            let driven = self.drive(items, item);
+            // `drive` starts a new count; this is the same mission.
+            self.replans = replans;
+            driven.map(|()| replans).map_err(|e| format!("no progress, no path: {e}"))
+        };
+        match why {
+            Ok(n) => {
+                tracing::warn!(
+                    robot = id,
+                    replans = n,
+                    "no progress for the stall time: replanned from where it stands"
+                );
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{id} no progress: replanned"));
+            }
+            Err(reason) => {
+                tracing::warn!(robot = id, "BLOCKED: {reason}");
+                self.request(LoopRequest::Block { robot, reason: Reason::new(&reason) });
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{id} BLOCKED: {reason}"));
             }
         }
     }

@@ -7,7 +7,7 @@
 //! the per-robot channel layout, one per tick in the fleet layout.
 
 use super::events::LoopEvent;
-use super::goal_port::{LoopReport, LoopRequest, LoopSide, MAX_SUBGOALS, RobotReport};
+use super::goal_port::{LoopReport, LoopRequest, LoopSide, MAX_SUBGOALS, Reason, RobotReport};
 use super::systemd::LoopHealth;
 use super::timing::Timing;
 use formation_config::Config;
@@ -19,7 +19,9 @@ use formation_control::laws::obstacle::ObstacleObs;
 use formation_control::vec2::Vec2;
 use formation_hal::channels::{ChannelError, Channels, Publisher};
 use formation_hal::ports::LoopPorts;
-use formation_hal::wire::{CommandMsg, MAX_STATUS_ROBOTS, StatusMsg, command_flags, state_flags};
+use formation_hal::wire::{
+    BLOCKED_REASON_BYTES, CommandMsg, MAX_STATUS_ROBOTS, NO_ROBOT, StatusMsg, command_flags, state_flags,
+};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
@@ -288,6 +290,7 @@ impl ControlLoop {
             events,
             dropped_events,
             goal_port,
+            status_msg,
             ..
         } = self;
         let goals = if *paused { &*no_goals } else { &*goals };
@@ -302,9 +305,23 @@ impl ControlLoop {
                 if let Some(t) = step.transition {
                     queue_transition(events, goal_port.as_mut(), dropped_events, now_ns, i, t, step.fault);
                 }
-                // A stalled leader holds in BLOCKED (the next tick reports the transition).
+                // A stalled leader: the goal server replans or blocks it; without a goal
+                // server it holds in BLOCKED (the next tick reports the transition).
                 if step.stalled {
-                    controller.block(i);
+                    let e = LoopEvent::Stalled { t_ns: now_ns, robot: i };
+                    if events.push(e).is_err() {
+                        *dropped_events += 1;
+                    }
+                    match goal_port.as_mut() {
+                        Some(p) => {
+                            let _ = p.reports.push(LoopReport::Event(e));
+                        }
+                        None => {
+                            controller.block(i);
+                            status_msg.blocked_robot = i as u32;
+                            status_msg.blocked_reason = *Reason::new("no progress for the stall time").bytes();
+                        }
+                    }
                 }
             }
             command_seq[i] += 1;
@@ -337,6 +354,10 @@ impl ControlLoop {
                         g.extend_from_slice(goals.as_slice());
                         self.paused = false;
                         self.controller.start_mission();
+                        if self.status_msg.blocked_robot == robot as u32 {
+                            self.status_msg.blocked_robot = NO_ROBOT;
+                            self.status_msg.blocked_reason = [0; BLOCKED_REASON_BYTES];
+                        }
                     }
                 }
                 LoopRequest::Pause => self.paused = true,
@@ -349,6 +370,13 @@ impl ControlLoop {
                 LoopRequest::SetFormation { robot, spec } => {
                     if robot < self.controller.len() {
                         self.controller.set_formation(robot, spec);
+                    }
+                }
+                LoopRequest::Block { robot, reason } => {
+                    if robot < self.controller.len() {
+                        self.controller.block(robot);
+                        self.status_msg.blocked_robot = robot as u32;
+                        self.status_msg.blocked_reason = *reason.bytes();
                     }
                 }
             }

@@ -27,6 +27,14 @@ pub enum LoopEvent {
         /// Robot index.
         robot: usize,
     },
+    /// A leader made no progress toward its sub-goal for the stall time: the goal server
+    /// replans from where it stands, or blocks it.
+    Stalled {
+        /// Monotonic time, ns.
+        t_ns: u64,
+        /// Robot index.
+        robot: usize,
+    },
 }
 
 /// Capacity of the event ring.
@@ -67,16 +75,20 @@ fn log(e: &LoopEvent, ids: &[String]) {
                 (Mode::Failsafe, None) => {
                     tracing::warn!(robot = id, from = from.name(), "FAILSAFE: stale or unhealthy data, stopping")
                 }
-                (Mode::Blocked, _) => tracing::warn!(
-                    robot = id,
-                    from = from.name(),
-                    "BLOCKED: no progress toward the sub-goal for the stall time ([control.nav] stall_time); holding until a new mission"
-                ),
+                (Mode::Blocked, _) => {
+                    tracing::warn!(robot = id, from = from.name(), "BLOCKED: holding until a new mission")
+                }
                 _ => tracing::info!(robot = id, "{} -> {}", from.name(), to.name()),
             }
         }
         LoopEvent::Arrived { robot, .. } => {
             tracing::info!(robot = ids.get(robot).map_or("?", |s| s.as_str()), "reached the last goal");
+        }
+        LoopEvent::Stalled { robot, .. } => {
+            tracing::warn!(
+                robot = ids.get(robot).map_or("?", |s| s.as_str()),
+                "no progress toward the sub-goal for the stall time ([control.nav] stall_time)"
+            );
         }
     }
 }

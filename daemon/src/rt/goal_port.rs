@@ -67,6 +67,47 @@ pub enum LoopRequest {
         /// The slot.
         spec: FormationSpec,
     },
+    /// Stop a leader in BLOCKED (no path from where it stands) until its next mission.
+    Block {
+        /// Robot index.
+        robot: usize,
+        /// Why, for the status service.
+        reason: Reason,
+    },
+}
+
+/// Bytes of a [`Reason`].
+pub const REASON_BYTES: usize = formation_hal::wire::BLOCKED_REASON_BYTES;
+
+/// A fixed-size UTF-8 text (cut at a character boundary), so that it crosses the ring without
+/// allocating.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Reason {
+    len: usize,
+    bytes: [u8; REASON_BYTES],
+}
+
+impl Reason {
+    /// `s`, cut to at most [`REASON_BYTES`] bytes.
+    pub fn new(s: &str) -> Self {
+        let mut len = s.len().min(REASON_BYTES);
+        while !s.is_char_boundary(len) {
+            len -= 1;
+        }
+        let mut bytes = [0; REASON_BYTES];
+        bytes[..len].copy_from_slice(&s.as_bytes()[..len]);
+        Self { len, bytes }
+    }
+
+    /// The bytes, zero-padded to [`REASON_BYTES`].
+    pub fn bytes(&self) -> &[u8; REASON_BYTES] {
+        &self.bytes
+    }
+
+    /// The text.
+    pub fn as_str(&self) -> &str {
+        std::str::from_utf8(&self.bytes[..self.len]).unwrap_or("")
+    }
 }
 
 /// A robot's state as the loop last saw it.
