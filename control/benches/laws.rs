@@ -6,7 +6,7 @@ use formation_control::automaton::{
     FollowerAutomaton, FollowerInput, FormationSpec, LeaderAutomaton, LeaderInput, LeaderView,
 };
 use formation_control::drive::DriveLimiter;
-use formation_control::drive::WheelSpeeds;
+use formation_control::drive::wheels_from_twist;
 use formation_control::fleet::{FleetController, Observation, RobotCommand, RobotRole, RobotSetup};
 use formation_control::kinematics::Frame;
 use formation_control::kinematics::{Pose, Twist};
@@ -77,8 +77,15 @@ fn laws(c: &mut Criterion) {
 /// One tick of a 1024-robot fleet (one leader, 1023 l-psi followers in a grid behind it, as
 /// `formationd jitter` builds it): the control loop's compute without the channels.
 fn fleet_tick(c: &mut Criterion) {
+    fleet_tick_with(c, "fleet_tick_1024", true);
+    fleet_tick_with(c, "fleet_tick_1024_filter_off", false);
+}
+
+/// [`fleet_tick`] with the safety filter on or off.
+fn fleet_tick_with(c: &mut Criterion, name: &str, filter_on: bool) {
     let n = 1024;
-    let p = Params::default();
+    let mut p = Params::default();
+    p.safety.enabled = filter_on;
     let mut setups = vec![RobotSetup { params: p, role: RobotRole::Leader }];
     let mut observations = vec![Observation {
         valid: true,
@@ -104,7 +111,7 @@ fn fleet_tick(c: &mut Criterion) {
     let mut out = vec![RobotCommand::default(); n];
     fleet.start_mission();
     let mut now = 0.0;
-    c.bench_function("fleet_tick_1024", |b| {
+    c.bench_function(name, |b| {
         b.iter(|| {
             now += 1e-3;
             for o in &mut observations {
@@ -131,14 +138,29 @@ fn safety_filter(c: &mut Criterion) {
     }
     let neighbours: Vec<Neighbour> = (0..8)
         .map(|k| {
-            let a = k as f64 * 0.785 + 0.4;
-            Neighbour { point: Vec2::new(a.cos(), a.sin()) * (1.0 + 0.05 * k as f64), reach: 0.35 }
+            // Beside and behind the robot (heading 0.3 rad), 1.0 to 1.35 m away.
+            let a = 0.3 + core::f64::consts::FRAC_PI_2 + k as f64 * core::f64::consts::PI / 8.0;
+            Neighbour {
+                point: Vec2::new(a.cos(), a.sin()) * (1.0 + 0.05 * k as f64),
+                reach: 0.35,
+                velocity: Vec2::zeros(),
+            }
         })
         .collect();
-    let limiter = DriveLimiter::with_wheels(WheelSpeeds { left: 6.0, right: 6.0 });
-    let input = SafetyInput { me: usize::MAX, frame: &frame, reach: 0.35, boundaries: &boundaries, fleet_reach: 0.35 };
+
+    let input = SafetyInput {
+        me: usize::MAX,
+        frame: &frame,
+        reach: 0.35,
+        velocity: Vec2::zeros(),
+        boundaries: &boundaries,
+        fleet_reach: 0.35,
+        fleet_speed: 0.0,
+    };
     let dt = 0.01;
     let mut run = |name: &str, twist: Twist, expect: SafetyOutcome| {
+        // Wheels already at the command: the limiter passes it as the nominal.
+        let limiter = DriveLimiter::with_wheels(wheels_from_twist(twist, &p.robot));
         let nominal = limiter.limit(twist, &p.robot, dt);
         let (_, outcome) = filter(nominal, &limiter, &input, &neighbours[..], &p.robot, &p.safety, dt);
         assert_eq!(outcome, expect, "{name}");
@@ -147,7 +169,7 @@ fn safety_filter(c: &mut Criterion) {
         });
     };
     run("safety_filter_8_8_nominal", Twist::new(0.02, 0.0), SafetyOutcome::Nominal);
-    run("safety_filter_8_8_qp", Twist::new(0.6, 0.0), SafetyOutcome::Modified);
+    run("safety_filter_8_8_qp", Twist::new(0.51, 0.0), SafetyOutcome::Modified);
 }
 
 criterion_group!(benches, laws, fleet_tick, safety_filter);

@@ -106,8 +106,12 @@ pub struct FleetController {
     views: Vec<Option<LeaderView>>,
     /// Per robot: its offset point and reach this tick, for the safety filter (None: no state).
     reaches: Vec<Option<Neighbour>>,
+    /// Per robot: its measured pose with its heading this tick.
+    frames: Vec<Frame>,
     /// The largest reach of the fleet this tick, m.
     fleet_reach: f64,
+    /// The largest measured P speed of the fleet this tick, m/s.
+    fleet_speed: f64,
     /// The offset points of the fleet, for each robot's nearest neighbours.
     grid: NeighbourGrid,
 }
@@ -143,7 +147,8 @@ impl FleetController {
         let views = vec![None; slots.len()];
         let grid = NeighbourGrid::new(slots.len(), GRID_CELL);
         let reaches = vec![None; slots.len()];
-        Self { slots, order: order.to_vec(), leaders, views, reaches, fleet_reach: 0.0, grid }
+        let frames = vec![Frame::new(Pose::default()); slots.len()];
+        Self { slots, order: order.to_vec(), leaders, views, reaches, frames, fleet_reach: 0.0, fleet_speed: 0.0, grid }
     }
 
     /// Number of robots.
@@ -241,6 +246,7 @@ impl FleetController {
     /// example interleaved with writing each command into a loaned sample.
     pub fn begin_tick(&mut self, now: f64, dt: f64, observations: &[Observation]) {
         self.fleet_reach = 0.0;
+        self.fleet_speed = 0.0;
         for (i, (slot, ob)) in self.slots.iter().zip(observations).enumerate() {
             self.reaches[i] = (ob.valid && ob.pose.is_finite()).then(|| {
                 let w = slot.limiter.wheels();
@@ -248,7 +254,11 @@ impl FleetController {
                 let p = &slot.params;
                 let reach = Reach::new(&p.robot, &p.safety, w.left.abs().max(w.right.abs()), age, dt).total();
                 self.fleet_reach = self.fleet_reach.max(reach);
-                Neighbour { point: ob.pose.offset_point(p.robot.a), reach }
+                let frame = Frame::new(ob.pose);
+                self.frames[i] = frame;
+                let velocity = frame.offset_point_velocity(p.robot.a, ob.twist);
+                self.fleet_speed = self.fleet_speed.max(velocity.norm());
+                Neighbour { point: frame.offset_point(p.robot.a), reach, velocity }
             });
         }
         self.grid.rebuild(&self.reaches);
@@ -266,14 +276,28 @@ impl FleetController {
     /// sub-goals.
     #[inline]
     pub fn step_robot(&mut self, i: usize, now: f64, dt: f64, obs: &Observation, goals: &[Vec2]) -> RobotCommand {
-        let world = Surroundings { grid: &self.grid, me: self.reaches[i], index: i, fleet_reach: self.fleet_reach };
+        let world = Surroundings {
+            grid: &self.grid,
+            frame: &self.frames[i],
+            me: self.reaches[i],
+            index: i,
+            fleet_reach: self.fleet_reach,
+            fleet_speed: self.fleet_speed,
+        };
         self.slots[i].step(&self.views, &world, now, dt, obs, goals)
     }
 
     /// Where the others are, as robot `i`'s safety filter needs it.
     #[inline]
     fn world(&self, i: usize) -> Surroundings<'_> {
-        Surroundings { grid: &self.grid, me: self.reaches[i], index: i, fleet_reach: self.fleet_reach }
+        Surroundings {
+            grid: &self.grid,
+            frame: &self.frames[i],
+            me: self.reaches[i],
+            index: i,
+            fleet_reach: self.fleet_reach,
+            fleet_speed: self.fleet_speed,
+        }
     }
 
     /// What [`FleetController::step_robot`] would return now (with the leader views of the
@@ -290,9 +314,12 @@ impl FleetController {
 /// Robot `i`'s view of the rest of the fleet in one tick.
 struct Surroundings<'a> {
     grid: &'a NeighbourGrid,
+    /// The robot's pose and heading as `begin_tick` saw it.
+    frame: &'a Frame,
     me: Option<Neighbour>,
     index: usize,
     fleet_reach: f64,
+    fleet_speed: f64,
 }
 
 impl Slot {
@@ -328,13 +355,14 @@ impl Slot {
         let nominal = self.limiter.limit(step.twist, &self.params.robot, dt);
         let (drive, safety) = match world.me {
             Some(me) if self.params.safety.enabled && step.mode != Mode::Failsafe => {
-                let frame = Frame::new(ob.pose);
                 let input = SafetyInput {
                     me: world.index,
-                    frame: &frame,
+                    frame: world.frame,
                     reach: me.reach,
+                    velocity: me.velocity,
                     boundaries: &ob.boundaries,
                     fleet_reach: world.fleet_reach,
+                    fleet_speed: world.fleet_speed,
                 };
                 filter(nominal, &self.limiter, &input, world.grid, &self.params.robot, &self.params.safety, dt)
             }

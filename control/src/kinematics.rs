@@ -73,6 +73,13 @@ impl Frame {
         self.origin() + a * self.heading
     }
 
+    /// [`offset_point_velocity`] without recomputing the heading: `q = M(theta) u`.
+    #[inline]
+    pub fn offset_point_velocity(&self, a: f64, u: Twist) -> Vec2 {
+        let (c, s) = (self.heading.x, self.heading.y);
+        Vec2::new(c * u.v - s * a * u.omega, s * u.v + c * a * u.omega)
+    }
+
     /// [`twist_for_offset_velocity`] without recomputing the heading.
     #[inline]
     pub fn twist_for_offset_velocity(&self, a: f64, q: Vec2) -> Twist {

@@ -137,8 +137,16 @@ fn filter_and_crowded_fleet_tick_allocate_nothing() {
     let frame = Frame::new(Pose::new(0.0, 0.0, 0.0));
     let mut wall = BoundarySet::empty(3.0);
     wall.offer(Boundary { distance: 0.36, normal: Vec2::new(1.0, 0.0) });
-    let others = [Neighbour { point: Vec2::new(0.0, 0.9), reach: 0.35 }];
-    let input = SafetyInput { me: 9, frame: &frame, reach: 0.34, boundaries: &wall, fleet_reach: 0.35 };
+    let others = [Neighbour { point: Vec2::new(0.0, 0.9), reach: 0.35, velocity: Vec2::zeros() }];
+    let input = SafetyInput {
+        me: 9,
+        frame: &frame,
+        reach: 0.34,
+        velocity: Vec2::zeros(),
+        boundaries: &wall,
+        fleet_reach: 0.35,
+        fleet_speed: 0.0,
+    };
     let mut outcomes = Vec::with_capacity(16);
     let before = crate::alloc_count::allocations();
     for (v, wheels) in [(0.0, 0.0), (0.4, 2.0), (0.4, 8.0)] {

@@ -149,6 +149,8 @@ pub struct Neighbour {
     pub point: Vec2,
     /// Its reach ([`Reach::total`]), m.
     pub reach: f64,
+    /// The velocity of its P as last measured, m/s.
+    pub velocity: Vec2,
 }
 
 /// The disc around P that a robot may occupy before it can stop, and its parts.
@@ -220,18 +222,22 @@ pub struct SafetyInput<'a> {
     pub frame: &'a Frame,
     /// Its reach.
     pub reach: f64,
+    /// The velocity of its P as last measured (what the others see of it), m/s.
+    pub velocity: Vec2,
     /// The obstacle pieces its sensor reported, normals in the robot frame.
     pub boundaries: &'a BoundarySet,
     /// The largest reach of any robot of the fleet, m.
     pub fleet_reach: f64,
+    /// The largest measured P speed of any robot of the fleet, m/s.
+    pub fleet_speed: f64,
 }
 
 /// The filtered command of one robot and what the filter did.
 ///
 /// `nominal` is the limiter's output for the law's command (`limiter.limit(raw)`), `limiter`
 /// the robot's limiter before this tick, `others` the rest of the fleet. Only robots within
-/// `reach + fleet_reach + 2 vP_max / rate` can constrain a command of at most `vP_max` (their
-/// barrier allows `n . q <= rate D / 2`), so the filter looks no farther. Allocation-free;
+/// `reach + fleet_reach + (2 vP_max + |v| + fleet_speed) / rate` can constrain a command of at
+/// most `vP_max`, so the filter looks no farther. Allocation-free;
 /// bounded time (one quadratic program of at most 20 half-planes).
 pub fn filter<S: NeighbourSource + ?Sized>(
     nominal: DriveCommand,
@@ -251,20 +257,36 @@ pub fn filter<S: NeighbourSource + ?Sized>(
         let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
         HalfPlane::new(n, rate * (b.distance - input.reach))
     };
+    // Each robot of a pair takes half of the change that the pair's barrier asks of their
+    // measured velocities (reciprocal, as ORCA splits it): `n . q_i <= rate D / 2 + n . (v_i +
+    // v_j) / 2`. The two halves add up to `n . (q_i - q_j) <= rate D`; two robots that keep
+    // their distance (a column at one speed) are left alone.
     let robot_plane = |nb: &Neighbour, dist: f64| {
         // Coincident points: any direction is as good; this one is deterministic.
         let n = if dist > 1e-9 { (nb.point - p) / dist } else { Vec2::new(1.0, 0.0) };
-        HalfPlane::new(n, 0.5 * rate * (dist - input.reach - nb.reach))
+        let shared = 0.5 * n.dot(&(input.velocity + nb.velocity));
+        HalfPlane::new(n, 0.5 * rate * (dist - input.reach - nb.reach) + shared)
     };
-    let relevance = input.reach + input.fleet_reach + 2.0 * robot.max_point_speed / rate;
+    // Farther than this, a robot's barrier allows every command of at most vP_max.
+    let speeds = input.velocity.norm() + input.fleet_speed;
+    let relevance = input.reach + input.fleet_reach + (2.0 * robot.max_point_speed + speeds) / rate;
     // Pieces the sensor may have left out lie beyond its horizon (NaN counts as nothing known).
     let cap_obstacles = rate * (input.boundaries.horizon().max(0.0) - input.reach);
-    // The fast path: is the nominal command inside every barrier?
+    // The fast path: is the nominal command inside every barrier? (The normals are unit
+    // vectors: the half-planes need no normalising for this test.)
     let mut safe = q_nom.norm() <= cap_obstacles
-        && input.boundaries.as_slice().iter().all(|b| obstacle_plane(b).is_some_and(|h| h.violation(q_nom) <= 0.0));
+        && input.boundaries.as_slice().iter().all(|b| {
+            let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
+            n.dot(&q_nom) <= rate * (b.distance - input.reach)
+        });
     if safe {
-        others.for_each_within(input.me, p, relevance, |nb, dist| {
-            safe &= robot_plane(&nb, dist).is_some_and(|h| h.violation(q_nom) <= 0.0);
+        // Only robots nearer than this can be in the way of the nominal command itself.
+        let near = input.reach + input.fleet_reach + (2.0 * q_nom.norm() + speeds) / rate;
+        others.for_each_within(input.me, p, near.min(relevance), |nb, dist| {
+            let w = nb.point - p;
+            // n . q <= rate D / 2 + n . (v_i + v_j) / 2, multiplied by the distance.
+            let bound = 0.5 * (rate * (dist - input.reach - nb.reach) * dist + w.dot(&(input.velocity + nb.velocity)));
+            safe &= dist > 1e-9 && w.dot(&q_nom) <= bound;
         });
     }
     if safe {
@@ -283,7 +305,7 @@ pub fn filter<S: NeighbourSource + ?Sized>(
         }
     }
     // Robots beyond the horizon (left out of a full list) bound the speed.
-    let cap_robots = 0.5 * rate * (horizon - input.reach - input.fleet_reach);
+    let cap_robots = 0.5 * (rate * (horizon - input.reach - input.fleet_reach) - speeds);
     push_drive_limits(&mut planes, frame, robot, limiter, dt);
     let radius = cap_obstacles.min(cap_robots).clamp(0.0, robot.max_point_speed);
     match nearest_feasible(planes.as_slice(), radius, q_nom) {

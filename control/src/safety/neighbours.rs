@@ -38,7 +38,7 @@ pub struct NeighbourList {
 
 impl Default for NeighbourList {
     fn default() -> Self {
-        let none = Neighbour { point: Vec2::zeros(), reach: 0.0 };
+        let none = Neighbour { point: Vec2::zeros(), reach: 0.0, velocity: Vec2::zeros() };
         Self { items: [none; MAX_NEIGHBOURS], distances: [f64::INFINITY; MAX_NEIGHBOURS], len: 0 }
     }
 }
@@ -80,7 +80,9 @@ impl NeighbourList {
 struct Member {
     point: Vec2,
     reach: f64,
+    velocity: Vec2,
     index: usize,
+    cell: (i64, i64),
 }
 
 /// The grid. Built for a fleet size once; [`NeighbourGrid::rebuild`] and the queries allocate
@@ -146,7 +148,9 @@ impl NeighbourGrid {
             let b = self.bucket_of[i];
             if let (true, Some(n)) = (b != usize::MAX, points[i]) {
                 self.starts[b + 1] -= 1;
-                self.members[self.starts[b + 1] as usize] = Member { point: n.point, reach: n.reach, index: i };
+                let cell = self.cell_of(n.point);
+                self.members[self.starts[b + 1] as usize] =
+                    Member { point: n.point, reach: n.reach, velocity: n.velocity, index: i, cell };
             }
         }
         self.starts.copy_within(1.., 0);
@@ -173,26 +177,21 @@ impl NeighbourSource for NeighbourGrid {
             for m in &self.members[..self.starts[self.mask + 1] as usize] {
                 let d2 = (m.point - p).norm_squared();
                 if m.index != me && d2 <= r2 {
-                    f(Neighbour { point: m.point, reach: m.reach }, d2.sqrt());
+                    f(Neighbour { point: m.point, reach: m.reach, velocity: m.velocity }, d2.sqrt());
                 }
             }
             return;
         }
-        let mut seen = [usize::MAX; (MAX_CELLS_PER_AXIS * MAX_CELLS_PER_AXIS) as usize];
-        let mut k = 0;
         let r2 = range * range;
         for cx in lo.0..=hi.0 {
             for cy in lo.1..=hi.1 {
                 let b = self.bucket((cx, cy));
-                if seen[..k].contains(&b) {
-                    continue;
-                }
-                seen[k] = b;
-                k += 1;
-                for m in &self.members[self.starts[b] as usize..self.starts[b + 1] as usize] {
+                // Members of other cells that share the bucket are visited with their own cell.
+                let members = &self.members[self.starts[b] as usize..self.starts[b + 1] as usize];
+                for m in members.iter().filter(|m| m.cell == (cx, cy)) {
                     let d2 = (m.point - p).norm_squared();
                     if d2 <= r2 && m.index != me {
-                        f(Neighbour { point: m.point, reach: m.reach }, d2.sqrt());
+                        f(Neighbour { point: m.point, reach: m.reach, velocity: m.velocity }, d2.sqrt());
                     }
                 }
             }
@@ -217,6 +216,7 @@ mod tests {
                     (k % 9 != 4).then(|| Neighbour {
                         point: Vec2::new(uniform(&mut g, -spread, spread), uniform(&mut g, -spread, spread)),
                         reach: k as f64,
+                        velocity: Vec2::zeros(),
                     })
                 })
                 .collect();

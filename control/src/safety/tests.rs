@@ -63,7 +63,7 @@ fn reach_of(robot: &RobotParams, wheels: WheelSpeeds, dt: f64) -> f64 {
 }
 
 fn input<'a>(frame: &'a Frame, reach: f64, b: &'a BoundarySet) -> SafetyInput<'a> {
-    SafetyInput { me: 0, frame, reach, boundaries: b, fleet_reach: reach }
+    SafetyInput { me: 0, frame, reach, velocity: Vec2::zeros(), boundaries: b, fleet_reach: reach, fleet_speed: 0.0 }
 }
 
 const NOBODY: [Neighbour; 0] = [];
@@ -155,13 +155,20 @@ proptest! {
         let empty = BoundarySet::empty(3.0);
         let mut next = [Vec2::zeros(); 2];
         let mut braked = false;
+        // Both robots see the same measured velocities (those of their wheels now).
+        let vel = [0, 1].map(|k| frames[k].offset_point_velocity(robot.a, twist_from_wheels(wheels[k], &robot)));
         for k in 0..2 {
-            let other = [Neighbour { point: pts[1 - k], reach: reach[1 - k] }];
+            let other = [Neighbour { point: pts[1 - k], reach: reach[1 - k], velocity: vel[1 - k] }];
             let limiter = DriveLimiter::with_wheels(wheels[k]);
             // Nominal: straight at the other robot, fast.
             let toward = pts[1 - k] - pts[k];
             let nominal = limiter.limit(frames[k].twist_for_offset_velocity(robot.a, toward * 10.0), &robot, dt);
-            let fleet = SafetyInput { fleet_reach: reach[0].max(reach[1]), ..input(&frames[k], reach[k], &empty) };
+            let fleet = SafetyInput {
+                fleet_reach: reach[0].max(reach[1]),
+                velocity: vel[k],
+                fleet_speed: vel[0].norm().max(vel[1].norm()),
+                ..input(&frames[k], reach[k], &empty)
+            };
             let (out, outcome) = filter(nominal, &limiter, &fleet, &other[..], &robot, &safety, dt);
             braked |= outcome == SafetyOutcome::Braked;
             next[k] = drive(poses[k], wheels[k], out.wheels, &robot, dt).0.offset_point(robot.a);
@@ -226,7 +233,7 @@ fn nothing_near_leaves_the_command_alone() {
         let nominal = limiter.limit(Twist::new(uniform(&mut g, -1.0, 1.0), uniform(&mut g, -5.0, 5.0)), &robot, 0.05);
         let frame = Frame::new(pose);
         let empty = BoundarySet::empty(3.0);
-        let far = [Neighbour { point: Vec2::new(2.9, 0.0), reach: 0.4 }];
+        let far = [Neighbour { point: Vec2::new(2.9, 0.0), reach: 0.4, velocity: Vec2::zeros() }];
         let (out, outcome) =
             filter(nominal, &limiter, &input(&frame, 0.4, &empty), &far[..], &robot, &SafetyParams::default(), 0.05);
         assert_eq!((out, outcome), (nominal, SafetyOutcome::Nominal));
