@@ -276,28 +276,15 @@ impl FleetController {
     /// sub-goals.
     #[inline]
     pub fn step_robot(&mut self, i: usize, now: f64, dt: f64, obs: &Observation, goals: &[Vec2]) -> RobotCommand {
-        let world = Surroundings {
-            grid: &self.grid,
-            frame: &self.frames[i],
-            me: self.reaches[i],
-            index: i,
-            fleet_reach: self.fleet_reach,
-            fleet_speed: self.fleet_speed,
-        };
+        // Field by field: the slot is borrowed mutably beside the others.
+        let world = Surroundings::of(&self.grid, &self.frames, &self.reaches, (self.fleet_reach, self.fleet_speed), i);
         self.slots[i].step(&self.views, &world, now, dt, obs, goals)
     }
 
     /// Where the others are, as robot `i`'s safety filter needs it.
     #[inline]
     fn world(&self, i: usize) -> Surroundings<'_> {
-        Surroundings {
-            grid: &self.grid,
-            frame: &self.frames[i],
-            me: self.reaches[i],
-            index: i,
-            fleet_reach: self.fleet_reach,
-            fleet_speed: self.fleet_speed,
-        }
+        Surroundings::of(&self.grid, &self.frames, &self.reaches, (self.fleet_reach, self.fleet_speed), i)
     }
 
     /// What [`FleetController::step_robot`] would return now (with the leader views of the
@@ -320,6 +307,21 @@ struct Surroundings<'a> {
     index: usize,
     fleet_reach: f64,
     fleet_speed: f64,
+}
+
+impl<'a> Surroundings<'a> {
+    /// Robot `i`'s surroundings from the controller's per-tick data; `fleet` is the fleet's
+    /// largest reach and speed.
+    #[inline]
+    fn of(
+        grid: &'a NeighbourGrid,
+        frames: &'a [Frame],
+        reaches: &[Option<Neighbour>],
+        fleet: (f64, f64),
+        i: usize,
+    ) -> Self {
+        Self { grid, frame: &frames[i], me: reaches[i], index: i, fleet_reach: fleet.0, fleet_speed: fleet.1 }
+    }
 }
 
 impl Slot {

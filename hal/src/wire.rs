@@ -24,6 +24,10 @@ pub mod command_flags {
     pub const LIMITED: u8 = 1 << 1;
     /// The robot is to stop (FAILSAFE, ARRIVED, shutdown): wheels zero.
     pub const STOP: u8 = 1 << 2;
+    /// The safety filter replaced the nominal command by the nearest safe one.
+    pub const SAFETY_MODIFIED: u8 = 1 << 3;
+    /// The safety filter found no safe command: the robot brakes at its limit.
+    pub const SAFETY_BRAKED: u8 = 1 << 4;
 }
 
 /// State of one robot, published by the HAL side on `.../state`.
@@ -152,6 +156,8 @@ pub struct StatusMsg {
     pub max_compute_ns: u64,
     /// Largest wake-up latency in the last status period, ns.
     pub max_wakeup_ns: u64,
+    /// Commands the safety filter changed so far (modified or braking), over all robots.
+    pub safety_interventions: u64,
     /// Number of robots described.
     pub robots: u32,
     /// Robots in FAILSAFE.
@@ -180,6 +186,7 @@ impl Default for StatusMsg {
             deadline_misses: 0,
             max_compute_ns: 0,
             max_wakeup_ns: 0,
+            safety_interventions: 0,
             robots: 0,
             failsafe: 0,
             blocked_robot: NO_ROBOT,
@@ -221,6 +228,6 @@ mod tests {
     fn payloads_have_fixed_sizes_without_implicit_padding() {
         assert_eq!(std::mem::size_of::<StateMsg>(), 8 * 12 + 3 * 8 * MAX_BOUNDARIES + 4 * 4);
         assert_eq!(std::mem::size_of::<CommandMsg>(), 8 * 8 + 8);
-        assert_eq!(std::mem::size_of::<StatusMsg>(), 8 * 5 + 4 * 4 + BLOCKED_REASON_BYTES + MAX_STATUS_ROBOTS);
+        assert_eq!(std::mem::size_of::<StatusMsg>(), 8 * 6 + 4 * 4 + BLOCKED_REASON_BYTES + MAX_STATUS_ROBOTS);
     }
 }

@@ -16,6 +16,7 @@ use formation_control::error::ControlError;
 use formation_control::fleet::{FleetController, Observation, RobotCommand};
 use formation_control::kinematics::{Pose, Twist};
 use formation_control::laws::obstacle::ObstacleObs;
+use formation_control::safety::SafetyOutcome;
 use formation_control::vec2::Vec2;
 use formation_hal::channels::{ChannelError, Channels, Publisher};
 use formation_hal::ports::LoopPorts;
@@ -301,6 +302,7 @@ impl ControlLoop {
             observations[i].is_new = false;
             unstepped[i] = false;
             commands_out[i] = c;
+            status_msg.safety_interventions += u64::from(c.safety.intervened());
             if let Some(step) = c.step {
                 if let Some(t) = step.transition {
                     queue_transition(events, goal_port.as_mut(), dropped_events, now_ns, i, t, step.fault);
@@ -446,6 +448,11 @@ fn command_msg(c: &RobotCommand, now_ns: u64, seq: u64, state_seq: u64, state_pu
         flags |= if s.guarded { command_flags::GUARDED } else { 0 };
     }
     flags |= if c.drive.limited { command_flags::LIMITED } else { 0 };
+    flags |= match c.safety {
+        SafetyOutcome::Modified => command_flags::SAFETY_MODIFIED,
+        SafetyOutcome::Braked => command_flags::SAFETY_BRAKED,
+        SafetyOutcome::Off | SafetyOutcome::Nominal => 0,
+    };
     CommandMsg {
         stamp_ns: now_ns,
         seq,
