@@ -17,6 +17,7 @@ use formation_control::laws::nav::navigate;
 use formation_control::laws::obstacle::{AvoidReference, ObstacleObs, avoid};
 use formation_control::laws::slide::slide;
 use formation_control::params::Params;
+use formation_control::safety::neighbours::{NeighbourGrid, NeighbourSource};
 use formation_control::safety::{Boundary, BoundarySet, Neighbour, SafetyInput, SafetyOutcome, filter};
 use formation_control::vec2::Vec2;
 use std::hint::black_box;
@@ -67,7 +68,12 @@ fn laws(c: &mut Criterion) {
         let view = LeaderView::new(leader, 0.01, true);
         b.iter(|| {
             a.step(
-                black_box(&FollowerInput { pose, data_age: 0.0, obstacle: Some(ob), leaders: [Some(&view), None] }),
+                black_box(&FollowerInput {
+                    frame: Frame::new(pose),
+                    data_age: 0.0,
+                    obstacle: Some(ob),
+                    leaders: [Some(&view), None],
+                }),
                 &p,
             )
         })
@@ -172,5 +178,27 @@ fn safety_filter(c: &mut Criterion) {
     run("safety_filter_8_8_qp", Twist::new(0.51, 0.0), SafetyOutcome::Modified);
 }
 
-criterion_group!(benches, laws, fleet_tick, safety_filter);
+/// The neighbour grid of `fleet_tick_1024`'s fleet: one rebuild, and one robot's query.
+fn neighbour_grid(c: &mut Criterion) {
+    let points: Vec<Option<Neighbour>> = (0..1024)
+        .map(|k| {
+            let (row, col) = (k / 32, k % 32);
+            let point = Vec2::new(-(row as f64), col as f64 - 15.5);
+            Some(Neighbour { point, reach: 0.37, velocity: Vec2::new(0.3, 0.0) })
+        })
+        .collect();
+    let mut grid = NeighbourGrid::new(points.len(), 1.0);
+    c.bench_function("neighbour_grid_rebuild_1024", |b| b.iter(|| grid.rebuild(black_box(&points))));
+    let mut k = 0;
+    c.bench_function("neighbour_grid_query_1_04m", |b| {
+        b.iter(|| {
+            k = (k + 37) % 1024;
+            let mut sum = 0.0;
+            grid.for_each_within(k, points[k].unwrap().point, black_box(1.04), |n, d2| sum += n.reach + d2);
+            sum
+        })
+    });
+}
+
+criterion_group!(benches, laws, fleet_tick, safety_filter, neighbour_grid);
 criterion_main!(benches);

@@ -12,12 +12,14 @@ use crate::laws::LeaderState;
 use crate::laws::obstacle::ObstacleObs;
 use crate::params::Params;
 use crate::safety::neighbours::NeighbourGrid;
-use crate::safety::{BoundarySet, Neighbour, Reach, SafetyInput, SafetyOutcome, filter};
+use crate::safety::{BoundarySet, Neighbour, ReachModel, SafetyInput, SafetyOutcome, filter};
 use crate::vec2::Vec2;
 
-/// Side of the neighbour grid's cells, m: about the distance within which another robot can
-/// constrain a command (two reaches and the speed over the barrier gain).
-const GRID_CELL: f64 = 1.5;
+/// Side of the neighbour grid's cells, m: somewhat less than the distance within which another
+/// robot can constrain a command (two reaches and the speeds over the barrier gain), so that a
+/// query's runs of cells hold few robots beyond its radius (`neighbour_grid_query`: 1.5 m 40 ns,
+/// 1.0 m 36 ns, 0.75 m 37 ns).
+const GRID_CELL: f64 = 1.0;
 
 /// How one robot is controlled.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -91,6 +93,8 @@ enum Automaton {
 #[derive(Debug, Clone, Copy)]
 struct Slot {
     params: Params,
+    /// The parameter-only part of the robot's reach.
+    reach: ReachModel,
     automaton: Automaton,
     limiter: DriveLimiter,
 }
@@ -106,8 +110,10 @@ pub struct FleetController {
     views: Vec<Option<LeaderView>>,
     /// Per robot: its offset point and reach this tick, for the safety filter (None: no state).
     reaches: Vec<Option<Neighbour>>,
-    /// Per robot: its measured pose with its heading this tick.
-    frames: Vec<Frame>,
+    /// Per robot: its measured pose with its heading this tick (None: no usable pose).
+    frames: Vec<Option<Frame>>,
+    /// Some robot runs the safety filter (else the reaches and the grid are not computed).
+    any_filter: bool,
     /// The largest reach of the fleet this tick, m.
     fleet_reach: f64,
     /// The largest measured P speed of the fleet this tick, m/s.
@@ -124,6 +130,7 @@ impl FleetController {
             .iter()
             .map(|s| Slot {
                 params: s.params,
+                reach: ReachModel::new(&s.params.robot, &s.params.safety),
                 automaton: match s.role {
                     RobotRole::Leader => Automaton::Leader(LeaderAutomaton::new()),
                     RobotRole::Follower { spec, leaders } => {
@@ -147,8 +154,20 @@ impl FleetController {
         let views = vec![None; slots.len()];
         let grid = NeighbourGrid::new(slots.len(), GRID_CELL);
         let reaches = vec![None; slots.len()];
-        let frames = vec![Frame::new(Pose::default()); slots.len()];
-        Self { slots, order: order.to_vec(), leaders, views, reaches, frames, fleet_reach: 0.0, fleet_speed: 0.0, grid }
+        let frames = vec![None; slots.len()];
+        let any_filter = slots.iter().any(|s| s.params.safety.enabled);
+        Self {
+            slots,
+            order: order.to_vec(),
+            leaders,
+            views,
+            reaches,
+            frames,
+            any_filter,
+            fleet_reach: 0.0,
+            fleet_speed: 0.0,
+            grid,
+        }
     }
 
     /// Number of robots.
@@ -201,6 +220,8 @@ impl FleetController {
     /// Replaces the parameters of robot `i` (validated by the caller).
     pub fn set_params(&mut self, i: usize, params: Params) {
         self.slots[i].params = params;
+        self.slots[i].reach = ReachModel::new(&params.robot, &params.safety);
+        self.any_filter = self.slots.iter().any(|s| s.params.safety.enabled);
     }
 
     /// Replaces the formation slot of follower `i`; leaders are ignored.
@@ -248,20 +269,24 @@ impl FleetController {
         self.fleet_reach = 0.0;
         self.fleet_speed = 0.0;
         for (i, (slot, ob)) in self.slots.iter().zip(observations).enumerate() {
-            self.reaches[i] = (ob.valid && ob.pose.is_finite()).then(|| {
+            let frame = (ob.valid && ob.pose.is_finite()).then(|| Frame::new(ob.pose));
+            self.frames[i] = frame;
+            self.reaches[i] = frame.filter(|_| self.any_filter).map(|frame| {
                 let w = slot.limiter.wheels();
                 let age = if ob.unhealthy { f64::INFINITY } else { now - ob.stamp };
-                let p = &slot.params;
-                let reach = Reach::new(&p.robot, &p.safety, w.left.abs().max(w.right.abs()), age, dt).total();
+                let reach = slot.reach.reach(w.left.abs().max(w.right.abs()), age, dt).total();
                 self.fleet_reach = self.fleet_reach.max(reach);
-                let frame = Frame::new(ob.pose);
-                self.frames[i] = frame;
-                let velocity = frame.offset_point_velocity(p.robot.a, ob.twist);
-                self.fleet_speed = self.fleet_speed.max(velocity.norm());
-                Neighbour { point: frame.offset_point(p.robot.a), reach, velocity }
+                let a = slot.params.robot.a;
+                let velocity = frame.offset_point_velocity(a, ob.twist);
+                self.fleet_speed = self.fleet_speed.max(velocity.norm_squared());
+                Neighbour { point: frame.offset_point(a), reach, velocity }
             });
         }
-        self.grid.rebuild(&self.reaches);
+        // The squares' maximum, then one root.
+        self.fleet_speed = self.fleet_speed.sqrt();
+        if self.any_filter {
+            self.grid.rebuild(&self.reaches);
+        }
         for &j in &self.leaders {
             let lo = &observations[j];
             self.views[j] = lo.valid.then(|| {
@@ -301,8 +326,8 @@ impl FleetController {
 /// Robot `i`'s view of the rest of the fleet in one tick.
 struct Surroundings<'a> {
     grid: &'a NeighbourGrid,
-    /// The robot's pose and heading as `begin_tick` saw it.
-    frame: &'a Frame,
+    /// The robot's pose and heading as `begin_tick` saw it (None: no usable pose).
+    frame: Option<Frame>,
     me: Option<Neighbour>,
     index: usize,
     fleet_reach: f64,
@@ -315,12 +340,12 @@ impl<'a> Surroundings<'a> {
     #[inline]
     fn of(
         grid: &'a NeighbourGrid,
-        frames: &'a [Frame],
+        frames: &[Option<Frame>],
         reaches: &[Option<Neighbour>],
         fleet: (f64, f64),
         i: usize,
     ) -> Self {
-        Self { grid, frame: &frames[i], me: reaches[i], index: i, fleet_reach: fleet.0, fleet_speed: fleet.1 }
+        Self { grid, frame: frames[i], me: reaches[i], index: i, fleet_reach: fleet.0, fleet_speed: fleet.1 }
     }
 }
 
@@ -345,8 +370,10 @@ impl Slot {
             }
             Automaton::Follower { automaton, leaders } => {
                 let view = |j: Option<usize>| views[j?].as_ref();
+                // begin_tick computed the heading of every robot with a usable pose.
+                let frame = world.frame.unwrap_or_else(|| Frame::new(ob.pose));
                 let input = FollowerInput {
-                    pose: ob.pose,
+                    frame,
                     data_age: age,
                     obstacle: ob.obstacle,
                     leaders: [view(leaders[0]), view(leaders[1])],
@@ -355,11 +382,11 @@ impl Slot {
             }
         };
         let nominal = self.limiter.limit(step.twist, &self.params.robot, dt);
-        let (drive, safety) = match world.me {
-            Some(me) if self.params.safety.enabled && step.mode != Mode::Failsafe => {
+        let (drive, safety) = match (world.me, &world.frame) {
+            (Some(me), Some(frame)) if self.params.safety.enabled && step.mode != Mode::Failsafe => {
                 let input = SafetyInput {
                     me: world.index,
-                    frame: world.frame,
+                    frame,
                     reach: me.reach,
                     velocity: me.velocity,
                     boundaries: &ob.boundaries,

@@ -8,7 +8,7 @@ use crate::automaton::{
 use crate::chatter::chatter_stats;
 use crate::drive::DriveLimiter;
 use crate::fleet::{FleetController, Observation, RobotCommand, RobotRole, RobotSetup};
-use crate::kinematics::{Pose, Twist, integrate};
+use crate::kinematics::{Frame, Pose, Twist, integrate};
 use crate::laws::LeaderState;
 use crate::laws::ll::{LegGeometry, LlSlot, ll_control};
 use crate::laws::lpsi::{LPsiGeometry, LPsiMemory, LPsiSlot, lpsi_control};
@@ -503,8 +503,10 @@ fn dropout(gap: f64) -> (Option<f64>, Option<f64>, f64, bool, f64) {
             last_msg = (t, leader.state());
         }
         let view = LeaderView::new(last_msg.1, t - last_msg.0, is_new);
-        let out =
-            aut.step(&FollowerInput { pose: f, data_age: 0.0, obstacle: None, leaders: [Some(&view), None] }, &fp);
+        let out = aut.step(
+            &FollowerInput { frame: Frame::new(f), data_age: 0.0, obstacle: None, leaders: [Some(&view), None] },
+            &fp,
+        );
         if out.mode == Mode::Failsafe && failsafe_at.is_none() {
             failsafe_at = Some(t);
         }

@@ -3,7 +3,7 @@
 use super::guard_table::{AvoidMemory, ObstacleView, Phase, next_phase};
 use super::{Mode, StepOutput, fresh, transition};
 use crate::error::ControlError;
-use crate::kinematics::{Frame, Pose, integrate};
+use crate::kinematics::{Frame, integrate};
 use crate::laws::ll::{LlSlot, ll_control_frames};
 use crate::laws::lpsi::{LPsiMemory, LPsiSlot, LPsiTarget, lpsi_point_velocity_frames};
 use crate::laws::obstacle::{AvoidReference, ObstacleObs, avoid};
@@ -69,8 +69,8 @@ impl LeaderView {
 /// What the follower automaton sees in one tick.
 #[derive(Debug, Clone, Copy)]
 pub struct FollowerInput<'a> {
-    /// Own pose.
-    pub pose: Pose,
+    /// Own pose with its heading (computed once per tick, shared with the safety filter).
+    pub frame: Frame,
     /// Age of the own pose and obstacle data, s.
     pub data_age: f64,
     /// Nearest obstacle within sensing range, if any.
@@ -147,7 +147,7 @@ impl FollowerAutomaton {
             return StepOutput::stopped(Mode::Failsafe, transition(from, Mode::Failsafe), 0, fault);
         }
         let leaders = [input.leaders[0].map(LeaderView::now), input.leaders[1].map(LeaderView::now)];
-        let frame = Frame::new(input.pose);
+        let frame = input.frame;
         // F1: recovery after N consecutive fresh ticks that brought new messages.
         if self.mode == Mode::Failsafe {
             if input.leaders[..need].iter().all(|l| l.is_some_and(|l| l.is_new)) {
@@ -167,7 +167,7 @@ impl FollowerAutomaton {
             Err(e) => return self.finish(from, Err(e)),
         };
         let p = frame.offset_point(params.robot.a);
-        let view = input.obstacle.map(|o| ObstacleView::new(o, p, input.pose.theta));
+        let view = input.obstacle.map(|o| ObstacleView::new(o, p, frame.pose.theta));
         let phase = next_phase(
             self.phase(),
             &mut self.memory,
@@ -185,7 +185,7 @@ impl FollowerAutomaton {
         };
         let out = match (self.mode, input.obstacle, leaders[0].map(LeaderFrame::state)) {
             (Mode::Avoid, Some(ob), Some(l1)) => avoid(
-                &input.pose,
+                &frame.pose,
                 &ob,
                 &AvoidReference::Leader { leader: l1, l_d: self.spec.first_distance() },
                 self.memory.side,
@@ -204,7 +204,7 @@ impl FollowerAutomaton {
                     params.slide.min_follower_speed,
                     params.robot.max_point_speed,
                 );
-                slide(&input.pose, &ob, self.memory.side, speed, params.slide.k_s, params.robot.a)
+                slide(&frame.pose, &ob, self.memory.side, speed, params.slide.k_s, params.robot.a)
             }
             _ => nominal,
         };
@@ -259,7 +259,7 @@ fn lpsi_target(spec: &FormationSpec) -> Option<LPsiTarget> {
 }
 
 fn validate(input: &FollowerInput, need: usize) -> Option<ControlError> {
-    if !input.pose.is_finite() {
+    if !input.frame.pose.is_finite() || !input.frame.heading.x.is_finite() || !input.frame.heading.y.is_finite() {
         return Some(ControlError::NonFinite("pose"));
     }
     if input.obstacle.is_some_and(|o| !o.is_finite()) {

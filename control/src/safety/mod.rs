@@ -170,24 +170,65 @@ impl Reach {
     /// The reach of a robot whose wheels last turned at `wheels_max` (the larger of the two,
     /// rad/s), with data `age` s old, for a period `dt`.
     pub fn new(robot: &RobotParams, safety: &SafetyParams, wheels_max: f64, age: f64, dt: f64) -> Self {
-        let r = robot.wheel_radius;
-        // |q| <= r m sqrt(1 + (2a/b)^2) for wheel speeds of at most m.
-        let kappa = (1.0 + (2.0 * robot.a / robot.track_width).powi(2)).sqrt();
-        let wheel = (wheels_max.abs() + robot.max_wheel_accel * dt).min(robot.max_wheel_speed);
-        let speed = (r * wheel * kappa).min(robot.max_point_speed);
-        // Braking scales both wheels down linearly: P's speed falls linearly to zero.
-        let braking = speed * wheel / (2.0 * robot.max_wheel_accel);
-        // In one period P deviates from `q dt` by the arc of the turn and the wheels' ramp.
-        let max_turn = 2.0 * r * robot.max_wheel_speed / robot.track_width;
-        let max_accel = r * robot.max_wheel_accel * kappa;
-        let step = 0.5 * dt * dt * (speed * max_turn + max_accel);
-        let age = speed * age.clamp(0.0, safety.max_age);
-        Self { speed, braking, body: robot.radius + robot.a + safety.margin + step, age }
+        ReachModel::new(robot, safety).reach(wheels_max, age, dt)
     }
 
     /// The whole reach, m.
     pub fn total(&self) -> f64 {
         self.body + self.braking + self.age
+    }
+}
+
+/// The parts of a robot's [`Reach`] that depend on its parameters only, computed once (the
+/// square root and divisions stay out of the tick).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReachModel {
+    /// `r sqrt(1 + (2a/b)^2)`: the largest P speed per rad/s of wheel speed, m/rad.
+    speed_per_wheel: f64,
+    max_wheel_speed: f64,
+    max_wheel_accel: f64,
+    inv_2_wheel_accel: f64,
+    max_point_speed: f64,
+    /// Fastest turn at full wheel speed, rad/s.
+    max_turn: f64,
+    /// Largest P acceleration, m/s^2.
+    max_accel: f64,
+    /// `R + a + margin`, m.
+    rest: f64,
+    max_age: f64,
+}
+
+impl ReachModel {
+    /// The model of a robot with these parameters.
+    pub fn new(robot: &RobotParams, safety: &SafetyParams) -> Self {
+        let r = robot.wheel_radius;
+        // |q| <= r m sqrt(1 + (2a/b)^2) for wheel speeds of at most m.
+        let speed_per_wheel = r * (1.0 + (2.0 * robot.a / robot.track_width).powi(2)).sqrt();
+        Self {
+            speed_per_wheel,
+            max_wheel_speed: robot.max_wheel_speed,
+            max_wheel_accel: robot.max_wheel_accel,
+            inv_2_wheel_accel: 1.0 / (2.0 * robot.max_wheel_accel),
+            max_point_speed: robot.max_point_speed,
+            max_turn: 2.0 * r * robot.max_wheel_speed / robot.track_width,
+            max_accel: speed_per_wheel * robot.max_wheel_accel,
+            rest: robot.radius + robot.a + safety.margin,
+            max_age: safety.max_age,
+        }
+    }
+
+    /// The reach of a robot whose wheels last turned at `wheels_max` (the larger of the two,
+    /// rad/s), with data `age` s old, for a period `dt`.
+    #[inline]
+    pub fn reach(&self, wheels_max: f64, age: f64, dt: f64) -> Reach {
+        let wheel = (wheels_max.abs() + self.max_wheel_accel * dt).min(self.max_wheel_speed);
+        let speed = (self.speed_per_wheel * wheel).min(self.max_point_speed);
+        // Braking scales both wheels down linearly: P's speed falls linearly to zero.
+        let braking = speed * wheel * self.inv_2_wheel_accel;
+        // In one period P deviates from `q dt` by the arc of the turn and the wheels' ramp.
+        let step = 0.5 * dt * dt * (speed * self.max_turn + self.max_accel);
+        let age = speed * age.clamp(0.0, self.max_age);
+        Reach { speed, braking, body: self.rest + step, age }
     }
 }
 
@@ -252,6 +293,7 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     let p = frame.offset_point(robot.a);
     let q_nom = point_velocity(frame, robot.a, nominal.twist);
     let rate = (safety.gain * dt).min(1.0) / dt;
+    let inv_rate = 1.0 / rate;
     let (c, s) = (frame.heading.x, frame.heading.y);
     let obstacle_plane = |b: &Boundary| {
         let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
@@ -269,24 +311,29 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     };
     // Farther than this, a robot's barrier allows every command of at most vP_max.
     let speeds = input.velocity.norm() + input.fleet_speed;
-    let relevance = input.reach + input.fleet_reach + (2.0 * robot.max_point_speed + speeds) / rate;
+    let relevance = input.reach + input.fleet_reach + (2.0 * robot.max_point_speed + speeds) * inv_rate;
     // Pieces the sensor may have left out lie beyond its horizon (NaN counts as nothing known).
     let cap_obstacles = rate * (input.boundaries.horizon().max(0.0) - input.reach);
     // The fast path: is the nominal command inside every barrier? (The normals are unit
     // vectors: the half-planes need no normalising for this test.)
-    let mut safe = q_nom.norm() <= cap_obstacles
+    let mut safe = cap_obstacles >= 0.0
+        && q_nom.norm_squared() <= cap_obstacles * cap_obstacles
         && input.boundaries.as_slice().iter().all(|b| {
             let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
             n.dot(&q_nom) <= rate * (b.distance - input.reach)
         });
     if safe {
-        // Only robots nearer than this can be in the way of the nominal command itself.
-        let near = input.reach + input.fleet_reach + (2.0 * q_nom.norm() + speeds) / rate;
-        others.for_each_within(input.me, p, near.min(relevance), |nb, dist| {
+        // Only robots nearer than this can be in the way of the nominal command itself:
+        // `|2 q - v_i - v_j| <= |2 q - v_i| + fleet_speed`.
+        let near =
+            input.reach + input.fleet_reach + ((2.0 * q_nom - input.velocity).norm() + input.fleet_speed) * inv_rate;
+        others.for_each_within(input.me, p, near.min(relevance), |nb, d2| {
             let w = nb.point - p;
-            // n . q <= rate D / 2 + n . (v_i + v_j) / 2, multiplied by the distance.
-            let bound = 0.5 * (rate * (dist - input.reach - nb.reach) * dist + w.dot(&(input.velocity + nb.velocity)));
-            safe &= dist > 1e-9 && w.dot(&q_nom) <= bound;
+            // n . q <= rate D / 2 + n . (v_i + v_j) / 2 times 2 |w|: `g <= rate (|w|^2 - rr |w|)`.
+            let g = w.dot(&(2.0 * q_nom - input.velocity - nb.velocity));
+            let rr = input.reach + nb.reach;
+            // rr |w| <= (rr^2 + |w|^2) / 2: a sufficient test without the root, then the exact one.
+            safe &= d2 > 1e-18 && (g <= 0.5 * rate * (d2 - rr * rr) || g <= rate * (d2 - rr * d2.sqrt()));
         });
     }
     if safe {
@@ -297,7 +344,7 @@ pub fn filter<S: NeighbourSource + ?Sized>(
         planes.push(h);
     }
     let mut nearest = NeighbourList::default();
-    others.for_each_within(input.me, p, relevance, |nb, dist| nearest.offer(nb, dist));
+    others.for_each_within(input.me, p, relevance, |nb, d2| nearest.offer(nb, d2.sqrt()));
     let horizon = nearest.horizon(relevance);
     for nb in nearest.as_slice() {
         if let Some(h) = robot_plane(nb, (nb.point - p).norm()) {

@@ -1,8 +1,10 @@
 //! Finding each robot's other robots in one tick: a spatial hash grid over the fleet's offset
 //! points, rebuilt by counting sort every tick into buffers allocated once.
 //!
-//! A query visits the cells that the query disc's bounding box touches. Cells are hashed into a
-//! table of a power-of-two size of at least twice the fleet (an unbounded map needs no bounds);
+//! A query visits the cells that the query disc's bounding box touches. The table has a
+//! power-of-two number of buckets, at least twice the fleet. When the cells over the fleet's
+//! bounding box fit in it (a fleet that drives together), each cell is its own bucket, indexed
+//! row by row; otherwise (a fleet spread over a large site) cells are hashed into the table, and
 //! two cells that share a bucket only cost a few distance checks. The members of each bucket
 //! are stored together, point and reach side by side, so a query streams through memory.
 
@@ -11,8 +13,9 @@ use crate::vec2::Vec2;
 
 /// Where the other robots of the fleet are: what a robot's filter scans.
 pub trait NeighbourSource {
-    /// Calls `f(neighbour, distance)` for every robot other than robot `me` whose offset point
-    /// lies within `range` of `p` (in no particular order).
+    /// Calls `f(neighbour, squared distance)` for every robot other than robot `me` whose
+    /// offset point lies within `range` of `p` (in no particular order). The square: most
+    /// callers decide without the root.
     fn for_each_within(&self, me: usize, p: Vec2, range: f64, f: impl FnMut(Neighbour, f64));
 }
 
@@ -20,9 +23,9 @@ pub trait NeighbourSource {
 impl NeighbourSource for [Neighbour] {
     fn for_each_within(&self, _me: usize, p: Vec2, range: f64, mut f: impl FnMut(Neighbour, f64)) {
         for n in self {
-            let d = (n.point - p).norm();
-            if d <= range {
-                f(*n, d);
+            let d2 = (n.point - p).norm_squared();
+            if d2 <= range * range {
+                f(*n, d2);
             }
         }
     }
@@ -75,28 +78,44 @@ impl NeighbourList {
     }
 }
 
-/// One robot in the grid: its point, reach and index.
+/// One robot in the grid: its point, reach, velocity, index and cell.
 #[derive(Debug, Clone, Copy, Default)]
 struct Member {
     point: Vec2,
     reach: f64,
     velocity: Vec2,
-    index: usize,
-    cell: (i64, i64),
+    index: u32,
+    /// The cell, each coordinate wrapped to 32 bits (only compared, to skip the other cells of
+    /// a hashed bucket; cells 2^32 apart, 6e9 m at the default cell, never meet in one query).
+    cell: (i32, i32),
+}
+
+/// How cells map to buckets in one tick.
+#[derive(Debug, Clone, Copy)]
+enum Layout {
+    /// Row by row over the fleet's bounding box: cell `(cx, cy)` is bucket
+    /// `(cx - x0) + (cy - y0) * width`; no two cells share a bucket.
+    Dense { x0: i64, y0: i64, width: i64, height: i64 },
+    /// Hashed: cells may share a bucket.
+    Hashed,
 }
 
 /// The grid. Built for a fleet size once; [`NeighbourGrid::rebuild`] and the queries allocate
 /// nothing.
 #[derive(Debug, Clone)]
 pub struct NeighbourGrid {
-    cell: f64,
+    /// `1 / cell side`, 1/m.
+    inv_cell: f64,
     mask: usize,
+    layout: Layout,
     /// Start of each bucket's run in `members` (`buckets + 1` entries).
     starts: Vec<u32>,
     /// The robots sorted by bucket.
     members: Vec<Member>,
-    /// Bucket of each robot (`usize::MAX`: not placed).
-    bucket_of: Vec<usize>,
+    /// Bucket of each robot (`u32::MAX`: not placed).
+    bucket_of: Vec<u32>,
+    /// Cell of each placed robot, this rebuild.
+    cell_of_robot: Vec<(i64, i64)>,
 }
 
 /// Cells visited per axis at most; a query wider than this many cells visits a coarser block.
@@ -106,38 +125,76 @@ impl NeighbourGrid {
     /// A grid for `robots` robots with square cells of side `cell` (m, > 0).
     pub fn new(robots: usize, cell: f64) -> Self {
         let buckets = (2 * robots).next_power_of_two().max(16);
+        let cell = if cell > 0.0 && cell.is_finite() { cell } else { 1.0 };
         Self {
-            cell: if cell > 0.0 && cell.is_finite() { cell } else { 1.0 },
+            inv_cell: 1.0 / cell,
             mask: buckets - 1,
+            layout: Layout::Hashed,
             starts: vec![0; buckets + 1],
             members: vec![Member::default(); robots],
-            bucket_of: vec![usize::MAX; robots],
+            bucket_of: vec![u32::MAX; robots],
+            cell_of_robot: vec![(0, 0); robots],
         }
     }
 
+    /// The cell of a finite point (coordinates saturate far beyond any map).
+    #[inline]
     fn cell_of(&self, p: Vec2) -> (i64, i64) {
-        ((p.x / self.cell).floor() as i64, (p.y / self.cell).floor() as i64)
+        (floor_to_int(p.x * self.inv_cell), floor_to_int(p.y * self.inv_cell))
     }
 
+    #[inline]
     fn bucket(&self, (cx, cy): (i64, i64)) -> usize {
-        let h = (cx as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (cy as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
-        ((h ^ (h >> 29)) as usize) & self.mask
+        match self.layout {
+            Layout::Dense { x0, y0, width, .. } => ((cx - x0) + (cy - y0) * width) as usize,
+            Layout::Hashed => {
+                let h =
+                    (cx as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (cy as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+                ((h ^ (h >> 29)) as usize) & self.mask
+            }
+        }
+    }
+
+    /// Chooses the layout for the robots whose cells were just computed: dense when the cells
+    /// of their bounding box fit in the table.
+    fn choose_layout(&mut self, lo: (i64, i64), hi: (i64, i64)) {
+        let buckets = (self.mask + 1) as i64;
+        let (width, height) =
+            (hi.0.saturating_sub(lo.0).saturating_add(1), hi.1.saturating_sub(lo.1).saturating_add(1));
+        self.layout = if lo.0 <= hi.0 && width <= buckets && height <= buckets && width * height <= buckets {
+            Layout::Dense { x0: lo.0, y0: lo.1, width, height }
+        } else {
+            Layout::Hashed
+        };
     }
 
     /// Places every robot with a known offset point (`points[i]`, with its reach).
     ///
     /// Panics if `points` is longer than the fleet the grid was built for.
     pub fn rebuild(&mut self, points: &[Option<Neighbour>]) {
-        self.starts.fill(0);
+        // Each placed robot's cell, and their bounding box.
+        let (mut lo, mut hi) = ((i64::MAX, i64::MAX), (i64::MIN, i64::MIN));
         for (i, p) in points.iter().enumerate() {
-            self.bucket_of[i] = match p {
-                Some(n) if n.point.x.is_finite() && n.point.y.is_finite() && n.reach.is_finite() => {
-                    let b = self.bucket(self.cell_of(n.point));
-                    self.starts[b + 1] += 1;
-                    b
+            match p {
+                Some(n) if placeable(n) => {
+                    let c = self.cell_of(n.point);
+                    self.cell_of_robot[i] = c;
+                    self.bucket_of[i] = 0;
+                    lo = (lo.0.min(c.0), lo.1.min(c.1));
+                    hi = (hi.0.max(c.0), hi.1.max(c.1));
                 }
-                _ => usize::MAX,
-            };
+                _ => self.bucket_of[i] = u32::MAX,
+            }
+        }
+        self.choose_layout(lo, hi);
+        // Counting sort by bucket.
+        self.starts.fill(0);
+        for i in 0..points.len() {
+            if self.bucket_of[i] != u32::MAX {
+                let b = self.bucket(self.cell_of_robot[i]);
+                self.bucket_of[i] = b as u32;
+                self.starts[b + 1] += 1;
+            }
         }
         for b in 0..=self.mask {
             self.starts[b + 1] += self.starts[b];
@@ -145,12 +202,16 @@ impl NeighbourGrid {
         let placed = self.starts[self.mask + 1];
         // Fill each bucket from its end: afterwards `starts[b + 1]` is the start of bucket b.
         for i in (0..points.len()).rev() {
-            let b = self.bucket_of[i];
-            if let (true, Some(n)) = (b != usize::MAX, points[i]) {
+            let b = self.bucket_of[i] as usize;
+            if let (true, Some(n)) = (b != u32::MAX as usize, &points[i]) {
                 self.starts[b + 1] -= 1;
-                let cell = self.cell_of(n.point);
-                self.members[self.starts[b + 1] as usize] =
-                    Member { point: n.point, reach: n.reach, velocity: n.velocity, index: i, cell };
+                self.members[self.starts[b + 1] as usize] = Member {
+                    point: n.point,
+                    reach: n.reach,
+                    velocity: n.velocity,
+                    index: i as u32,
+                    cell: fold(self.cell_of_robot[i]),
+                };
             }
         }
         self.starts.copy_within(1.., 0);
@@ -160,7 +221,7 @@ impl NeighbourGrid {
     /// The nearest robots other than `me` within `range` of `p`.
     pub fn nearest(&self, me: usize, p: Vec2, range: f64) -> NeighbourList {
         let mut out = NeighbourList::default();
-        self.for_each_within(me, p, range, |n, d| out.offer(n, d));
+        self.for_each_within(me, p, range, |n, d2| out.offer(n, d2.sqrt()));
         out
     }
 }
@@ -170,33 +231,73 @@ impl NeighbourSource for NeighbourGrid {
         if range.is_nan() || range < 0.0 || !p.x.is_finite() || !p.y.is_finite() {
             return;
         }
+        let me = me as u32;
         let (lo, hi) = (self.cell_of(p - Vec2::repeat(range)), self.cell_of(p + Vec2::repeat(range)));
-        if hi.0 - lo.0 >= MAX_CELLS_PER_AXIS || hi.1 - lo.1 >= MAX_CELLS_PER_AXIS {
+        if hi.0.saturating_sub(lo.0) >= MAX_CELLS_PER_AXIS || hi.1.saturating_sub(lo.1) >= MAX_CELLS_PER_AXIS {
             // A range of many cells: every robot is a candidate.
             let r2 = range * range;
             for m in &self.members[..self.starts[self.mask + 1] as usize] {
                 let d2 = (m.point - p).norm_squared();
                 if m.index != me && d2 <= r2 {
-                    f(Neighbour { point: m.point, reach: m.reach, velocity: m.velocity }, d2.sqrt());
+                    f(Neighbour { point: m.point, reach: m.reach, velocity: m.velocity }, d2);
                 }
             }
             return;
         }
         let r2 = range * range;
-        for cx in lo.0..=hi.0 {
-            for cy in lo.1..=hi.1 {
-                let b = self.bucket((cx, cy));
-                // Members of other cells that share the bucket are visited with their own cell.
-                let members = &self.members[self.starts[b] as usize..self.starts[b + 1] as usize];
-                for m in members.iter().filter(|m| m.cell == (cx, cy)) {
-                    let d2 = (m.point - p).norm_squared();
-                    if d2 <= r2 && m.index != me {
-                        f(Neighbour { point: m.point, reach: m.reach, velocity: m.velocity }, d2.sqrt());
+        let mut visit = |members: &[Member], cell: Option<(i32, i32)>| {
+            for m in members {
+                let d2 = (m.point - p).norm_squared();
+                if d2 <= r2 && m.index != me && cell.is_none_or(|c| m.cell == c) {
+                    f(Neighbour { point: m.point, reach: m.reach, velocity: m.velocity }, d2);
+                }
+            }
+        };
+        match self.layout {
+            Layout::Dense { x0, y0, width, height } => {
+                // Only the cells over the fleet hold robots; the cells of one row are adjacent
+                // buckets, so a row of the query is one run of members.
+                let (x_lo, x_hi) = (lo.0.max(x0), hi.0.min(x0 + width - 1));
+                if x_lo > x_hi {
+                    return;
+                }
+                for cy in lo.1.max(y0)..=hi.1.min(y0 + height - 1) {
+                    let (first, last) = (self.bucket((x_lo, cy)), self.bucket((x_hi, cy)));
+                    visit(&self.members[self.starts[first] as usize..self.starts[last + 1] as usize], None);
+                }
+            }
+            Layout::Hashed => {
+                for cy in lo.1..=hi.1 {
+                    for cx in lo.0..=hi.0 {
+                        let b = self.bucket((cx, cy));
+                        // Members of other cells that share the bucket are visited with their own cell.
+                        let members = &self.members[self.starts[b] as usize..self.starts[b + 1] as usize];
+                        visit(members, Some(fold((cx, cy))));
                     }
                 }
             }
         }
     }
+}
+
+/// A robot with a finite point and reach can be placed in the grid.
+#[inline]
+fn placeable(n: &Neighbour) -> bool {
+    n.point.x.is_finite() && n.point.y.is_finite() && n.reach.is_finite()
+}
+
+/// `floor(x)` as an integer, saturating, without a call into libm (the baseline x86-64 target
+/// has no rounding instruction).
+#[inline]
+fn floor_to_int(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x { t - 1 } else { t }
+}
+
+/// A cell with each coordinate wrapped to 32 bits (see [`Member::cell`]).
+#[inline]
+fn fold((cx, cy): (i64, i64)) -> (i32, i32) {
+    (cx as i32, cy as i32)
 }
 
 #[cfg(test)]
@@ -206,6 +307,8 @@ mod tests {
 
     #[test]
     fn grid_finds_the_same_neighbours_as_brute_force() {
+        // Rebuilds with the hashed and with the dense layout.
+        let mut layouts = [0; 2];
         for seed in 0..40 {
             let mut g = rng(seed);
             let n = 1 + (seed as usize * 7) % 60;
@@ -222,15 +325,17 @@ mod tests {
                 .collect();
             let mut grid = NeighbourGrid::new(n, 1.5);
             grid.rebuild(&points);
+            layouts[matches!(grid.layout, Layout::Dense { .. }) as usize] += 1;
             for i in 0..n {
                 let Some(me) = points[i] else { continue };
                 let got = grid.nearest(i, me.point, range);
                 let others: Vec<Neighbour> =
                     points.iter().enumerate().filter(|(j, _)| *j != i).filter_map(|(_, q)| *q).collect();
                 let mut want = NeighbourList::default();
-                others.for_each_within(i, me.point, range, |n, d| want.offer(n, d));
+                others.for_each_within(i, me.point, range, |n, d2| want.offer(n, d2.sqrt()));
                 assert_eq!(got, want, "seed {seed} robot {i}");
             }
         }
+        assert!(layouts[0] > 5 && layouts[1] > 5, "layouts hashed / dense: {layouts:?}");
     }
 }
