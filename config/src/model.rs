@@ -44,6 +44,23 @@ pub enum CommandMessage {
     AttitudeTarget,
 }
 
+/// Set-point rate of a serial link (a telemetry radio), Hz: with it and
+/// [`SERIAL_TELEMETRY_RATE_HZ`] a 57600-baud radio carries 8 rovers at 74 % of its capacity
+/// (README, "Link budget").
+pub const SERIAL_COMMAND_RATE_HZ: f64 = 3.0;
+/// Telemetry rate of a serial link, Hz (see [`SERIAL_COMMAND_RATE_HZ`]).
+pub const SERIAL_TELEMETRY_RATE_HZ: f64 = 3.0;
+/// Set-point rate of a network link (UDP, TCP), Hz.
+pub const NETWORK_COMMAND_RATE_HZ: f64 = 10.0;
+/// Telemetry rate of a network link, Hz (ArduPilot's cap on most links).
+pub const NETWORK_TELEMETRY_RATE_HZ: f64 = 25.0;
+/// An unchanged set-point is repeated this often, s: a third of ArduPilot Rover's hard-coded
+/// 3 s GUIDED timeout.
+pub const DEFAULT_KEEP_ALIVE_S: f64 = 1.0;
+/// The longest keep-alive accepted, s: half of ArduPilot Rover's 3 s GUIDED timeout, so that one
+/// lost set-point never stops a rover.
+pub const MAX_KEEP_ALIVE_S: f64 = 1.5;
+
 /// The MAVLink link of one robot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MavlinkHalConfig {
@@ -61,6 +78,45 @@ pub struct MavlinkHalConfig {
     pub command: CommandMessage,
     /// Send HOLD on stop, besides zero velocity.
     pub hold_on_stop: bool,
+    /// New set-points go out at most this often, Hz (on change; the newest wins; a stop is
+    /// never delayed).
+    pub command_rate_hz: f64,
+    /// An unchanged set-point is repeated this often while driving, s.
+    pub keep_alive: f64,
+    /// Requested rate of LOCAL_POSITION_NED and ATTITUDE, Hz (ArduPilot caps it, often at 25).
+    pub telemetry_rate_hz: f64,
+    /// The first measured pose may be this far from `start`, m.
+    pub start_tolerance: f64,
+    /// ... and its heading this far from the start heading, rad.
+    pub start_heading_tolerance: f64,
+    /// Read the vehicle's steering kind and limits (PARAM_REQUEST_READ) before arming it, and
+    /// refuse a vehicle that steers like a car.
+    pub vehicle_check: bool,
+}
+
+impl MavlinkHalConfig {
+    /// A link to autopilot `system_id` (component 1) at `url` with the defaults: arm, GUIDED,
+    /// velocity set-points, HOLD on stop, the rates of the link's kind, 1 s keep-alive, start
+    /// within 1 m and 0.5 rad.
+    pub fn new(url: impl Into<String>, system_id: u8) -> Self {
+        let url = url.into();
+        let serial = url.starts_with("serial:");
+        Self {
+            url,
+            system_id,
+            component_id: 1,
+            arm: true,
+            set_guided: true,
+            command: CommandMessage::PositionTarget,
+            hold_on_stop: true,
+            command_rate_hz: if serial { SERIAL_COMMAND_RATE_HZ } else { NETWORK_COMMAND_RATE_HZ },
+            keep_alive: DEFAULT_KEEP_ALIVE_S,
+            telemetry_rate_hz: if serial { SERIAL_TELEMETRY_RATE_HZ } else { NETWORK_TELEMETRY_RATE_HZ },
+            start_tolerance: 1.0,
+            start_heading_tolerance: 0.5,
+            vehicle_check: true,
+        }
+    }
 }
 
 /// The hardware behind a robot.
@@ -79,14 +135,60 @@ pub struct RobotConfig {
     pub id: String,
     /// Leader or follower.
     pub role: Role,
-    /// Starting pose (the simulator's initial state).
-    pub start: Pose,
+    /// Starting pose, map frame: the simulator's initial state (required for simulated robots);
+    /// for a MAVLink robot, optional, and checked against its first measured pose.
+    pub start: Option<Pose>,
     /// Body, limits, gains and thresholds of this robot.
     pub params: Params,
     /// The formation of a follower; `None` for leaders.
     pub formation: Option<FormationConfig>,
     /// Its backend.
     pub hal: HalConfig,
+}
+
+/// A point on the WGS84 ellipsoid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GeoPoint {
+    /// Latitude, degrees north.
+    pub lat: f64,
+    /// Longitude, degrees east.
+    pub lon: f64,
+    /// Altitude above the ellipsoid (as MAVLink's GPS altitudes), m.
+    pub alt: f64,
+}
+
+/// How MAVLink vehicles' positions are put into the map frame (x east, y north).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MapFrame {
+    /// Neither `[map] origin` nor `frame = "local"`: only simulated robots, whose poses are map
+    /// poses.
+    Unspecified,
+    /// `[map] origin`: the map is the east-north plane at this point; each vehicle's position is
+    /// placed on it from its own EKF origin (GPS_GLOBAL_ORIGIN) by geodesy.
+    Geodetic(GeoPoint),
+    /// `[map] frame = "local"`: one shared local frame (motion capture, no GPS); every vehicle's
+    /// EKF origin is taken to be the map origin. The optional origin geo-references global goals.
+    Local(Option<GeoPoint>),
+}
+
+impl MapFrame {
+    /// The geodetic origin of the map, if one is configured.
+    pub fn origin(&self) -> Option<GeoPoint> {
+        match *self {
+            MapFrame::Geodetic(o) => Some(o),
+            MapFrame::Local(o) => o,
+            MapFrame::Unspecified => None,
+        }
+    }
+
+    /// The name used in messages: `geodetic`, `local` or `unspecified`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            MapFrame::Geodetic(_) => "geodetic",
+            MapFrame::Local(_) => "local",
+            MapFrame::Unspecified => "unspecified",
+        }
+    }
 }
 
 /// The largest PM QoS CPU latency the kernel takes (`PM_QOS_CPU_LATENCY_DEFAULT_VALUE`), us:
@@ -218,8 +320,6 @@ pub struct GoalServerConfig {
     pub system_id: u8,
     /// MAVLink 2 signing key file (32 bytes, or 64 hex digits), if signing is on.
     pub signing_key_file: Option<PathBuf>,
-    /// Geodetic origin of the map (lat deg, lon deg, alt m) for GLOBAL_POSITION_INT.
-    pub origin: Option<[f64; 3]>,
 }
 
 /// Settings of the simulated backend.
@@ -261,6 +361,8 @@ pub struct Config {
     pub control: ControlConfig,
     /// The site.
     pub map: Map,
+    /// How vehicle positions are put on the map.
+    pub frame: MapFrame,
     /// The mission.
     pub mission: MissionConfig,
     /// The goal server.

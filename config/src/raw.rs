@@ -51,7 +51,7 @@ pub enum RawRole {
 pub struct RawRobot {
     pub id: String,
     pub role: RawRole,
-    pub start: [f64; 3],
+    pub start: Option<[f64; 3]>,
     #[serde(default)]
     pub leaders: Vec<String>,
     pub slot: Option<RawSlot>,
@@ -80,6 +80,12 @@ pub enum RawHal {
         set_guided: Option<bool>,
         command_message: Option<String>,
         hold_on_stop: Option<bool>,
+        command_rate_hz: Option<f64>,
+        keep_alive: Option<f64>,
+        telemetry_rate_hz: Option<f64>,
+        start_tolerance: Option<f64>,
+        start_heading_tolerance: Option<f64>,
+        vehicle_check: Option<bool>,
     },
 }
 
@@ -183,6 +189,8 @@ pub struct RawRealtime {
 #[serde(deny_unknown_fields)]
 pub struct RawMapSection {
     pub file: Option<String>,
+    pub origin: Option<RawGeoPoint>,
+    pub frame: Option<String>,
     pub bounds: Option<RawBounds>,
     pub obstacles: Option<Vec<RawObstacle>>,
 }
@@ -194,6 +202,15 @@ pub struct RawMapFile {
     pub bounds: RawBounds,
     #[serde(default)]
     pub obstacles: Vec<RawObstacle>,
+}
+
+/// `origin = { lat = .., lon = .., alt = .. }` (degrees, degrees, metres; `alt` optional).
+#[derive(Debug, Deserialize, Clone, Copy)]
+#[serde(deny_unknown_fields)]
+pub struct RawGeoPoint {
+    pub lat: f64,
+    pub lon: f64,
+    pub alt: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -231,7 +248,8 @@ pub struct RawGoalServer {
     pub url: Option<String>,
     pub system_id: Option<u8>,
     pub signing_key_file: Option<String>,
-    pub origin: Option<[f64; 3]>,
+    /// Moved to `[map] origin`: kept to say so.
+    pub origin: Option<toml::Value>,
 }
 
 #[derive(Debug, Deserialize)]

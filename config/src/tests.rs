@@ -201,7 +201,119 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "control.failsafe.stale_after",
         ),
         ("syntax error", patched("[fleet]", "[fleet"), "", ""),
+        (
+            "MAVLink robot without a map frame",
+            patched(
+                "id = \"tail\"\nrole = \"follower\"",
+                &format!("id = \"tail\"\n{TAIL_MAVLINK}\nrole = \"follower\""),
+            ),
+            "needs one map frame",
+            "robots[3].hal",
+        ),
+        (
+            "simulated robot without a start",
+            patched("start = [1.3, 8.0, 0.0]\n", ""),
+            "needs `start = [x, y, heading]`",
+            "robots[3]",
+        ),
+        (
+            "keep-alive beyond half the GUIDED timeout",
+            local_frame(&patched(
+                "id = \"tail\"\nrole = \"follower\"",
+                "id = \"tail\"\nhal = { kind = \"mavlink\", url = \"udpout:127.0.0.1:14560\", system_id = 4, keep_alive = 2.0 }\nrole = \"follower\"",
+            )),
+            "half of ArduPilot Rover's 3 s GUIDED timeout",
+            "robots[3].hal.keep_alive",
+        ),
+        (
+            "command rate above ArduPilot's loop",
+            local_frame(&patched(
+                "id = \"tail\"\nrole = \"follower\"",
+                "id = \"tail\"\nhal = { kind = \"mavlink\", url = \"udpout:127.0.0.1:14560\", system_id = 4, command_rate_hz = 400.0 }\nrole = \"follower\"",
+            )),
+            "above 50 Hz",
+            "robots[3].hal.command_rate_hz",
+        ),
+        (
+            "telemetry too slow for stale_after",
+            local_frame(&patched(
+                "id = \"tail\"\nrole = \"follower\"",
+                "id = \"tail\"\nhal = { kind = \"mavlink\", url = \"serial:/dev/ttyUSB0:57600\", system_id = 4 }\nrole = \"follower\"",
+            )),
+            "one lost sample would make robot `tail` stale",
+            "robots[3].hal.telemetry_rate_hz",
+        ),
+        (
+            "goal server origin moved to the map",
+            patched("system_id = 245\n", "system_id = 245\norigin = [47.0, 8.0, 400.0]\n"),
+            "moved to `[map] origin",
+            "goal_server.origin",
+        ),
+        (
+            "origin off the Earth",
+            patched("[map.bounds]", "[map]\norigin = { lat = 95.0, lon = 8.0 }\n\n[map.bounds]"),
+            "origin must be { lat = degrees",
+            "map.origin",
+        ),
+        (
+            "unknown map frame",
+            patched("[map.bounds]", "[map]\nframe = \"ned\"\n\n[map.bounds]"),
+            "unknown frame `ned`",
+            "map.frame",
+        ),
+        (
+            "geodetic frame without an origin",
+            patched("[map.bounds]", "[map]\nframe = \"geodetic\"\n\n[map.bounds]"),
+            "needs `origin = { lat, lon }`",
+            "map.frame",
+        ),
+        (
+            "a mission without the leader's start",
+            local_frame(&patched(
+                "role = \"leader\"\nstart = [3.0, 8.0, 0.0]",
+                "role = \"leader\"\nhal = { kind = \"mavlink\", url = \"udpout:127.0.0.1:14560\", system_id = 1 }",
+            )),
+            "planned from the leader's start",
+            "robots[0]",
+        ),
     ]
+}
+
+/// The tail robot on a MAVLink link.
+const TAIL_MAVLINK: &str = "hal = { kind = \"mavlink\", url = \"udpout:127.0.0.1:14560\", system_id = 4 }";
+
+/// `text` with `[map] frame = "local"`.
+fn local_frame(text: &str) -> String {
+    text.replacen("[map.bounds]", "[map]\nframe = \"local\"\n\n[map.bounds]", 1)
+}
+
+#[test]
+fn map_frames_and_optional_hardware_starts() {
+    use crate::{HalConfig, MapFrame};
+    // A MAVLink robot may leave its start to the vehicle; the frame is explicit.
+    let text = local_frame(&patched(
+        "id = \"tail\"\nrole = \"follower\"\nleaders = [\"leader\"]\nslot = { l_d = 1.6, psi_d = 3.141592653589793 }    # 1.6 m straight behind\nstart = [1.3, 8.0, 0.0]",
+        &format!(
+            "id = \"tail\"\n{TAIL_MAVLINK}\nrole = \"follower\"\nleaders = [\"leader\"]\nslot = {{ l_d = 1.6, psi_d = 3.141592653589793 }}"
+        ),
+    ));
+    let cfg = load_str(&text, "ok.toml", None).unwrap();
+    assert_eq!(cfg.frame, MapFrame::Local(None));
+    assert_eq!(cfg.robots[3].start, None);
+    let HalConfig::Mavlink(m) = &cfg.robots[3].hal else { panic!("not MAVLink") };
+    assert_eq!((m.command_rate_hz, m.telemetry_rate_hz, m.keep_alive), (10.0, 25.0, 1.0), "network-link defaults");
+    // A serial link gets the radio defaults (3 Hz telemetry: stale_after must be 0.667 s).
+    let serial = text
+        .replace("udpout:127.0.0.1:14560", "serial:/dev/ttyUSB0:57600")
+        .replace("stale_after = 0.25", "stale_after = 0.7");
+    let cfg = load_str(&serial, "ok.toml", None).unwrap();
+    let HalConfig::Mavlink(m) = &cfg.robots[3].hal else { panic!("not MAVLink") };
+    assert_eq!((m.command_rate_hz, m.telemetry_rate_hz), (3.0, 3.0), "radio defaults");
+    // An origin makes the frame geodetic; its altitude defaults to 0.
+    let geo = text.replace("frame = \"local\"", "origin = { lat = 47.397742, lon = 8.545594 }");
+    let cfg = load_str(&geo, "ok.toml", None).unwrap();
+    let MapFrame::Geodetic(o) = cfg.frame else { panic!("{:?}", cfg.frame) };
+    assert_eq!((o.lat, o.lon, o.alt), (47.397742, 8.545594, 0.0));
 }
 
 #[test]

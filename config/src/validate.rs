@@ -399,6 +399,39 @@ pub(crate) fn map(
     Ok(Map { bounds, obstacles: out })
 }
 
+/// Resolves `[map] origin` and `frame`.
+fn map_frame(src: &Source<'_>, raw: Option<&RawMapSection>) -> Result<MapFrame, ConfigError> {
+    let Some(raw) = raw else { return Ok(MapFrame::Unspecified) };
+    let origin = match raw.origin {
+        None => None,
+        Some(o) => {
+            let path = [Seg::Key("map"), Seg::Key("origin")];
+            let alt = o.alt.unwrap_or(0.0);
+            if !(o.lat.is_finite() && o.lon.is_finite() && alt.is_finite()) || o.lat.abs() > 90.0 || o.lon.abs() > 180.0
+            {
+                return Err(src.invalid(
+                    &path,
+                    "origin must be { lat = degrees (-90..90), lon = degrees (-180..180), alt = metres (optional) }",
+                ));
+            }
+            if o.lat.abs() > 89.0 {
+                return Err(src.invalid(&path, "a map origin within 1 degree of a pole is not supported"));
+            }
+            Some(GeoPoint { lat: o.lat, lon: o.lon, alt })
+        }
+    };
+    let path = [Seg::Key("map"), Seg::Key("frame")];
+    match (raw.frame.as_deref(), origin) {
+        (None, None) => Ok(MapFrame::Unspecified),
+        (None | Some("geodetic"), Some(o)) => Ok(MapFrame::Geodetic(o)),
+        (Some("geodetic"), None) => Err(src.invalid(&path, "frame = \"geodetic\" needs `origin = { lat, lon }`")),
+        (Some("local"), o) => Ok(MapFrame::Local(o)),
+        (Some(other), _) => {
+            Err(src.invalid(&path, format!("unknown frame `{other}`, expected `geodetic` (with `origin`) or `local`")))
+        }
+    }
+}
+
 /// Resolves `[map]`: a file (read through `read_map`) or inline tables.
 fn map_section(
     src: &Source<'_>,
@@ -422,7 +455,21 @@ fn map_section(
 fn hal(src: &Source<'_>, path: &[Seg], raw: Option<&RawHal>) -> Result<HalConfig, ConfigError> {
     match raw {
         None | Some(RawHal::Sim) => Ok(HalConfig::Sim),
-        Some(RawHal::Mavlink { url, system_id, component_id, arm, set_guided, command_message, hold_on_stop }) => {
+        Some(RawHal::Mavlink {
+            url,
+            system_id,
+            component_id,
+            arm,
+            set_guided,
+            command_message,
+            hold_on_stop,
+            command_rate_hz,
+            keep_alive,
+            telemetry_rate_hz,
+            start_tolerance,
+            start_heading_tolerance,
+            vehicle_check,
+        }) => {
             check_mavlink_url(url).map_err(|m| src.invalid(&with(path, &[Seg::Key("url")]), m))?;
             if *system_id == 0 {
                 return Err(
@@ -439,15 +486,37 @@ fn hal(src: &Source<'_>, path: &[Seg], raw: Option<&RawHal>) -> Result<HalConfig
                     ));
                 }
             };
-            Ok(HalConfig::Mavlink(MavlinkHalConfig {
-                url: url.clone(),
-                system_id: *system_id,
-                component_id: component_id.unwrap_or(1),
-                arm: arm.unwrap_or(true),
-                set_guided: set_guided.unwrap_or(true),
-                command,
-                hold_on_stop: hold_on_stop.unwrap_or(true),
-            }))
+            let mut out = MavlinkHalConfig::new(url.clone(), *system_id);
+            let p = |k: &'static str| with(path, &[Seg::Key(k)]);
+            let rate = |k: &'static str, v: Option<f64>, default: f64| -> Result<f64, ConfigError> {
+                let v = opt_pos(src, &p(k), v, default)?;
+                if v > 50.0 {
+                    return Err(src.invalid(&p(k), format!("{v} Hz is above 50 Hz, ArduPilot's loop rate")));
+                }
+                Ok(v)
+            };
+            out.command_rate_hz = rate("command_rate_hz", *command_rate_hz, out.command_rate_hz)?;
+            out.telemetry_rate_hz = rate("telemetry_rate_hz", *telemetry_rate_hz, out.telemetry_rate_hz)?;
+            out.keep_alive = opt_pos(src, &p("keep_alive"), *keep_alive, out.keep_alive)?;
+            if out.keep_alive > MAX_KEEP_ALIVE_S {
+                return Err(src.invalid(
+                    &p("keep_alive"),
+                    format!(
+                        "{} s is longer than {MAX_KEEP_ALIVE_S} s, half of ArduPilot Rover's 3 s GUIDED timeout: one lost set-point would stop the rover",
+                        out.keep_alive
+                    ),
+                ));
+            }
+            out.start_tolerance = opt_pos(src, &p("start_tolerance"), *start_tolerance, out.start_tolerance)?;
+            out.start_heading_tolerance =
+                opt_pos(src, &p("start_heading_tolerance"), *start_heading_tolerance, out.start_heading_tolerance)?;
+            out.component_id = component_id.unwrap_or(1);
+            out.arm = arm.unwrap_or(true);
+            out.set_guided = set_guided.unwrap_or(true);
+            out.command = command;
+            out.hold_on_stop = hold_on_stop.unwrap_or(true);
+            out.vehicle_check = vehicle_check.unwrap_or(true);
+            Ok(HalConfig::Mavlink(out))
         }
     }
 }
@@ -569,20 +638,32 @@ pub(crate) fn config(
                 ),
             ));
         }
-        let start = pose(src, &with(&path, &[Seg::Key("start")]), r.start)?;
         let spath = with(&path, &[Seg::Key("start")]);
-        if !map.bounds.contains(start.origin()) {
-            return Err(src.invalid(&spath, format!("robot `{}` starts outside the map bounds", r.id)));
-        }
-        let clearance = geometry.clearance(start.origin());
-        if clearance < body.radius {
-            return Err(src.invalid(
-                &spath,
-                format!(
-                    "robot `{}` starts inside an obstacle (clearance {clearance:.3} m < radius {} m)",
-                    r.id, body.radius
-                ),
-            ));
+        let hal = hal(src, &with(&path, &[Seg::Key("hal")]), r.hal.as_ref())?;
+        let start = match (r.start, &hal) {
+            (Some(s), _) => Some(pose(src, &spath, s)?),
+            (None, HalConfig::Sim) => {
+                return Err(src.invalid(
+                    &path,
+                    format!("simulated robot `{}` needs `start = [x, y, heading]` (m, m, rad)", r.id),
+                ));
+            }
+            (None, HalConfig::Mavlink(_)) => None,
+        };
+        if let Some(start) = start {
+            if !map.bounds.contains(start.origin()) {
+                return Err(src.invalid(&spath, format!("robot `{}` starts outside the map bounds", r.id)));
+            }
+            let clearance = geometry.clearance(start.origin());
+            if clearance < body.radius {
+                return Err(src.invalid(
+                    &spath,
+                    format!(
+                        "robot `{}` starts inside an obstacle (clearance {clearance:.3} m < radius {} m)",
+                        r.id, body.radius
+                    ),
+                ));
+            }
         }
         let lpath = with(&path, &[Seg::Key("leaders")]);
         let formation = match r.role {
@@ -626,7 +707,21 @@ pub(crate) fn config(
                 Some(FormationConfig { leaders, spec: slot(src, &path, r.slot.as_ref(), r.leaders.len())? })
             }
         };
-        let hal = hal(src, &with(&path, &[Seg::Key("hal")]), r.hal.as_ref())?;
+        if let HalConfig::Mavlink(m) = &hal
+            && 2.0 / m.telemetry_rate_hz > params.failsafe.stale_after
+        {
+            return Err(src.invalid(
+                &with(&path, &[Seg::Key("hal"), Seg::Key("telemetry_rate_hz")]),
+                format!(
+                    "telemetry every {:.3} s: one lost sample would make robot `{}` stale ([control.failsafe] stale_after = {} s); raise telemetry_rate_hz to at least {:.1} Hz or stale_after to {:.3} s",
+                    1.0 / m.telemetry_rate_hz,
+                    r.id,
+                    params.failsafe.stale_after,
+                    2.0 / params.failsafe.stale_after,
+                    2.0 / m.telemetry_rate_hz
+                ),
+            ));
+        }
         robots.push(RobotConfig { id: r.id.clone(), role: r.role.into(), start, params, formation, hal });
     }
     check_cycles(src, &robots)?;
@@ -637,6 +732,29 @@ pub(crate) fn config(
         return Err(src.invalid(&[Seg::Key("robots")], "the fleet has no leader"));
     }
     let mission = mission(src, raw.mission.as_ref(), &map, &geometry)?;
+    if !mission.goals.is_empty()
+        && let Some(i) = robots.iter().position(|r| r.role == Role::Leader && r.start.is_none())
+    {
+        return Err(src.invalid(
+            &[Seg::Key("robots"), Seg::Index(i)],
+            format!(
+                "the mission's goals are planned from the leader's start: give leader `{}` a `start`, or leave `[mission] goals` empty and send goals to the goal server",
+                robots[i].id
+            ),
+        ));
+    }
+    let frame = map_frame(src, raw.map.as_ref())?;
+    if frame == MapFrame::Unspecified
+        && let Some(i) = robots.iter().position(|r| matches!(r.hal, HalConfig::Mavlink(_)))
+    {
+        return Err(src.invalid(
+            &[Seg::Key("robots"), Seg::Index(i), Seg::Key("hal")],
+            format!(
+                "MAVLink robot `{}` needs one map frame for the fleet: `[map] origin = {{ lat = .., lon = .. }}` (each vehicle's EKF origin is placed on the map) or `[map] frame = \"local\"` (every vehicle's EKF origin is the map origin, as with motion capture)",
+                robots[i].id
+            ),
+        ));
+    }
     let goal_server = goal_server(src, raw.goal_server.as_ref())?;
     let sim = sim(src, raw.sim.as_ref(), g.control.period())?;
     let scenario = ScenarioConfig {
@@ -661,6 +779,7 @@ pub(crate) fn config(
         robots,
         control: g.control,
         map,
+        frame,
         mission,
         goal_server,
         sim,
@@ -729,12 +848,7 @@ fn mission(
 }
 
 fn goal_server(src: &Source<'_>, raw: Option<&RawGoalServer>) -> Result<GoalServerConfig, ConfigError> {
-    let mut out = GoalServerConfig {
-        url: "udpin:127.0.0.1:14550".to_string(),
-        system_id: 245,
-        signing_key_file: None,
-        origin: None,
-    };
+    let mut out = GoalServerConfig { url: "udpin:127.0.0.1:14550".to_string(), system_id: 245, signing_key_file: None };
     let Some(raw) = raw else { return Ok(out) };
     if let Some(url) = &raw.url {
         check_mavlink_url(url).map_err(|m| src.invalid(&[Seg::Key("goal_server"), Seg::Key("url")], m))?;
@@ -750,14 +864,11 @@ fn goal_server(src: &Source<'_>, raw: Option<&RawGoalServer>) -> Result<GoalServ
         out.system_id = id;
     }
     out.signing_key_file = raw.signing_key_file.as_ref().map(std::path::PathBuf::from);
-    if let Some(o) = raw.origin {
-        let path = [Seg::Key("goal_server"), Seg::Key("origin")];
-        if !o.iter().all(|v| v.is_finite()) || o[0].abs() > 90.0 || o[1].abs() > 180.0 {
-            return Err(
-                src.invalid(&path, "origin must be [latitude deg (-90..90), longitude deg (-180..180), altitude m]")
-            );
-        }
-        out.origin = Some(o);
+    if raw.origin.is_some() {
+        return Err(src.invalid(
+            &[Seg::Key("goal_server"), Seg::Key("origin")],
+            "the map's geodetic origin moved to `[map] origin = { lat = .., lon = .., alt = .. }` (the goal server and the vehicles share it)",
+        ));
     }
     Ok(out)
 }

@@ -36,10 +36,13 @@ pub fn summary(cfg: &Config) -> String {
             }
             (Role::Follower, None) => "follower".to_string(),
         };
+        let start = r
+            .start
+            .map_or("start: measured".to_string(), |p| format!("start ({:.2}, {:.2}, {:.3})", p.x, p.y, p.theta));
         let _ = writeln!(
             s,
-            "  {:<10} {:<42} start ({:.2}, {:.2}, {:.3}) R={:.2} m a={:.2} m  [{hal}]",
-            r.id, role, r.start.x, r.start.y, r.start.theta, r.params.robot.radius, r.params.robot.a
+            "  {:<10} {:<42} {start} R={:.2} m a={:.2} m  [{hal}]",
+            r.id, role, r.params.robot.radius, r.params.robot.a
         );
     }
     let circles = cfg.map.obstacles.iter().filter(|o| matches!(o, Obstacle::Circle { .. })).count();

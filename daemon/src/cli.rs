@@ -184,6 +184,30 @@ pub enum Command {
         /// Seconds after boot until the EKF reports ready.
         #[arg(long, default_value_t = 2.0)]
         ekf_delay: f64,
+        /// Where it boots: LAT,LON in degrees and the heading in radians (from east,
+        /// counter-clockwise, as `start`; default 0). Its EKF origin is there too unless
+        /// --ekf-origin says otherwise. Default: the --robot's start placed by `[map] origin`,
+        /// else ArduPilot SITL's home.
+        #[arg(long, value_parser = parse_geo_heading, allow_hyphen_values = true)]
+        home: Option<(formation_config::GeoPoint, f64)>,
+        /// Its EKF origin, LAT,LON[,ALT] (degrees, degrees, m): LOCAL_POSITION_NED is measured
+        /// from here, as on a vehicle whose origin was set before it moved to its home.
+        #[arg(long, value_parser = parse_geo, allow_hyphen_values = true)]
+        ekf_origin: Option<formation_config::GeoPoint>,
+        /// At exit (SIGTERM), write how the set-points arrived (count, most in one second,
+        /// longest gap while moving) here as JSON: to check a link's set-point rate.
+        #[arg(long)]
+        stats_json: Option<PathBuf>,
+        /// How it steers: `skid` (SERVO1/3_FUNCTION = 73/74, turns in place) or `car`
+        /// (ground steering, turns no tighter than 1 m).
+        #[arg(long, value_enum, default_value_t = SteeringArg::Skid)]
+        steering: SteeringArg,
+        /// Its ATC_STR_RAT_MAX, the steering controller's turn-rate limit, deg/s (0: none).
+        #[arg(long, default_value_t = 120.0)]
+        atc_str_rat_max: f64,
+        /// Its WP_SPEED, the cap of GUIDED velocity set-points, m/s.
+        #[arg(long, default_value_t = 2.0)]
+        wp_speed: f64,
     },
     /// Benchmark the MAVLink backend: N simulated rovers, each on its own UDP link.
     MavlinkBench {
@@ -236,6 +260,49 @@ pub enum Command {
         #[arg(long)]
         round_trip_json: Option<PathBuf>,
     },
+}
+
+/// How `formationd sim-rover` steers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SteeringArg {
+    /// Skid steering: turns in place.
+    Skid,
+    /// Car-like: ground steering.
+    Car,
+}
+
+/// `LAT,LON[,ALT]` in degrees, degrees and metres.
+fn parse_geo(s: &str) -> Result<formation_config::GeoPoint, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().map_err(|_| format!("`{p}` is not a number")))
+        .collect::<Result<_, _>>()?;
+    let (lat, lon, alt) = match v[..] {
+        [lat, lon] => (lat, lon, 0.0),
+        [lat, lon, alt] => (lat, lon, alt),
+        _ => return Err(format!("expected LAT,LON[,ALT], got `{s}`")),
+    };
+    if !(lat.is_finite() && lon.is_finite() && alt.is_finite()) || lat.abs() > 89.0 || lon.abs() > 180.0 {
+        return Err(format!("`{s}`: latitude must be within 89 degrees of the equator, longitude within 180"));
+    }
+    Ok(formation_config::GeoPoint { lat, lon, alt })
+}
+
+/// `LAT,LON[,HEADING]`: degrees, degrees, radians (from east, counter-clockwise).
+fn parse_geo_heading(s: &str) -> Result<(formation_config::GeoPoint, f64), String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let (geo, heading) = match parts[..] {
+        [lat, lon] => (format!("{lat},{lon}"), 0.0),
+        [lat, lon, h] => {
+            let h: f64 = h.trim().parse().map_err(|_| format!("heading `{h}` is not a number"))?;
+            if !h.is_finite() {
+                return Err("the heading must be finite".into());
+            }
+            (format!("{lat},{lon}"), formation_control::angle::wrap(h))
+        }
+        _ => return Err(format!("expected LAT,LON[,HEADING], got `{s}`")),
+    };
+    Ok((parse_geo(&geo)?, heading))
 }
 
 fn parse_sync(s: &str) -> Result<LoopSync, String> {
@@ -292,6 +359,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             let demo = config.is_none();
             let args = crate::run_cmd::RunArgs {
                 no_hal,
+                config_path: config.clone(),
                 exit_after_arrival: demo.then_some(3.0),
                 duration,
                 goal_server: !no_goal_server,
@@ -333,12 +401,25 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             println!("{}", serde_json::to_string_pretty(&report)?);
             Ok(ExitCode::SUCCESS)
         }
-        Command::SimRover { url, sysid, robot, config, ekf_delay } => {
+        Command::SimRover {
+            url,
+            sysid,
+            robot,
+            config,
+            ekf_delay,
+            home,
+            ekf_origin,
+            stats_json,
+            steering,
+            atc_str_rat_max,
+            wp_speed,
+        } => {
+            use formation_sim::mavlink_rover::{SimRoverOptions, sim_rover_for_robot};
             if let Err(m) = formation_config::check_mavlink_url(&url) {
                 eprintln!("formationd: --url: {m}");
                 return Ok(ExitCode::from(EXIT_BAD_INPUT));
             }
-            let (start, params) = match robot {
+            let mut opts = match robot {
                 Some(id) => {
                     let cfg = match load_config(config.as_deref()) {
                         Ok(c) => c,
@@ -348,12 +429,38 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                         eprintln!("formationd: no robot `{id}` in {}", cfg.source);
                         return Ok(ExitCode::from(EXIT_BAD_INPUT));
                     };
-                    (cfg.robots[i].start, cfg.robots[i].params.robot)
+                    match sim_rover_for_robot(&cfg, i, url.clone()) {
+                        Some(o) => o,
+                        None if home.is_some() => {
+                            SimRoverOptions::new(url, sysid, Default::default(), cfg.robots[i].params.robot)
+                        }
+                        None => {
+                            eprintln!("formationd: robot `{id}` has no `start`: give --home LAT,LON[,HEADING]");
+                            return Ok(ExitCode::from(EXIT_BAD_INPUT));
+                        }
+                    }
                 }
-                None => (Default::default(), Default::default()),
+                None => SimRoverOptions::new(url, sysid, Default::default(), Default::default()),
             };
-            let mut opts = formation_sim::mavlink_rover::SimRoverOptions::new(url, sysid, start, params);
+            opts.system_id = sysid;
+            if let Some((at, heading)) = home {
+                opts = opts.at_home(at, heading);
+            }
+            if let Some(origin) = ekf_origin {
+                // The same home, measured from another origin.
+                let at = opts.home();
+                let (north, east) = formation_hal::geo::ardupilot_distance_ne(origin, at);
+                opts.ekf_origin = origin;
+                opts.start = formation_control::kinematics::Pose::new(east, north, opts.start.theta);
+            }
             opts.ekf_ready_after_s = ekf_delay;
+            opts.stats_json = stats_json;
+            opts.steering = match steering {
+                SteeringArg::Skid => formation_sim::mavlink_rover::Steering::Skid,
+                SteeringArg::Car => formation_sim::mavlink_rover::Steering::Car { min_turn_radius: 1.0 },
+            };
+            opts.steer_rate_max_deg = atc_str_rat_max;
+            opts.wp_speed = wp_speed;
             let stop = crate::run_cmd::termination_flag()?;
             tracing::info!(url = opts.url.as_str(), sysid, "simulated ArduPilot Rover running; Ctrl-C stops");
             formation_sim::mavlink_rover::run_sim_rover(&opts, &stop)?;

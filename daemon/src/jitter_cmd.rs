@@ -267,8 +267,16 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
     }
     drop(watch);
     drop(probe);
-    let outcome =
-        run(&cfg, RunArgs { no_hal: true, exit_after_arrival: None, duration: Some(duration), goal_server: false });
+    let outcome = run(
+        &cfg,
+        RunArgs {
+            no_hal: true,
+            config_path: None,
+            exit_after_arrival: None,
+            duration: Some(duration),
+            goal_server: false,
+        },
+    );
     stop_child(&mut child);
     let round_trip = round_trip_path
         .map(|p| {

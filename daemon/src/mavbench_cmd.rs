@@ -5,7 +5,7 @@
 use crate::rt::pacing::Pacer;
 use crate::rt::timing::{Percentiles, Timing};
 use anyhow::{Context, Result, bail};
-use formation_config::{CommandMessage, MavlinkHalConfig};
+use formation_config::MavlinkHalConfig;
 use formation_control::kinematics::{Pose, Twist};
 use formation_control::params::RobotParams;
 use formation_hal::backend::{Backend, Health, WheelCommand};
@@ -57,19 +57,12 @@ pub fn run(rovers: usize, telemetry_hz: f64, loop_hz: f64, duration: f64) -> Res
         o.rate_cap_hz = telemetry_hz;
         o.ekf_ready_after_s = 0.2;
         sims.push(SimRoverThread::spawn(vec![o]).context("starting a simulated rover")?);
-        let link = MavlinkHalConfig {
-            url: format!("udpout:127.0.0.1:{port}"),
-            system_id: sysid,
-            component_id: 1,
-            arm: true,
-            set_guided: true,
-            command: CommandMessage::PositionTarget,
-            hold_on_stop: false,
-        };
+        let mut link = MavlinkHalConfig::new(format!("udpout:127.0.0.1:{port}"), sysid);
+        link.hold_on_stop = false;
+        link.telemetry_rate_hz = telemetry_hz;
         specs.push(RoverSpec::new(format!("r{k}"), link, params, 3.0));
     }
-    let mut options = LinkOptions::with_system_id(245);
-    options.telemetry_rate_hz = telemetry_hz;
+    let options = LinkOptions::with_system_id(245);
     let mut backend = MavlinkBackend::new(specs, None, options).context("starting the MAVLink backend")?;
     let period = secs_to_ns(1.0 / loop_hz);
     let mut pacer = Pacer::new(period);

@@ -54,6 +54,12 @@ pub enum MissionError {
         /// The planner's words.
         reason: String,
     },
+    /// The leader's position is not known: no state arrived yet and no start is configured.
+    #[error("the position of leader `{robot}` is not known yet (no state, no configured start)")]
+    NoStart {
+        /// The leader's id.
+        robot: String,
+    },
 }
 
 impl MissionError {
@@ -64,6 +70,7 @@ impl MissionError {
             MissionError::OutOfBounds { x, y, .. } => format!("({x:.1}, {y:.1}) outside map"),
             MissionError::InObstacle { x, y, .. } => format!("({x:.1}, {y:.1}) inside obstacle"),
             MissionError::Unreachable { x, y, .. } => format!("({x:.1}, {y:.1}) unreachable"),
+            MissionError::NoStart { .. } => "leader position unknown".to_string(),
         }
     }
 }
@@ -211,5 +218,13 @@ pub fn mission_subgoals(cfg: &Config, robot: &RobotConfig) -> Result<Vec<Vec2>, 
     } else {
         None
     };
-    plan_legs(cfg, &geometry, robot, planner.as_ref(), robot.start.origin(), &cfg.mission.goals).map(|(s, _)| s)
+    let Some(start) = robot.start else {
+        // Validation asks for a start when the mission has goals.
+        return if cfg.mission.goals.is_empty() {
+            Ok(Vec::new())
+        } else {
+            Err(MissionError::NoStart { robot: robot.id.clone() })
+        };
+    };
+    plan_legs(cfg, &geometry, robot, planner.as_ref(), start.origin(), &cfg.mission.goals).map(|(s, _)| s)
 }

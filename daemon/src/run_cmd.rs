@@ -3,6 +3,7 @@
 //! commands to every robot, a summary, exit 0.
 
 use crate::goal_server::GoalServer;
+use crate::hal_process::HalProcess;
 use crate::rt::control_loop::ControlLoop;
 use crate::rt::events::{ring, spawn_logger};
 use crate::rt::goal_port;
@@ -24,10 +25,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Options of `formationd run`.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct RunArgs {
     /// Control loop only; the HAL runs in other processes.
     pub no_hal: bool,
+    /// The configuration file (`None`: the embedded demo). With MAVLink robots the HAL runs
+    /// as `formationd hal --config` this file, in its own supervised process.
+    pub config_path: Option<std::path::PathBuf>,
     /// Stop by itself this long after every leader arrived (the demo), s.
     pub exit_after_arrival: Option<f64>,
     /// Stop by itself after this long, s.
@@ -159,7 +163,15 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let channels =
         Channels::open(&cfg.fleet_name, &format!("formationd-{pid}")).context("opening the iceoryx2 node")?;
     let period = secs_to_ns(cfg.control.period());
-    let mut bridge = if args.no_hal { None } else { Some(Bridges::open(cfg, &channels, &all)?) };
+    // With MAVLink robots the HAL is a child process that outlives a crash of this loop.
+    let has_mavlink = cfg.robots.iter().any(|r| matches!(r.hal, HalConfig::Mavlink(_)));
+    let mut hal_process = match (&args.config_path, args.no_hal, has_mavlink) {
+        (Some(path), false, true) => Some(HalProcess::spawn(path)?),
+        (None, false, true) => anyhow::bail!("MAVLink robots need a configuration file (--config) for the HAL process"),
+        _ => None,
+    };
+    let external_hal = args.no_hal || hal_process.is_some();
+    let mut bridge = if external_hal { None } else { Some(Bridges::open(cfg, &channels, &all)?) };
     let (tx, rx) = ring();
     let logger = spawn_logger(rx, cfg.robots.iter().map(|r| r.id.clone()).collect());
     let health = LoopHealth::new(cfg.robots.len());
@@ -167,7 +179,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     // With the HAL in this process the bridge steps right before each tick, so the states are
     // always the tick's; state sync is for a HAL in another process. There the loop wakes half
     // the window before the HAL publishes.
-    let sync_state = cfg.control.sync == LoopSync::State && args.no_hal;
+    let sync_state = cfg.control.sync == LoopSync::State && external_hal;
     let mut pacer = Pacer::with_phase(period, if sync_state { sync_window / 2 } else { 0 })
         .spinning(secs_to_ns(cfg.control.realtime.spin));
     let mut control = ControlLoop::new(cfg, &channels, goals, tx, Arc::clone(&health), pacer.start())
@@ -183,12 +195,12 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     } else {
         None
     };
-    systemd::ready(&format!(
-        "{} robots at {} Hz{}",
-        cfg.robots.len(),
-        cfg.control.rate_hz,
-        if args.no_hal { ", no HAL" } else { "" }
-    ));
+    let hal_where = match (&hal_process, args.no_hal) {
+        (Some(p), _) => format!("own process (pid {})", p.pid().unwrap_or(0)),
+        (None, true) => "external".to_string(),
+        (None, false) => "in process".to_string(),
+    };
+    systemd::ready(&format!("{} robots at {} Hz, HAL {hal_where}", cfg.robots.len(), cfg.control.rate_hz));
     let watchdog = systemd::spawn_watchdog(Arc::clone(&health));
     // Real-time settings last: the helper threads (logger, watchdog, goal server, MAVLink links)
     // are spawned already, so only this thread runs SCHED_FIFO and is pinned; memory locking
@@ -198,7 +210,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         fleet = cfg.fleet_name.as_str(),
         robots = cfg.robots.len(),
         rate_hz = cfg.control.rate_hz,
-        hal = if args.no_hal { "external" } else { "sim (in process)" },
+        hal = hal_where.as_str(),
         memory_locked = rt.memory_locked,
         fifo = ?rt.fifo_priority,
         cpu_latency_us = ?rt.cpu_latency.as_ref().map(|r| r.us),
@@ -246,6 +258,9 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
             if let Some(b) = bridge.as_mut() {
                 b.log_events();
             }
+            if let Some(h) = hal_process.as_mut() {
+                h.supervise();
+            }
         }
         if control.all_arrived() {
             let at = *arrived_at.get_or_insert(end);
@@ -265,6 +280,10 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     if let Some(b) = bridge.as_mut() {
         let _ = b.step(stop_at);
         b.stop_all();
+    }
+    if let Some(h) = hal_process.take() {
+        // After the zero commands: the HAL stops every robot again on its way out.
+        h.stop();
     }
     watchdog.stop();
     server_stop.store(true, Ordering::Relaxed);

@@ -42,6 +42,10 @@ pub enum Health {
     NotReady,
     /// Link lost; the backend reconnects by itself.
     LinkLost,
+    /// The vehicle cannot be driven as configured (its measured pose disagrees with the map
+    /// frame and start, or it cannot steer as the laws assume): never commanded; the reason is
+    /// in the log.
+    Refused,
 }
 
 /// A wheel command for one robot.

@@ -9,12 +9,14 @@
 //! - [`backend`]: the `Backend` trait every hardware or simulated backend implements;
 //! - [`bridge`]: the one bridge that moves states from a backend to the channels and commands
 //!   from the channels to the backend, and stops a robot that gets no command in time;
-//! - [`clock`]: the only place that reads the monotonic clock or sleeps.
+//! - [`clock`]: the only place that reads the monotonic clock or sleeps;
+//! - [`geo`]: the map frame on the Earth (WGS84 geodesy, and ArduPilot's LOCAL_NED).
 
 pub mod backend;
 pub mod bridge;
 pub mod channels;
 pub mod clock;
+pub mod geo;
 pub mod mavlink;
 pub mod ports;
 pub mod prefetch;

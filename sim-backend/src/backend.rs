@@ -146,6 +146,6 @@ mod tests {
         let cfg = formation_config::embedded_default().unwrap();
         let b = SimBackend::new(&cfg, Some(&[2])).unwrap();
         assert_eq!(b.robots(), 1);
-        assert_eq!(b.world().true_pose(0), cfg.robots[2].start);
+        assert_eq!(Some(b.world().true_pose(0)), cfg.robots[2].start);
     }
 }

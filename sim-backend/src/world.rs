@@ -33,6 +33,9 @@ pub enum SimError {
     /// A noise parameter is unusable.
     #[error("invalid simulator setting: {0}")]
     Setting(String),
+    /// A robot has no start pose (a MAVLink robot may omit it; the simulator needs it).
+    #[error("robot `{0}` has no `start`: the simulator needs one for every robot it simulates")]
+    NoStart(String),
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -102,20 +105,23 @@ impl SimWorld {
         let rovers: Vec<Rover> = cfg
             .robots
             .iter()
-            .map(|r| Rover {
-                params: r.params.robot,
-                pose: r.start,
-                wheels: WheelSpeeds::default(),
-                command: WheelSpeeds::default(),
-                history: VecDeque::with_capacity(history_len + 1),
-                contact: None,
-                collisions: 0,
-                min_obstacle_clearance: f64::INFINITY,
-                min_robot_clearance: f64::INFINITY,
-                min_bounds_clearance: f64::INFINITY,
-                path_length: 0.0,
+            .map(|r| {
+                let pose = r.start.ok_or_else(|| SimError::NoStart(r.id.clone()))?;
+                Ok(Rover {
+                    params: r.params.robot,
+                    pose,
+                    wheels: WheelSpeeds::default(),
+                    command: WheelSpeeds::default(),
+                    history: VecDeque::with_capacity(history_len + 1),
+                    contact: None,
+                    collisions: 0,
+                    min_obstacle_clearance: f64::INFINITY,
+                    min_robot_clearance: f64::INFINITY,
+                    min_bounds_clearance: f64::INFINITY,
+                    path_length: 0.0,
+                })
             })
-            .collect();
+            .collect::<Result<_, SimError>>()?;
         let mut world = Self {
             rovers,
             geometry,
@@ -143,7 +149,8 @@ impl SimWorld {
                     }
                     CollisionKind::Bounds => format!("its body leaves the map bounds by {depth:.3} m"),
                 };
-                return Err(SimError::BadStart { robot: r.id.clone(), x: r.start.x, y: r.start.y, reason });
+                let start = world.rovers[i].pose;
+                return Err(SimError::BadStart { robot: r.id.clone(), x: start.x, y: start.y, reason });
             }
             world.record_history(i);
         }

@@ -46,6 +46,10 @@ mod cli;
 #[cfg(test)]
 mod goals;
 #[cfg(test)]
+mod procs;
+#[cfg(test)]
+mod rovers;
+#[cfg(test)]
 mod rt;
 #[cfg(test)]
 mod safety;

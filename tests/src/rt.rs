@@ -2,6 +2,7 @@
 //! crash recovery, graceful stop, systemd notify, the jitter report.
 
 use crate::alloc_count::allocations;
+use crate::procs::{Proc, modes, wait_status};
 use crate::{formationd, workspace};
 use formation_config::{ChannelLayout, LoopSync};
 use formation_control::automaton::Mode;
@@ -14,7 +15,7 @@ use formationd::rt::control_loop::ControlLoop;
 use formationd::rt::events::ring;
 use formationd::rt::systemd::LoopHealth;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// The demo configuration under a fleet name of its own, written to a temp file.
@@ -39,13 +40,16 @@ fn demo_config_with(tag: &str, layout: ChannelLayout) -> (String, PathBuf) {
     (fleet, path)
 }
 
-/// Puts the demo leader of the configuration at `path` behind a MAVLink link at `url`.
-fn mavlink_leader(path: &std::path::Path, url: &str) {
+/// Puts the demo leader of the configuration at `path` behind a MAVLink link at `url`, in one
+/// shared local frame (the simulated rover's EKF origin is the map origin).
+fn mavlink_leader(path: &std::path::Path, url: &str, extra: &str) {
     let leader = "id = \"leader\"\nrole = \"leader\"\nstart = [3.0, 8.0, 0.0]";
     let text = std::fs::read_to_string(path).unwrap();
-    assert!(text.contains(leader), "the demo leader changed");
-    let with_link = format!("{leader}\nhal = {{ kind = \"mavlink\", url = \"{url}\", system_id = 1 }}");
-    std::fs::write(path, text.replacen(leader, &with_link, 1)).unwrap();
+    assert!(text.contains(leader) && text.contains("[map.bounds]"), "the demo leader or map changed");
+    let with_link = format!("{leader}\nhal = {{ kind = \"mavlink\", url = \"{url}\", system_id = 1{extra} }}");
+    let text =
+        text.replacen(leader, &with_link, 1).replacen("[map.bounds]", "[map]\nframe = \"local\"\n\n[map.bounds]", 1);
+    std::fs::write(path, text).unwrap();
 }
 
 /// A simulated ArduPilot Rover (system id 1) for the demo leader of `cfg`, listening on `url`.
@@ -63,75 +67,6 @@ fn sim_rover(url: &str, cfg: &str) -> Proc {
         "--ekf-delay",
         "0.5",
     ])
-}
-
-struct Proc(Child);
-
-impl Proc {
-    fn spawn(args: &[&str]) -> Self {
-        Proc(
-            Command::new(formationd())
-                .args(args)
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .expect("spawn formationd"),
-        )
-    }
-    fn kill9(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-    fn term(&mut self) -> Option<i32> {
-        // SAFETY: signalling our own child.
-        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while Instant::now() < deadline {
-            if let Ok(Some(s)) = self.0.try_wait() {
-                return s.code();
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        self.kill9();
-        None
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Ok(None) = self.0.try_wait() {
-            self.kill9();
-        }
-    }
-}
-
-/// Waits until `pred` holds for the newest status, or panics after `timeout`.
-fn wait_status(
-    sub: &formation_hal::channels::Subscriber<StatusMsg>,
-    timeout: Duration,
-    what: &str,
-    pred: impl Fn(&StatusMsg) -> bool,
-) -> StatusMsg {
-    let t0 = Instant::now();
-    let mut last = None;
-    while t0.elapsed() < timeout {
-        if let Some(s) = sub.newest().unwrap() {
-            if pred(&s) {
-                return s;
-            }
-            last = Some(s);
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let modes: Vec<&str> = last
-        .map(|s| s.modes[..s.robots as usize].iter().map(|&m| Mode::from_u8(m).map_or("?", |m| m.name())).collect())
-        .unwrap_or_default();
-    panic!("timed out waiting for {what}; last modes {modes:?}");
-}
-
-fn modes(s: &StatusMsg) -> Vec<Mode> {
-    s.modes[..s.robots as usize].iter().map(|&m| Mode::from_u8(m).unwrap()).collect()
 }
 
 fn driving(s: &StatusMsg) -> bool {
@@ -613,7 +548,7 @@ fn mavlink_rover_link_loss_stops_the_followers_and_they_resume() {
     let (fleet, path) = demo_config("m");
     let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     // The leader is an ArduPilot-style rover behind MAVLink; the followers are simulated.
-    mavlink_leader(&path, &format!("udpout:127.0.0.1:{port}"));
+    mavlink_leader(&path, &format!("udpout:127.0.0.1:{port}"), "");
     let cfg = path.to_str().unwrap();
     let rover_url = format!("udpin:127.0.0.1:{port}");
     let mut rover = sim_rover(&rover_url, cfg);
@@ -676,7 +611,8 @@ fn mavlink_rover_over_a_serial_link() {
         std::thread::sleep(Duration::from_millis(20));
     }
     let (fleet, path) = demo_config("s");
-    mavlink_leader(&path, &format!("serial:{}:57600", b.display()));
+    // One rover on the radio: telemetry at 10 Hz, within the demo's stale_after of 0.25 s.
+    mavlink_leader(&path, &format!("serial:{}:57600", b.display()), ", telemetry_rate_hz = 10.0");
     let cfg = path.to_str().unwrap();
     let _rover = sim_rover(&format!("serial:{}:57600", a.display()), cfg);
     let mut control = Proc::spawn(&["run", "--config", cfg]);

@@ -1,15 +1,14 @@
 //! Positions in MAVLink messages to map coordinates and back.
 //!
 //! Local: MAVLink LOCAL_NED has x north, y east; the map is ENU, so map x = NED y and map y =
-//! NED x (`formation_hal::mavlink::frames`). Global: latitude and longitude relative to the
-//! configured geodetic origin of the map, by the local flat-earth approximation (good to
-//! centimetres over a site of a few kilometres).
+//! NED x (`formation_hal::mavlink::frames`). Global: latitude and longitude on the map's
+//! tangent plane at `[map] origin` (WGS84, `formation_hal::geo`), the frame the vehicles'
+//! positions are put in too.
 
+use formation_config::GeoPoint;
 use formation_control::vec2::Vec2;
+use formation_hal::geo::MapProjection;
 use formation_hal::mavlink::frames;
-
-/// Mean Earth radius, m.
-const EARTH_RADIUS: f64 = 6_371_008.8;
 
 /// A map point from LOCAL_NED north and east, m.
 pub fn from_local_ned(north: f64, east: f64) -> Vec2 {
@@ -23,21 +22,15 @@ pub fn to_local_ned(p: Vec2) -> (f64, f64) {
     (n, e)
 }
 
-/// A map point from latitude and longitude in degrees, relative to `origin` (lat, lon, alt).
-pub fn from_global(lat: f64, lon: f64, origin: [f64; 3]) -> Vec2 {
-    let (lat0, lon0) = (origin[0].to_radians(), origin[1].to_radians());
-    let north = (lat.to_radians() - lat0) * EARTH_RADIUS;
-    let east = (lon.to_radians() - lon0) * EARTH_RADIUS * lat0.cos();
-    from_local_ned(north, east)
+/// A map point from latitude and longitude in degrees, on the map of `origin`.
+pub fn from_global(lat: f64, lon: f64, origin: GeoPoint) -> Vec2 {
+    MapProjection::new(origin).to_map(GeoPoint { lat, lon, alt: origin.alt })
 }
 
-/// Latitude and longitude in degrees of a map point, relative to `origin`.
-pub fn to_global(p: Vec2, origin: [f64; 3]) -> (f64, f64) {
-    let (north, east) = to_local_ned(p);
-    let (lat0, lon0) = (origin[0].to_radians(), origin[1].to_radians());
-    let lat = lat0 + north / EARTH_RADIUS;
-    let lon = lon0 + east / (EARTH_RADIUS * lat0.cos());
-    (lat.to_degrees(), lon.to_degrees())
+/// Latitude and longitude in degrees of a map point, on the map of `origin`.
+pub fn to_global(p: Vec2, origin: GeoPoint) -> (f64, f64) {
+    let g = MapProjection::new(origin).to_geodetic(p, origin.alt);
+    (g.lat, g.lon)
 }
 
 #[cfg(test)]
@@ -50,11 +43,11 @@ mod tests {
         let (n, e) = to_local_ned(p);
         assert_eq!((n, e), (-3.25, 12.5));
         assert!((from_local_ned(n, e) - p).norm() < 1e-12);
-        let origin = [47.397742, 8.545594, 488.0];
+        let origin = GeoPoint { lat: 47.397742, lon: 8.545594, alt: 488.0 };
         let (lat, lon) = to_global(p, origin);
         assert!((from_global(lat, lon, origin) - p).norm() < 1e-6);
         // 1e-5 degrees of latitude is about 1.11 m north.
-        let q = from_global(origin[0] + 1e-5, origin[1], origin);
+        let q = from_global(origin.lat + 1e-5, origin.lon, origin);
         assert!(q.x.abs() < 1e-9 && (q.y - 1.112).abs() < 0.01, "{q:?}");
     }
 }

@@ -330,16 +330,19 @@ impl GoalServer {
         }
     }
 
-    fn leader_position(&self) -> Vec2 {
-        self.reports[self.leader]
-            .filter(|r| r.valid)
-            .map_or(self.cfg.robots[self.leader].start.origin(), |r| r.pose.origin())
+    /// The leader's measured position, or its configured start before its first state.
+    fn leader_position(&self) -> Result<Vec2, MissionError> {
+        let leader = &self.cfg.robots[self.leader];
+        match self.reports[self.leader].filter(|r| r.valid) {
+            Some(r) => Ok(r.pose.origin()),
+            None => leader.start.map(|s| s.origin()).ok_or_else(|| MissionError::NoStart { robot: leader.id.clone() }),
+        }
     }
 
     /// Validates, plans and sends `goals` (items `first..`) to the leader.
     fn drive(&mut self, items: Vec<Vec2>, first: usize) -> Result<(), MissionError> {
         let robot = &self.cfg.robots[self.leader];
-        let start = self.leader_position();
+        let start = self.leader_position()?;
         let (subgoals, ends) =
             plan_legs(&self.cfg, &self.geometry, robot, self.planner.as_ref(), start, &items[first..])?;
         let Some(list) = GoalList::new(&subgoals) else {
@@ -431,10 +434,11 @@ impl GoalServer {
     }
 
     fn global(&self, lat: f64, lon: f64) -> Result<Vec2, String> {
-        match self.cfg.goal_server.origin {
-            Some(o) if lat.is_finite() && lon.is_finite() => Ok(geo::from_global(lat, lon, o)),
-            Some(_) => Err("latitude/longitude not finite".into()),
-            None => Err("global positions need [goal_server] origin in the configuration".into()),
+        match self.cfg.frame.origin() {
+            Some(_) if !(lat.is_finite() && lon.is_finite()) => Err("latitude/longitude not finite".into()),
+            Some(_) if lat.abs() > 90.0 || lon.abs() > 180.0 => Err("latitude/longitude outside the Earth".into()),
+            Some(o) => Ok(geo::from_global(lat, lon, o)),
+            None => Err("global positions need [map] origin in the configuration".into()),
         }
     }
 
@@ -742,7 +746,7 @@ impl GoalServer {
                 let Some(r) = self.reports[i].filter(|r| r.valid) else { continue };
                 let comp = ROBOT_COMPONENT_BASE.saturating_add(i.min(74) as u8);
                 self.transport.broadcast(self.system_id, comp, &messages::local_position_ned(t, &r.pose, r.twist));
-                if let Some(o) = self.cfg.goal_server.origin {
+                if let Some(o) = self.cfg.frame.origin() {
                     let (sin, cos) = r.pose.theta.sin_cos();
                     let (vn, ve) = geo::to_local_ned(Vec2::new(r.twist.v * cos, r.twist.v * sin));
                     let (lat, lon) = geo::to_global(r.pose.origin(), o);
@@ -752,7 +756,7 @@ impl GoalServer {
                         time_boot_ms: t,
                         lat: (lat * 1e7) as i32,
                         lon: (lon * 1e7) as i32,
-                        alt: (o[2] * 1000.0) as i32,
+                        alt: (o.alt * 1000.0) as i32,
                         relative_alt: 0,
                         vx: (vn * 100.0) as i16,
                         vy: (ve * 100.0) as i16,

@@ -120,7 +120,8 @@ impl Replanner {
         let planner = MissionPlanner::new(cfg, r).map_err(|e| RunError::Plan(format!("roadmap: {e}")))?;
         let geometry = MapGeometry::new(&cfg.map);
         let used = cfg.mission.plan.then_some(&planner);
-        let (subgoals, ends) = planning::plan_legs(cfg, &geometry, r, used, r.start.origin(), &cfg.mission.goals)
+        let start = r.start.ok_or_else(|| RunError::Plan(format!("robot `{}` has no start", r.id)))?;
+        let (subgoals, ends) = planning::plan_legs(cfg, &geometry, r, used, start.origin(), &cfg.mission.goals)
             .map_err(|e| RunError::Plan(e.to_string()))?;
         Ok(Self { planner, geometry, robot, subgoals, ends, replans: 0 })
     }

@@ -283,6 +283,18 @@ impl Base {
         for key in ["map", "mission", "sim", "scenario"] {
             table.remove(key);
         }
+        // Every robot of a sweep is simulated: from its start, whatever its hardware.
+        if let Some(r) = config.robots.iter().find(|r| r.start.is_none()) {
+            return Err(GenerateError::BaseText {
+                file: source,
+                message: format!("robot `{}` has no `start`: a sweep simulates every robot from its start", r.id),
+            });
+        }
+        if let Some(toml::Value::Array(robots)) = table.get_mut("robots") {
+            for r in robots.iter_mut().filter_map(|r| r.as_table_mut()) {
+                r.remove("hal");
+            }
+        }
         let prefix = toml::to_string(&table)
             .map_err(|e| GenerateError::BaseText { file: source.clone(), message: e.to_string() })?;
         Ok(Self { source, config, prefix, sim_step })
@@ -724,12 +736,12 @@ impl Generator {
             Some(b) => {
                 let cfg = &b.config;
                 let li = cfg.first_leader().expect("validation requires a leader");
-                let starts: Vec<Disc> = cfg
-                    .robots
-                    .iter()
-                    .map(|r| Disc { center: r.start.origin(), radius: r.params.robot.radius })
+                // Base::from_parts checked that every robot has a start.
+                let start = |i: usize| cfg.robots[i].start.unwrap_or_default().origin();
+                let starts: Vec<Disc> = (0..cfg.robots.len())
+                    .map(|i| Disc { center: start(i), radius: cfg.robots[i].params.robot.radius })
                     .collect();
-                (cfg.map.bounds, cfg.robots[li].start.origin(), Some(starts))
+                (cfg.map.bounds, start(li), Some(starts))
             }
             None => {
                 let w = r4(rng.random_range(25.0..=35.0));
@@ -922,7 +934,7 @@ mod tests {
         let geometry = MapGeometry::new(&cfg.map);
         let b = cfg.map.bounds;
         for (i, r) in cfg.robots.iter().enumerate() {
-            let o = r.start.origin();
+            let o = r.start.expect("generated robots have a start").origin();
             let rad = r.params.robot.radius;
             let c = geometry.clearance(o);
             assert!(
@@ -934,7 +946,7 @@ mod tests {
             let d = b.inner_distance(o);
             assert!(d >= rad + START_BOUNDS_MARGIN - 1e-3, "{}: {} inside bounds by {d}", cfg.scenario.name, r.id);
             for (j, q) in cfg.robots.iter().enumerate().skip(i + 1) {
-                let d = (q.start.origin() - o).norm();
+                let d = (q.start.expect("generated robots have a start").origin() - o).norm();
                 assert!(
                     d >= 2.0 * BODY_RADIUS + SLOT_SPACING_MARGIN - 1e-3,
                     "{}: starts {i} and {j} {d} apart",

@@ -221,7 +221,16 @@ impl Link {
             if health != m.health {
                 let (name, sys) = (m.vehicle.name(), m.vehicle.system_id());
                 match health {
+                    Health::LinkLost if !m.vehicle.heard() => tracing::warn!(
+                        robot = name,
+                        system_id = sys,
+                        url = %self.url,
+                        "no HEARTBEAT from the vehicle yet: check the URL, the system id and that the vehicle is on"
+                    ),
                     Health::LinkLost => tracing::warn!(robot = name, system_id = sys, url = %self.url, "link lost"),
+                    Health::Refused => {
+                        tracing::error!(robot = name, system_id = sys, "vehicle refused: it is never commanded")
+                    }
                     h => tracing::info!(robot = name, system_id = sys, health = ?h, "health changed"),
                 }
                 m.health = health;

@@ -176,6 +176,7 @@ impl HealthCell {
             Health::Ok => 0,
             Health::NotReady => 1,
             Health::LinkLost => 2,
+            Health::Refused => 3,
         };
         self.0.store(b, Ordering::Relaxed);
     }
@@ -185,7 +186,8 @@ impl HealthCell {
         match self.0.load(Ordering::Relaxed) {
             0 => Health::Ok,
             1 => Health::NotReady,
-            _ => Health::LinkLost,
+            2 => Health::LinkLost,
+            _ => Health::Refused,
         }
     }
 }
@@ -236,7 +238,7 @@ mod tests {
     fn health_cell() {
         let h = HealthCell::default();
         assert_eq!(h.get(), Health::NotReady);
-        for v in [Health::Ok, Health::LinkLost, Health::NotReady] {
+        for v in [Health::Ok, Health::LinkLost, Health::NotReady, Health::Refused] {
             h.set(v);
             assert_eq!(h.get(), v);
         }

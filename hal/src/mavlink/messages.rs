@@ -37,6 +37,10 @@ pub mod msg_id {
     pub const LOCAL_POSITION_NED: u32 = 32;
     /// EKF_STATUS_REPORT.
     pub const EKF_STATUS_REPORT: u32 = 193;
+    /// GLOBAL_POSITION_INT.
+    pub const GLOBAL_POSITION_INT: u32 = 33;
+    /// GPS_GLOBAL_ORIGIN: the EKF origin (asked with MAV_CMD_REQUEST_MESSAGE).
+    pub const GPS_GLOBAL_ORIGIN: u32 = 49;
 }
 
 /// `type_mask` of SET_POSITION_TARGET_LOCAL_NED for "forward velocity and yaw rate": ignore
@@ -93,6 +97,31 @@ pub fn rover_heartbeat(mode: u32, armed: bool) -> MavMessage {
         system_status: if armed { apm::MavState::MAV_STATE_ACTIVE } else { apm::MavState::MAV_STATE_STANDBY },
         mavlink_version: 3,
     })
+}
+
+/// The EKF origin as GPS_GLOBAL_ORIGIN carries it (degE7, degE7, mm).
+pub fn gps_global_origin(origin: formation_config::GeoPoint) -> MavMessage {
+    MavMessage::GPS_GLOBAL_ORIGIN(apm::GPS_GLOBAL_ORIGIN_DATA {
+        latitude: (origin.lat * 1e7).round() as i32,
+        longitude: (origin.lon * 1e7).round() as i32,
+        altitude: (origin.alt * 1e3).round() as i32,
+        time_usec: 0,
+    })
+}
+
+/// The point GPS_GLOBAL_ORIGIN describes, or `None` for values outside the Earth.
+pub fn geo_from_origin(o: &apm::GPS_GLOBAL_ORIGIN_DATA) -> Option<formation_config::GeoPoint> {
+    let (lat, lon) = (f64::from(o.latitude) * 1e-7, f64::from(o.longitude) * 1e-7);
+    (lat.abs() <= 90.0 && lon.abs() <= 180.0).then_some(formation_config::GeoPoint {
+        lat,
+        lon,
+        alt: f64::from(o.altitude) * 1e-3,
+    })
+}
+
+/// MAV_CMD_REQUEST_MESSAGE parameters for message `id`.
+pub fn request_message_params(id: u32) -> [f32; 7] {
+    [id as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 }
 
 /// A COMMAND_LONG to `system`/`component`.

@@ -1,6 +1,9 @@
 //! The MAVLink ground-rover backend (ArduPilot Rover style).
 //!
-//! - [`frames`]: map ENU <-> MAVLink LOCAL_NED, the one tested conversion;
+//! - [`frames`]: map ENU <-> MAVLink LOCAL_NED, the one tested conversion (and
+//!   [`crate::geo`] for vehicles with their own EKF origins);
+//! - [`budget`]: the bytes per second of a link against a serial link's capacity;
+//! - [`capabilities`]: the vehicle's steering and limits, read from its parameters;
 //! - [`messages`]: the message subset both ends speak (constants and builders);
 //! - [`transport`]: one endpoint behind a URL (multi-peer UDP, TCP, serial);
 //! - `mailbox`: the lock-free cells between the real-time thread and a link thread;
@@ -16,6 +19,8 @@
 //! 100 ms while driving. States are the LOCAL_POSITION_NED position with the ATTITUDE heading,
 //! stamped with the monotonic receive time, and a virtual range reading from the map.
 
+pub mod budget;
+pub mod capabilities;
 pub mod frames;
 mod link;
 mod mailbox;

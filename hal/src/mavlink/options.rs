@@ -16,8 +16,6 @@ pub struct LinkOptions {
     pub reconnect_interval_s: f64,
     /// Period of our HEARTBEAT, s.
     pub heartbeat_period_s: f64,
-    /// Requested rate of LOCAL_POSITION_NED and ATTITUDE, Hz (ArduPilot caps it, often at 25).
-    pub telemetry_rate_hz: f64,
     /// Requested rate of EKF_STATUS_REPORT, Hz.
     pub ekf_rate_hz: f64,
     /// A requested stream that does not show up within this is requested again, s.
@@ -28,12 +26,10 @@ pub struct LinkOptions {
     pub command_attempts: u8,
     /// After a refusal (or no answer at all), wait this long before asking again, s.
     pub refusal_backoff_s: f64,
-    /// The last set-point is re-sent at least this often while driving, s (ArduPilot stops
-    /// after GUID_TIMEOUT, 3 s, without one).
+    /// A stop (zero velocity, and HOLD if configured) is repeated this often for
+    /// `stop_repeat_s`, s. The set-point rate and keep-alive of driving are per link
+    /// (`MavlinkHalConfig::command_rate_hz`, `keep_alive`).
     pub resend_period_s: f64,
-    /// New set-points go out at most this often, Hz (the newest one wins; a stop is never
-    /// delayed). Lower it on slow serial radios: one SET_POSITION_TARGET_LOCAL_NED is 65 bytes.
-    pub max_command_rate_hz: f64,
     /// After a stop, zero velocity is repeated for this long (UDP may drop one), s.
     pub stop_repeat_s: f64,
     /// If `Backend::poll` was not called for this long, the real-time side is presumed dead and
@@ -51,14 +47,12 @@ impl Default for LinkOptions {
             link_timeout_s: 2.0,
             reconnect_interval_s: 1.0,
             heartbeat_period_s: 1.0,
-            telemetry_rate_hz: 25.0,
             ekf_rate_hz: 2.0,
             stream_retry_s: 2.0,
             ack_timeout_s: 1.0,
             command_attempts: 3,
             refusal_backoff_s: 5.0,
             resend_period_s: 0.1,
-            max_command_rate_hz: 50.0,
             stop_repeat_s: 0.5,
             rt_watchdog_s: 1.0,
             poll_timeout_s: 0.005,
@@ -78,13 +72,11 @@ impl LinkOptions {
             ("link_timeout_s", self.link_timeout_s),
             ("reconnect_interval_s", self.reconnect_interval_s),
             ("heartbeat_period_s", self.heartbeat_period_s),
-            ("telemetry_rate_hz", self.telemetry_rate_hz),
             ("ekf_rate_hz", self.ekf_rate_hz),
             ("stream_retry_s", self.stream_retry_s),
             ("ack_timeout_s", self.ack_timeout_s),
             ("refusal_backoff_s", self.refusal_backoff_s),
             ("resend_period_s", self.resend_period_s),
-            ("max_command_rate_hz", self.max_command_rate_hz),
             ("stop_repeat_s", self.stop_repeat_s),
             ("rt_watchdog_s", self.rt_watchdog_s),
             ("poll_timeout_s", self.poll_timeout_s),
@@ -110,14 +102,12 @@ pub(crate) struct Timing {
     pub link_timeout: u64,
     pub reconnect: u64,
     pub heartbeat: u64,
-    pub telemetry_interval_us: u32,
     pub ekf_interval_us: u32,
     pub stream_retry: u64,
     pub ack_timeout: u64,
     pub attempts: u8,
     pub backoff: u64,
     pub resend: u64,
-    pub min_command_interval: u64,
     pub stop_repeat: u64,
     pub rt_watchdog: u64,
     pub poll: u64,
@@ -129,14 +119,12 @@ impl Timing {
             link_timeout: secs_to_ns(o.link_timeout_s),
             reconnect: secs_to_ns(o.reconnect_interval_s),
             heartbeat: secs_to_ns(o.heartbeat_period_s),
-            telemetry_interval_us: (1e6 / o.telemetry_rate_hz).round() as u32,
             ekf_interval_us: (1e6 / o.ekf_rate_hz).round() as u32,
             stream_retry: secs_to_ns(o.stream_retry_s),
             ack_timeout: secs_to_ns(o.ack_timeout_s),
             attempts: o.command_attempts,
             backoff: secs_to_ns(o.refusal_backoff_s),
             resend: secs_to_ns(o.resend_period_s),
-            min_command_interval: secs_to_ns(1.0 / o.max_command_rate_hz),
             stop_repeat: secs_to_ns(o.stop_repeat_s),
             rt_watchdog: secs_to_ns(o.rt_watchdog_s),
             poll: secs_to_ns(o.poll_timeout_s).max(1_000_000),

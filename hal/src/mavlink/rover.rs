@@ -4,6 +4,7 @@
 //! are told apart by system id). The `Backend` methods only touch lock-free cells: they never
 //! block, allocate or do I/O.
 
+use super::budget;
 use super::link::{Link, LinkShared, RobotShared};
 use super::mailbox::Desired;
 use super::options::{LinkOptions, Timing};
@@ -12,7 +13,8 @@ use super::vehicle::{Vehicle, VehicleSpec};
 use crate::backend::{Backend, BackendError, BackendState, Health, WheelCommand};
 use crate::clock::now_ns;
 use formation_config::geometry::MapGeometry;
-use formation_config::{Config, HalConfig, MavlinkHalConfig};
+use formation_config::{Config, HalConfig, MapFrame, MavlinkHalConfig};
+use formation_control::kinematics::Pose;
 use formation_control::params::RobotParams;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -76,14 +78,19 @@ pub struct RoverSpec {
     /// The autopilot's default speed (ArduPilot WP_SPEED), the speed of full throttle for
     /// SET_ATTITUDE_TARGET, m/s. Unused with SET_POSITION_TARGET_LOCAL_NED.
     pub cruise_speed: f64,
+    /// The fleet's map frame: how the vehicle's LOCAL_NED is placed on the map.
+    pub frame: MapFrame,
+    /// The configured start in the map frame, checked against the first measured pose.
+    pub start: Option<Pose>,
 }
 
 impl RoverSpec {
     /// A spec whose cruise speed is the body's top speed, `max_wheel_speed * wheel_radius`
-    /// (what the simulated rover assumes too).
+    /// (what the simulated rover assumes too), in a local map frame (the vehicle's EKF origin
+    /// is the map origin), without a start to check.
     pub fn new(name: impl Into<String>, link: MavlinkHalConfig, params: RobotParams, sensing_range: f64) -> Self {
         let cruise_speed = params.max_wheel_speed * params.wheel_radius;
-        Self { name: name.into(), link, params, sensing_range, cruise_speed }
+        Self { name: name.into(), link, params, sensing_range, cruise_speed, frame: MapFrame::Local(None), start: None }
     }
 
     fn check(&self) -> Result<(), MavlinkError> {
@@ -101,7 +108,43 @@ impl RoverSpec {
         if !self.params.a.is_finite() {
             return Err(bad("offset a must be finite".into()));
         }
+        let l = &self.link;
+        for (name, v) in [
+            ("command_rate_hz", l.command_rate_hz),
+            ("keep_alive", l.keep_alive),
+            ("telemetry_rate_hz", l.telemetry_rate_hz),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(format!("{name} = {v} must be finite and positive")));
+            }
+        }
+        if self.start.is_some_and(|s| !s.is_finite()) {
+            return Err(bad("start must be finite".into()));
+        }
         Ok(())
+    }
+}
+
+/// Warns once per serial link whose vehicles' rates exceed [`budget::WARN_SHARE`] of its
+/// capacity.
+fn warn_about_link_budgets(robots: &[RoverSpec], options: &LinkOptions) {
+    let mut urls: Vec<&str> = robots.iter().map(|r| r.link.url.as_str()).collect();
+    urls.sort_unstable();
+    urls.dedup();
+    for url in urls {
+        let Some(capacity) = budget::serial_capacity(url) else { continue };
+        let on_link: Vec<&RoverSpec> = robots.iter().filter(|r| r.link.url == url).collect();
+        let load = budget::link_bytes_per_second(&on_link, options);
+        if load > budget::WARN_SHARE * capacity {
+            tracing::warn!(
+                url,
+                vehicles = on_link.len(),
+                bytes_per_second = load.round(),
+                capacity = capacity.round(),
+                "the set-points and telemetry of this serial link need {:.0} % of its capacity: lower command_rate_hz or telemetry_rate_hz (README, \"Link budget\")",
+                100.0 * load / capacity
+            );
+        }
     }
 }
 
@@ -154,6 +197,7 @@ impl MavlinkBackend {
                 });
             }
         }
+        warn_about_link_budgets(&robots, &options);
         let timing = Timing::from_options(&options);
         let now = now_ns();
         let mut urls: Vec<String> = Vec::new();
@@ -175,6 +219,8 @@ impl MavlinkBackend {
                 params: r.params,
                 sensing_range: r.sensing_range,
                 cruise_speed: r.cruise_speed,
+                frame: r.frame,
+                start: r.start,
             };
             groups[link].push((Vehicle::new(spec, timing, options.system_id, now), shared.clone()));
             ports.push(Port { shared, last_state_seq: 0 });
@@ -206,9 +252,11 @@ impl MavlinkBackend {
             .map(|&i| {
                 let r = cfg.robots.get(i).ok_or(MavlinkError::UnknownRobot(i))?;
                 match &r.hal {
-                    HalConfig::Mavlink(m) => {
-                        Ok(RoverSpec::new(r.id.clone(), m.clone(), r.params.robot, cfg.control.sensing_range))
-                    }
+                    HalConfig::Mavlink(m) => Ok(RoverSpec {
+                        frame: cfg.frame,
+                        start: r.start,
+                        ..RoverSpec::new(r.id.clone(), m.clone(), r.params.robot, cfg.control.sensing_range)
+                    }),
                     HalConfig::Sim => Err(MavlinkError::NotMavlink(r.id.clone())),
                 }
             })
@@ -293,18 +341,9 @@ impl Drop for MavlinkBackend {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_config::CommandMessage;
 
     fn link(url: &str, system_id: u8) -> MavlinkHalConfig {
-        MavlinkHalConfig {
-            url: url.into(),
-            system_id,
-            component_id: 1,
-            arm: true,
-            set_guided: true,
-            command: CommandMessage::PositionTarget,
-            hold_on_stop: true,
-        }
+        MavlinkHalConfig::new(url, system_id)
     }
 
     #[test]

@@ -8,14 +8,18 @@
 //! disarms afterwards, the vehicle is reported `NotReady` and left alone, except that a HOLD we
 //! entered ourselves on a stop is left again by the next moving command.
 
+use super::capabilities::{Capabilities, Limits, Verdict};
 use super::frames;
 use super::mailbox::Desired;
 use super::messages::{self, msg_id, rover_mode};
 use super::options::Timing;
 use crate::backend::{BackendState, Health, ObstacleReading};
+use crate::clock::secs_to_ns;
+use crate::geo::{MapProjection, VehicleFrame};
 use formation_config::geometry::MapGeometry;
-use formation_config::{CommandMessage, MavlinkHalConfig};
-use formation_control::kinematics::Twist;
+use formation_config::{CommandMessage, GeoPoint, MapFrame, MavlinkHalConfig};
+use formation_control::angle::wrap;
+use formation_control::kinematics::{Pose, Twist};
 use formation_control::params::RobotParams;
 use formation_control::safety::BoundarySet;
 use formation_control::vec2::e as unit;
@@ -29,6 +33,11 @@ const STILL: f64 = 1e-3;
 /// After we change the mode or arming, contradicting heartbeats (sent before the change) are
 /// ignored for this many heartbeat periods.
 const CHANGE_GRACE_PERIODS: u64 = 2;
+/// A set-point that differs from the last one sent by less than this (m/s, rad/s) is no
+/// change: it goes out only as the keep-alive.
+const SET_POINT_DEADBAND: f64 = 1e-3;
+/// A vehicle that does not answer the parameter requests within this is refused, ns.
+const VEHICLE_CHECK_GIVE_UP_NS: u64 = 15_000_000_000;
 
 /// What the link needs to know about one vehicle.
 #[derive(Debug, Clone, PartialEq)]
@@ -43,6 +52,10 @@ pub struct VehicleSpec {
     pub sensing_range: f64,
     /// The autopilot's default speed for full throttle of SET_ATTITUDE_TARGET, m/s.
     pub cruise_speed: f64,
+    /// How the fleet's map frame relates to the vehicle's LOCAL_NED.
+    pub frame: MapFrame,
+    /// The configured start (map frame), checked against the first measured pose.
+    pub start: Option<Pose>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -90,10 +103,21 @@ struct Session {
     holding_by_us: bool,
     left_guided_logged: bool,
     interval_refusal_logged: bool,
-    /// Receive time, north, east, vn, ve.
-    position: Option<(u64, [f32; 4])>,
+    /// Receive time, north, east, down, vn, ve.
+    position: Option<(u64, [f32; 5])>,
     /// Receive time, yaw, yaw rate (NED).
     attitude: Option<(u64, [f32; 2])>,
+    /// The vehicle's EKF origin (GPS_GLOBAL_ORIGIN), once received.
+    ekf_origin: Option<GeoPoint>,
+    /// When GPS_GLOBAL_ORIGIN was last asked for.
+    origin_requested_ns: Option<u64>,
+    /// The set-point last sent.
+    last_sent: Option<Twist>,
+    /// The vehicle's parameters as read so far.
+    capabilities: Capabilities,
+    /// Its steering-rate and speed limits, once its parameters showed skid steering (or
+    /// without the check: none).
+    limits: Option<Limits>,
     driving: bool,
     last_seq: Option<u32>,
     last_sent_ns: Option<u64>,
@@ -101,12 +125,12 @@ struct Session {
 }
 
 impl Session {
-    fn new(t: &Timing) -> Self {
+    fn new(t: &Timing, telemetry_interval_us: u32) -> Self {
         let stream = |id, interval_us| Stream { id, interval_us, requested_ns: None, seen_ns: None };
         Self {
             streams: [
-                stream(msg_id::LOCAL_POSITION_NED, t.telemetry_interval_us),
-                stream(msg_id::ATTITUDE, t.telemetry_interval_us),
+                stream(msg_id::LOCAL_POSITION_NED, telemetry_interval_us),
+                stream(msg_id::ATTITUDE, telemetry_interval_us),
                 stream(msg_id::EKF_STATUS_REPORT, t.ekf_interval_us),
             ],
             ekf_ready: false,
@@ -123,6 +147,11 @@ impl Session {
             interval_refusal_logged: false,
             position: None,
             attitude: None,
+            ekf_origin: None,
+            origin_requested_ns: None,
+            last_sent: None,
+            capabilities: Capabilities::default(),
+            limits: None,
             driving: false,
             last_seq: None,
             last_sent_ns: None,
@@ -142,6 +171,16 @@ impl Session {
 pub struct Vehicle {
     spec: VehicleSpec,
     timing: Timing,
+    /// This link's telemetry interval, us.
+    telemetry_interval_us: u32,
+    /// New set-points go out at most this often, ns.
+    min_command_interval: u64,
+    /// An unchanged set-point is repeated this often while driving, ns.
+    keep_alive: u64,
+    /// The first measured pose was compared with the configured start.
+    start_checked: bool,
+    /// Why the vehicle is not driven at all (a wrong frame or start): it is never commanded.
+    refused: Option<String>,
     our_system: u8,
     created_ns: u64,
     last_heartbeat_ns: Option<u64>,
@@ -161,8 +200,14 @@ fn moving(t: Twist) -> bool {
 
 impl Vehicle {
     pub(crate) fn new(spec: VehicleSpec, timing: Timing, our_system: u8, now: u64) -> Self {
-        let session = Session::new(&timing);
+        let telemetry_interval_us = (1e6 / spec.link.telemetry_rate_hz).round() as u32;
+        let session = Session::new(&timing, telemetry_interval_us);
         Self {
+            telemetry_interval_us,
+            min_command_interval: secs_to_ns(1.0 / spec.link.command_rate_hz),
+            keep_alive: secs_to_ns(spec.link.keep_alive),
+            start_checked: false,
+            refused: None,
             spec,
             timing,
             our_system,
@@ -178,6 +223,11 @@ impl Vehicle {
     /// Robot id.
     pub fn name(&self) -> &str {
         &self.spec.name
+    }
+
+    /// True once a HEARTBEAT from this vehicle was ever received.
+    pub fn heard(&self) -> bool {
+        self.last_heartbeat_ns.is_some()
     }
 
     /// The autopilot's system id.
@@ -212,6 +262,9 @@ impl Vehicle {
 
     /// The health now.
     pub fn health(&self, now: u64) -> Health {
+        if self.refused.is_some() {
+            return Health::Refused;
+        }
         if self.is_lost(now) {
             return Health::LinkLost;
         }
@@ -219,7 +272,10 @@ impl Vehicle {
         if self.last_heartbeat_ns.is_none() || self.last_telemetry_ns.is_none() {
             return Health::NotReady;
         }
-        if !s.ekf_ready || s.position.is_none() || s.attitude.is_none() {
+        if !s.ekf_ready || s.position.is_none() || s.attitude.is_none() || self.frame().is_none() {
+            return Health::NotReady;
+        }
+        if self.spec.link.vehicle_check && s.limits.is_none() {
             return Health::NotReady;
         }
         let link = &self.spec.link;
@@ -245,8 +301,18 @@ impl Vehicle {
             MavMessage::LOCAL_POSITION_NED(p) => {
                 self.last_telemetry_ns = Some(now);
                 self.session.saw(msg_id::LOCAL_POSITION_NED, now);
-                self.session.position = Some((now, [p.x, p.y, p.vx, p.vy]));
-                self.state(map)
+                self.session.position = Some((now, [p.x, p.y, p.z, p.vx, p.vy]));
+                let state = self.state(map)?;
+                self.check_start(&state.pose);
+                self.refused.is_none().then_some(state)
+            }
+            MavMessage::GPS_GLOBAL_ORIGIN(o) => {
+                self.on_origin(o);
+                None
+            }
+            MavMessage::PARAM_VALUE(p) => {
+                self.session.capabilities.on_param(now, p);
+                None
             }
             MavMessage::ATTITUDE(a) => {
                 self.last_telemetry_ns = Some(now);
@@ -402,15 +468,23 @@ impl Vehicle {
     /// The state from the newest position and attitude: pose in the map frame (the heading
     /// advanced by the yaw rate over the age difference), applied twist, virtual range reading.
     fn state(&self, map: Option<&MapGeometry>) -> Option<BackendState> {
-        let (tp, [n, e, vn, ve]) = self.session.position?;
+        let (tp, [n, e, d, vn, ve]) = self.session.position?;
         let (ta, [yaw, yaw_rate]) = self.session.attitude?;
         if tp.abs_diff(ta) > ATTITUDE_MATCH_NS {
             return None;
         }
         let dt = (tp as f64 - ta as f64) * 1e-9;
         let yaw = f64::from(yaw) + f64::from(yaw_rate) * dt;
-        let pose = frames::pose_from_ned(f64::from(n), f64::from(e), yaw);
-        let twist = frames::twist_from_ned(pose.theta, f64::from(vn), f64::from(ve), f64::from(yaw_rate));
+        let frame = self.frame()?;
+        let pose = frame.pose(f64::from(n), f64::from(e), f64::from(d), yaw);
+        // The forward speed is the velocity along the heading, the same in the vehicle's NED
+        // frame as in the map (both turn by the same angle).
+        let twist = frames::twist_from_ned(
+            wrap(core::f64::consts::FRAC_PI_2 - yaw),
+            f64::from(vn),
+            f64::from(ve),
+            f64::from(yaw_rate),
+        );
         if !pose.is_finite() || !twist.is_finite() {
             return None;
         }
@@ -429,6 +503,76 @@ impl Vehicle {
         Some(BackendState { stamp_ns: tp, pose, twist, obstacle, boundaries })
     }
 
+    /// How this vehicle's LOCAL_NED maps onto the map now (`None`: its EKF origin is not known
+    /// yet in a geodetic frame).
+    fn frame(&self) -> Option<VehicleFrame> {
+        match self.spec.frame {
+            MapFrame::Geodetic(origin) => self
+                .session
+                .ekf_origin
+                .map(|ekf_origin| VehicleFrame::Geodetic { ekf_origin, map: MapProjection::new(origin) }),
+            MapFrame::Local(_) | MapFrame::Unspecified => Some(VehicleFrame::Shared),
+        }
+    }
+
+    fn on_origin(&mut self, o: &apm::GPS_GLOBAL_ORIGIN_DATA) {
+        let Some(origin) = messages::geo_from_origin(o) else {
+            tracing::warn!(robot = %self.spec.name, ?o, "GPS_GLOBAL_ORIGIN outside the Earth: ignored");
+            return;
+        };
+        match self.session.ekf_origin {
+            None => {
+                tracing::info!(robot = %self.spec.name, lat = origin.lat, lon = origin.lon, alt = origin.alt, "EKF origin received")
+            }
+            Some(old) if old != origin => tracing::warn!(
+                robot = %self.spec.name,
+                lat = origin.lat,
+                lon = origin.lon,
+                old_lat = old.lat,
+                old_lon = old.lon,
+                "the vehicle's EKF origin changed: its positions now refer to the new one"
+            ),
+            Some(_) => {}
+        }
+        self.session.ekf_origin = Some(origin);
+    }
+
+    /// Compares the first measured pose with the configured start; refuses the vehicle for
+    /// good when they disagree beyond the tolerances.
+    fn check_start(&mut self, measured: &Pose) {
+        if self.start_checked {
+            return;
+        }
+        self.start_checked = true;
+        let Some(start) = self.spec.start else { return };
+        let distance = (measured.origin() - start.origin()).norm();
+        let turn = wrap(measured.theta - start.theta).abs();
+        let link = &self.spec.link;
+        if distance <= link.start_tolerance && turn <= link.start_heading_tolerance {
+            tracing::info!(robot = %self.spec.name, distance, heading_difference = turn, "first measured pose agrees with the configured start");
+            return;
+        }
+        let frame = match self.spec.frame {
+            MapFrame::Geodetic(o) => format!("geodetic map frame (origin {:.7}, {:.7})", o.lat, o.lon),
+            MapFrame::Local(_) => "local map frame (the vehicle's EKF origin is the map origin)".to_string(),
+            MapFrame::Unspecified => "unspecified map frame".to_string(),
+        };
+        let reason = format!(
+            "robot `{}`: first measured pose ({:.2}, {:.2}, {:.2} rad) in the {frame} is {distance:.2} m and {turn:.2} rad from its configured start ({:.2}, {:.2}, {:.2} rad), beyond the tolerances ({} m, {} rad); the vehicle is not driven. Check `[map] origin`, the vehicle's EKF origin and `start` (or remove `start`)",
+            self.spec.name,
+            measured.x,
+            measured.y,
+            measured.theta,
+            start.x,
+            start.y,
+            start.theta,
+            link.start_tolerance,
+            link.start_heading_tolerance,
+        );
+        tracing::error!("{reason}");
+        self.refused = Some(reason);
+    }
+
     fn send_action(&mut self, now: u64, action: Action, out: &mut Vec<MavMessage>) {
         let (system, component) = self.target();
         let (command, params) = action.command();
@@ -436,8 +580,31 @@ impl Vehicle {
         self.session.pending = Some(Pending { action, sent_ns: now, attempts: 1 });
     }
 
+    /// The vehicle steers on skid and has these limits: its set-points are scaled to them.
+    fn accept_limits(&mut self, limits: Limits) {
+        let p = &self.spec.params;
+        let turn = 2.0 * p.wheel_radius * p.max_wheel_speed / p.track_width;
+        let speed = p.max_wheel_speed * p.wheel_radius;
+        tracing::info!(
+            robot = %self.spec.name,
+            turn_rate_limit = limits.turn_rate,
+            speed_limit = limits.speed,
+            "vehicle steers on skid (SERVOn_FUNCTION 73 and 74)"
+        );
+        if turn > limits.turn_rate || speed > limits.speed {
+            tracing::warn!(
+                robot = %self.spec.name,
+                "the body's limits ({turn:.2} rad/s, {speed:.2} m/s) exceed the vehicle's (ATC_STR_RAT_MAX {:.2} rad/s, WP_SPEED {:.2} m/s): faster set-points are scaled down keeping their curvature; lower `max_wheel_speed` in the robot's body to match",
+                limits.turn_rate,
+                limits.speed
+            );
+        }
+        self.session.limits = Some(limits);
+    }
+
     fn set_point(&self, now: u64, twist: Twist) -> MavMessage {
         let (system, component) = self.target();
+        let twist = self.session.limits.map_or(twist, |l| l.clamp(twist));
         let ms = self.time_boot_ms(now);
         match self.spec.link.command {
             CommandMessage::PositionTarget => messages::velocity_target(system, component, ms, twist),
@@ -453,7 +620,7 @@ impl Vehicle {
         let lost = self.is_lost(now);
         if lost && !self.lost {
             // Start over on the next heartbeat: streams, mode and arming are redone.
-            self.session = Session::new(&self.timing);
+            self.session = Session::new(&self.timing, self.telemetry_interval_us);
         }
         self.lost = lost;
         if !self.heartbeat_fresh(now) {
@@ -476,6 +643,34 @@ impl Vehicle {
                 ));
                 st.requested_ns = Some(now);
             }
+        }
+
+        // The EKF origin, for a geodetic map frame: ArduPilot answers MAV_CMD_REQUEST_MESSAGE
+        // with an ACK even before it has an origin, but then sends nothing: ask until it comes.
+        let s = &mut self.session;
+        if matches!(self.spec.frame, MapFrame::Geodetic(_))
+            && s.ekf_origin.is_none()
+            && s.origin_requested_ns.is_none_or(|r| elapsed(now, r) >= t.stream_retry)
+        {
+            let params = messages::request_message_params(msg_id::GPS_GLOBAL_ORIGIN);
+            out.push(messages::command_long(system, component, apm::MavCmd::MAV_CMD_REQUEST_MESSAGE, params, 0));
+            s.origin_requested_ns = Some(now);
+        }
+
+        if self.spec.link.vehicle_check && self.session.limits.is_none() && self.refused.is_none() {
+            self.session.capabilities.requests(now, t.stream_retry, (system, component), out);
+            match self.session.capabilities.verdict(now, VEHICLE_CHECK_GIVE_UP_NS, &self.spec.name) {
+                Verdict::Pending => {}
+                Verdict::Usable(limits) => self.accept_limits(limits),
+                Verdict::Refused(reason) => {
+                    tracing::error!("{reason}");
+                    self.refused = Some(reason);
+                }
+            }
+        }
+
+        if self.refused.is_some() {
+            return; // Never commanded.
         }
 
         if let Some(mut p) = self.session.pending
@@ -502,7 +697,11 @@ impl Vehicle {
 
         let wants_to_move = matches!(desired, Some((_, Desired::Drive(tw))) if moving(tw));
         let s = &self.session;
-        if s.pending.is_none() && now >= s.next_action_ns && s.ekf_ready {
+        // GUIDED and arming only after the first measured pose was placed on the map and
+        // checked against the start, and the vehicle's steering was checked: a vehicle in the
+        // wrong frame, or one that cannot turn in place, is never armed.
+        let checked = self.start_checked && (s.limits.is_some() || !self.spec.link.vehicle_check);
+        if s.pending.is_none() && now >= s.next_action_ns && s.ekf_ready && checked {
             let guided = s.mode == Some(rover_mode::GUIDED);
             let link = &self.spec.link;
             let want_guided = !guided && ((link.set_guided && !s.guided_done) || (s.holding_by_us && wants_to_move));
@@ -528,6 +727,7 @@ impl Vehicle {
                     if usable {
                         out.push(self.set_point(now, Twist::ZERO));
                         self.session.last_sent_ns = Some(now);
+                        self.session.last_sent = Some(Twist::ZERO);
                         if self.spec.link.hold_on_stop {
                             out.push(messages::set_mode(self.spec.link.system_id, rover_mode::HOLD));
                             let grace = self.timing.heartbeat * CHANGE_GRACE_PERIODS;
@@ -549,12 +749,26 @@ impl Vehicle {
             }
             Desired::Drive(twist) => {
                 if usable {
-                    let since = self.session.last_sent_ns.map_or(u64::MAX, |t| elapsed(now, t));
-                    let new = self.session.last_seq != Some(seq) && since >= self.timing.min_command_interval;
-                    if new || resend_due {
+                    // On change, at most at the link's command rate; unchanged, as a keep-alive
+                    // while moving (a standing rover needs none: the GUIDED timeout only stops it).
+                    let s = &self.session;
+                    let since = s.last_sent_ns.map_or(u64::MAX, |t| elapsed(now, t));
+                    let changed = s.last_sent.is_none_or(|l| {
+                        (l.v - twist.v).abs() > SET_POINT_DEADBAND || (l.omega - twist.omega).abs() > SET_POINT_DEADBAND
+                    });
+                    let moving_target = s.last_sent.is_some_and(moving) || now < s.zero_until_ns;
+                    let send =
+                        (changed && since >= self.min_command_interval) || (moving_target && since >= self.keep_alive);
+                    if send {
                         out.push(self.set_point(now, twist));
-                        self.session.last_sent_ns = Some(now);
-                        self.session.last_seq = Some(seq);
+                        let s = &mut self.session;
+                        // A new zero is repeated for a while, like a stop (UDP may drop one).
+                        if !moving(twist) && s.last_sent.is_some_and(moving) {
+                            s.zero_until_ns = now + self.timing.stop_repeat;
+                        }
+                        s.last_sent_ns = Some(now);
+                        s.last_sent = Some(twist);
+                        s.last_seq = Some(seq);
                     }
                     self.session.driving = true;
                 }
@@ -591,18 +805,18 @@ mod tests {
     fn spec(set_guided: bool, arm: bool) -> VehicleSpec {
         VehicleSpec {
             name: "r1".into(),
+            // The parameter check has its own test below.
             link: MavlinkHalConfig {
-                url: "udpout:127.0.0.1:5760".into(),
-                system_id: 2,
-                component_id: 1,
                 arm,
                 set_guided,
-                command: CommandMessage::PositionTarget,
-                hold_on_stop: true,
+                vehicle_check: false,
+                ..MavlinkHalConfig::new("udpout:127.0.0.1:5760", 2)
             },
             params: RobotParams::default(),
             sensing_range: 2.0,
             cruise_speed: 0.7,
+            frame: MapFrame::Local(None),
+            start: None,
         }
     }
 
@@ -743,34 +957,163 @@ mod tests {
         assert_eq!(sp.len(), 1);
         assert_eq!((sp[0].vx, sp[0].yaw_rate, sp[0].type_mask.bits()), (0.3, -0.2, 0x5C7));
         assert_eq!(v.health(10 * MS), Health::Ok);
-        // The same command again is re-sent only after the resend period.
-        let out = feed(&mut v, 50 * MS, rover_mode::GUIDED, true, drive(4));
-        assert!(out.is_empty(), "{out:?}");
-        let out = feed(&mut v, 120 * MS, rover_mode::GUIDED, true, drive(4));
-        assert_eq!(out.len(), 1);
-        // New commands faster than 50 Hz: the newest goes out 20 ms after the last one.
+        // The same command again (a new sequence number, the same twist) is no change: it is
+        // repeated only as the keep-alive, 1 s after it was sent.
+        for t in [50, 300, 1000] {
+            let out = feed(&mut v, t * MS, rover_mode::GUIDED, true, drive(4 + t as u32));
+            assert!(out.is_empty(), "{t} ms: {out:?}");
+        }
+        let out = feed(&mut v, 1010 * MS, rover_mode::GUIDED, true, drive(5));
+        assert_eq!(out.len(), 1, "keep-alive");
+        // New commands faster than the 10 Hz of a network link: the newest goes out 100 ms
+        // after the last one.
         let fast = |seq, v| Some((seq, Desired::Drive(Twist::new(v, 0.0))));
-        assert!(feed(&mut v, 125 * MS, rover_mode::GUIDED, true, fast(20, 0.1)).is_empty());
-        assert!(feed(&mut v, 130 * MS, rover_mode::GUIDED, true, fast(22, 0.2)).is_empty());
-        let out = feed(&mut v, 140 * MS, rover_mode::GUIDED, true, fast(22, 0.2));
+        assert!(feed(&mut v, 1050 * MS, rover_mode::GUIDED, true, fast(20, 0.1)).is_empty());
+        assert!(feed(&mut v, 1100 * MS, rover_mode::GUIDED, true, fast(22, 0.2)).is_empty());
+        let out = feed(&mut v, 1110 * MS, rover_mode::GUIDED, true, fast(22, 0.2));
         assert!(matches!(&out[..], [MavMessage::SET_POSITION_TARGET_LOCAL_NED(p)] if p.vx == 0.2), "{out:?}");
         // Stop: zero velocity and HOLD; still healthy (our own HOLD).
-        let out = feed(&mut v, 145 * MS, rover_mode::GUIDED, true, Some((6, Desired::Stop)));
+        let out = feed(&mut v, 1115 * MS, rover_mode::GUIDED, true, Some((6, Desired::Stop)));
         assert!(matches!(&out[0], MavMessage::SET_POSITION_TARGET_LOCAL_NED(p) if p.vx == 0.0 && p.yaw_rate == 0.0));
         assert!(matches!(&out[1], MavMessage::SET_MODE(m) if m.custom_mode == rover_mode::HOLD));
         // Repeated for a while (zero and HOLD), in case a datagram is lost.
-        let out = feed(&mut v, 250 * MS, rover_mode::GUIDED, true, Some((6, Desired::Stop)));
+        let out = feed(&mut v, 1220 * MS, rover_mode::GUIDED, true, Some((6, Desired::Stop)));
         assert_eq!(out.len(), 2, "{out:?}");
-        let out = feed(&mut v, 700 * MS, rover_mode::HOLD, true, Some((6, Desired::Stop)));
+        let out = feed(&mut v, 1700 * MS, rover_mode::HOLD, true, Some((6, Desired::Stop)));
         assert!(out.is_empty(), "{out:?}");
-        let out = feed(&mut v, 1200 * MS, rover_mode::HOLD, true, Some((6, Desired::Stop)));
+        let out = feed(&mut v, 2200 * MS, rover_mode::HOLD, true, Some((6, Desired::Stop)));
         assert!(out.is_empty());
-        assert_eq!(v.health(1200 * MS), Health::Ok);
+        assert_eq!(v.health(2200 * MS), Health::Ok);
         // A zero command stays in HOLD; a moving one asks for GUIDED again.
-        let out = feed(&mut v, 1300 * MS, rover_mode::HOLD, true, Some((8, Desired::Drive(Twist::ZERO))));
+        let out = feed(&mut v, 2300 * MS, rover_mode::HOLD, true, Some((8, Desired::Drive(Twist::ZERO))));
         assert!(out.is_empty());
-        let out = feed(&mut v, 1400 * MS, rover_mode::HOLD, true, drive(10));
+        let out = feed(&mut v, 2400 * MS, rover_mode::HOLD, true, drive(10));
         assert_eq!(commands(&out), vec![(apm::MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 15.0)]);
+    }
+
+    #[test]
+    fn a_standing_rover_gets_no_set_points_beyond_the_stop_repeat() {
+        // The loop's zero commands while the leader waits for a goal: one zero after driving,
+        // repeated for `stop_repeat`, then silence (ArduPilot's GUIDED timeout only stops a
+        // stopped rover).
+        let mut v = vehicle(true, true);
+        let zero = |seq| Some((seq, Desired::Drive(Twist::ZERO)));
+        feed(&mut v, 0, rover_mode::GUIDED, true, Some((1, Desired::Drive(Twist::new(0.2, 0.0)))));
+        let mut sent = 0;
+        for k in 1..=300u32 {
+            let out = feed(&mut v, u64::from(k) * 10 * MS, rover_mode::GUIDED, true, zero(1 + k));
+            sent += out.iter().filter(|m| matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_))).count();
+        }
+        // 3 s of 100 Hz zeros: the first, then a keep-alive within the 0.5 s stop repeat.
+        assert!((1..=2).contains(&sent), "{sent} set-points in 3 s of standing");
+    }
+
+    #[test]
+    fn a_serial_link_sends_at_most_its_rate() {
+        let mut spec = spec(true, true);
+        spec.link = MavlinkHalConfig { vehicle_check: false, ..MavlinkHalConfig::new("serial:/dev/ttyUSB0:57600", 2) };
+        let mut v = Vehicle::new(spec, Timing::from_options(&LinkOptions::default()), 250, 0);
+        let mut sent = 0;
+        // 10 s of a command that changes every 10 ms.
+        for k in 0..1000u32 {
+            let tw = Twist::new(0.2 + 0.01 * f64::from(k % 7), 0.0);
+            let out = feed(&mut v, u64::from(k) * 10 * MS, rover_mode::GUIDED, true, Some((k + 1, Desired::Drive(tw))));
+            sent += out.iter().filter(|m| matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_))).count();
+        }
+        assert!((28..=31).contains(&sent), "{sent} set-points in 10 s at the serial default of 3 Hz");
+    }
+
+    #[test]
+    fn a_first_pose_far_from_the_start_refuses_the_vehicle_for_good() {
+        // The feed puts the vehicle at north 1, east 2, facing north: map (2, 1, pi/2).
+        let mut near = spec(true, true);
+        near.start = Some(Pose::new(2.5, 1.0, 1.3));
+        let mut v = Vehicle::new(near, Timing::from_options(&LinkOptions::default()), 250, 0);
+        let out = feed(&mut v, 0, rover_mode::MANUAL, false, None);
+        assert_eq!(
+            commands(&out).last().map(|c| c.0),
+            Some(apm::MavCmd::MAV_CMD_DO_SET_MODE),
+            "within 1 m and 0.5 rad"
+        );
+        let mut far = spec(true, true);
+        far.start = Some(Pose::new(2.0, 3.5, core::f64::consts::FRAC_PI_2));
+        let mut v = Vehicle::new(far, Timing::from_options(&LinkOptions::default()), 250, 0);
+        for k in 0..20 {
+            let out =
+                feed(&mut v, k * 100 * MS, rover_mode::MANUAL, false, Some((1, Desired::Drive(Twist::new(0.3, 0.0)))));
+            assert!(out.iter().all(|m| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == apm::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)), "{out:?}");
+            assert_eq!(v.health(k * 100 * MS), Health::Refused);
+        }
+        let reason = v.refused.as_deref().unwrap();
+        assert!(
+            reason.contains("2.50 m")
+                && reason.contains("(2.00, 1.00, 1.57 rad)")
+                && reason.contains("(2.00, 3.50, 1.57 rad)"),
+            "{reason}"
+        );
+    }
+
+    #[test]
+    fn a_geodetic_frame_waits_for_the_ekf_origin_and_asks_for_it() {
+        let origin = GeoPoint { lat: 47.397742, lon: 8.545594, alt: 488.0 };
+        let mut geo = spec(true, true);
+        geo.frame = MapFrame::Geodetic(origin);
+        let mut v = Vehicle::new(geo, Timing::from_options(&LinkOptions::default()), 250, 0);
+        let out = feed(&mut v, 0, rover_mode::MANUAL, false, None);
+        let asked = |out: &[MavMessage]| {
+            out.iter().any(|m| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == apm::MavCmd::MAV_CMD_REQUEST_MESSAGE && c.param1 == 49.0))
+        };
+        assert!(asked(&out), "GPS_GLOBAL_ORIGIN requested: {out:?}");
+        assert_eq!(v.health(0), Health::NotReady, "no frame without the origin");
+        assert!(v.handle(10 * MS, &position(1.0, 2.0, 0.0, 0.0), None).is_none(), "no state without the origin");
+        assert!(!asked(&feed(&mut v, 500 * MS, rover_mode::MANUAL, false, None)), "not again within the retry");
+        assert!(asked(&feed(&mut v, 2100 * MS, rover_mode::MANUAL, false, None)), "again after it");
+        // The vehicle's origin 10 m north of the map's: its LOCAL_NED (1, 2) is map (2, 11).
+        let home = crate::geo::ardupilot_offset(origin, 10.0, 0.0);
+        v.handle(2200 * MS, &messages::gps_global_origin(home), None);
+        let s = v.handle(2210 * MS, &position(1.0, 2.0, 0.0, 0.0), None).expect("a state");
+        assert!((s.pose.x - 2.0).abs() < 0.01 && (s.pose.y - 11.0).abs() < 0.02, "{:?}", s.pose);
+    }
+
+    #[test]
+    fn parameters_are_read_before_arming_and_limit_the_set_points() {
+        let mut checked = spec(true, true);
+        checked.link.vehicle_check = true;
+        let mut v = Vehicle::new(checked, Timing::from_options(&LinkOptions::default()), 250, 0);
+        let out = feed(&mut v, 0, rover_mode::GUIDED, false, None);
+        let reads = out.iter().filter(|m| matches!(m, MavMessage::PARAM_REQUEST_READ(_))).count();
+        assert_eq!(reads, 34, "{out:?}");
+        assert!(commands(&out).iter().all(|c| c.0 != apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM), "not armed before");
+        assert_eq!(v.health(0), Health::NotReady);
+        let param = |name: &str, value: f32| {
+            MavMessage::PARAM_VALUE(apm::PARAM_VALUE_DATA {
+                param_value: value,
+                param_id: name.into(),
+                ..Default::default()
+            })
+        };
+        for n in 1..=16 {
+            let f = match n {
+                1 => 73.0,
+                3 => 74.0,
+                _ => 0.0,
+            };
+            v.handle(10 * MS, &param(&format!("SERVO{n}_FUNCTION"), f), None);
+        }
+        v.handle(10 * MS, &param("ATC_STR_RAT_MAX", 90.0), None);
+        v.handle(10 * MS, &param("WP_SPEED", 0.25), None);
+        let out = feed(&mut v, 20 * MS, rover_mode::GUIDED, false, None);
+        assert!(commands(&out).contains(&(apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)), "{out:?}");
+        feed(&mut v, 30 * MS, rover_mode::GUIDED, true, None);
+        assert_eq!(v.health(30 * MS), Health::Ok);
+        // 0.4 m/s at 2 rad/s is scaled to the 90 deg/s and 0.25 m/s of the vehicle.
+        let out = feed(&mut v, 40 * MS, rover_mode::GUIDED, true, Some((1, Desired::Drive(Twist::new(0.4, 2.0)))));
+        let Some(MavMessage::SET_POSITION_TARGET_LOCAL_NED(p)) = out.last() else { panic!("{out:?}") };
+        let scale = (90f64.to_radians() / 2.0).min(0.25 / 0.4);
+        assert!(
+            (f64::from(p.vx) - 0.4 * scale).abs() < 1e-6 && (f64::from(p.yaw_rate) + 2.0 * scale).abs() < 1e-6,
+            "{p:?}"
+        );
     }
 
     #[test]

@@ -12,11 +12,23 @@
 //! (forward velocity and yaw rate, BODY or LOCAL frames) and SET_ATTITUDE_TARGET (yaw rate and
 //! throttle times `cruise_speed`) taken only in GUIDED and armed, silently ignored otherwise; a
 //! mask that does not ignore acceleration (or uses position) is rejected with a STATUSTEXT; the
-//! last set-point is held for `guided_timeout_s`, then the rover stops.
+//! last set-point is held for `guided_timeout_s`, then the rover stops with ArduPilot's warning
+//! "target not received last 3secs, stopping".
+//!
+//! Its place on the Earth, as ArduPilot's: an EKF origin (`ekf_origin`, by default its home),
+//! about which LOCAL_NED is measured; GPS_GLOBAL_ORIGIN when the EKF gets its position and on
+//! MAV_CMD_REQUEST_MESSAGE (acknowledged before that too, with nothing sent, as ArduPilot does);
+//! GLOBAL_POSITION_INT by ArduPilot's own flat-earth rule about the EKF origin
+//! ([`formation_hal::geo::ardupilot_offset`]).
+//!
+//! Its parameters, answered to PARAM_REQUEST_READ as ArduPilot does: SERVO1..16_FUNCTION (skid
+//! steering 73/74 on outputs 1 and 3, or a car's 26/70), ATC_STR_RAT_MAX and WP_SPEED, which
+//! also limit what it does: its turn rate is capped at ATC_STR_RAT_MAX, its speed at WP_SPEED,
+//! and a car turns no tighter than its radius (not at all when standing).
 //!
 //! Physics: [`plant::Plant`], the drive half of the spec §8 pipeline (wheel map, wheel-speed
-//! saturation, wheel-acceleration ramp, exact unicycle integration) at `step_hz`. The map frame
-//! is the EKF origin frame: LOCAL_NED north is map y, east is map x.
+//! saturation, wheel-acceleration ramp, exact unicycle integration) at `step_hz`, in the
+//! rover's own local frame: x east and y north of its EKF origin.
 //!
 //! Transport: any URL of [`formation_hal::mavlink::Endpoint`]; `udpin:` serves every client
 //! that talks to it. Several rovers may share one endpoint ([`run_sim_rovers`]), as vehicles
@@ -28,9 +40,12 @@ pub mod vehicle;
 #[cfg(test)]
 mod tests;
 
+use formation_config::{GeoPoint, MapFrame};
+use formation_control::angle::wrap;
 use formation_control::kinematics::Pose;
 use formation_control::params::RobotParams;
 use formation_hal::clock::{now_ns, secs_to_ns};
+use formation_hal::geo::{MapProjection, VehicleFrame, ardupilot_offset};
 use formation_hal::mavlink::messages::rover_mode;
 use formation_hal::mavlink::{Endpoint, TransportError};
 use std::sync::Arc;
@@ -38,10 +53,27 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 pub use vehicle::SimVehicle;
 
+/// ArduPilot SITL's default home (CMAC, Canberra), the EKF origin of a rover placed nowhere else.
+pub const SITL_HOME: GeoPoint = GeoPoint { lat: -35.363_261, lon: 149.165_230, alt: 584.0 };
+
 /// Receive wait of the simulator loop.
 const POLL: Duration = Duration::from_millis(2);
 /// A loop that falls further behind than this many steps drops the lost time.
 const MAX_CATCH_UP_STEPS: u64 = 10;
+
+/// How a simulated rover steers, as ArduPilot Rover's frame and servo functions say.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Steering {
+    /// Skid steering: SERVO1_FUNCTION = 73 (ThrottleLeft), SERVO3_FUNCTION = 74
+    /// (ThrottleRight); turns in place.
+    Skid,
+    /// Car-like: SERVO1_FUNCTION = 26 (GroundSteering), SERVO3_FUNCTION = 70 (Throttle); turns
+    /// no tighter than this radius, m, and not at all when standing.
+    Car {
+        /// Tightest turn, m.
+        min_turn_radius: f64,
+    },
+}
 
 /// Settings of one simulated rover.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,17 +96,31 @@ pub struct SimRoverOptions {
     pub heartbeat_hz: f64,
     /// Mode at boot (ArduPilot Rover: MANUAL).
     pub initial_mode: u32,
-    /// Pose at boot, map frame.
+    /// Pose at boot in the rover's local frame: x east and y north of its EKF origin, m, and
+    /// the heading from east, counter-clockwise, rad.
     pub start: Pose,
+    /// The EKF origin: LOCAL_NED is measured from it (ArduPilot: the first GPS fix, its home).
+    pub ekf_origin: GeoPoint,
     /// Body, wheels and their limits.
     pub params: RobotParams,
     /// Speed of full throttle for SET_ATTITUDE_TARGET (ArduPilot WP_SPEED), m/s.
     pub cruise_speed: f64,
+    /// Write how the set-points arrived here as JSON when the simulator stops (the first
+    /// rover's setting counts for a shared endpoint).
+    pub stats_json: Option<std::path::PathBuf>,
+    /// How it steers.
+    pub steering: Steering,
+    /// ATC_STR_RAT_MAX: the turn-rate limit of its steering controller, deg/s (0: none).
+    pub steer_rate_max_deg: f64,
+    /// WP_SPEED: the cap of GUIDED velocity set-points, m/s.
+    pub wp_speed: f64,
 }
 
 impl SimRoverOptions {
-    /// A rover with the defaults: EKF ready after 2 s, 25 Hz cap, 3 s GUIDED timeout, 100 Hz
-    /// steps, 1 Hz heartbeat, MANUAL at boot, cruise speed `max_wheel_speed * wheel_radius`.
+    /// A rover at `start` about the EKF origin [`SITL_HOME`] with the defaults: EKF ready after
+    /// 2 s, 25 Hz cap, 3 s GUIDED timeout, 100 Hz steps, 1 Hz heartbeat, MANUAL at boot, cruise
+    /// speed `max_wheel_speed * wheel_radius`, skid steering, ArduPilot's defaults
+    /// ATC_STR_RAT_MAX = 120 deg/s and WP_SPEED = 2 m/s.
     pub fn new(url: impl Into<String>, system_id: u8, start: Pose, params: RobotParams) -> Self {
         Self {
             url: url.into(),
@@ -87,9 +133,27 @@ impl SimRoverOptions {
             heartbeat_hz: 1.0,
             initial_mode: rover_mode::MANUAL,
             start,
+            ekf_origin: SITL_HOME,
             params,
             cruise_speed: params.max_wheel_speed * params.wheel_radius,
+            stats_json: None,
+            steering: Steering::Skid,
+            steer_rate_max_deg: 120.0,
+            wp_speed: 2.0,
         }
+    }
+
+    /// The same rover booting at `home`, heading `heading` (from east, counter-clockwise, rad),
+    /// with its EKF origin there (what ArduPilot does at its first fix).
+    pub fn at_home(mut self, home: GeoPoint, heading: f64) -> Self {
+        self.ekf_origin = home;
+        self.start = Pose::new(0.0, 0.0, heading);
+        self
+    }
+
+    /// Where the rover is at boot on the Earth.
+    pub fn home(&self) -> GeoPoint {
+        ardupilot_offset(self.ekf_origin, self.start.y, self.start.x)
     }
 
     fn check(&self) -> Result<(), String> {
@@ -109,11 +173,26 @@ impl SimRoverOptions {
                 return Err(format!("sim rover {}: {name} = {v} must be finite and positive", self.system_id));
             }
         }
+        if !(self.steer_rate_max_deg.is_finite() && self.steer_rate_max_deg >= 0.0) {
+            return Err(format!("sim rover {}: ATC_STR_RAT_MAX must be finite and >= 0", self.system_id));
+        }
+        if !(self.wp_speed.is_finite() && self.wp_speed >= 0.0) {
+            return Err(format!("sim rover {}: WP_SPEED must be finite and >= 0", self.system_id));
+        }
+        if let Steering::Car { min_turn_radius } = self.steering
+            && !(min_turn_radius.is_finite() && min_turn_radius > 0.0)
+        {
+            return Err(format!("sim rover {}: the turn radius must be finite and positive", self.system_id));
+        }
         if !(self.ekf_ready_after_s.is_finite() && self.ekf_ready_after_s >= 0.0) {
             return Err(format!("sim rover {}: ekf_ready_after_s must be finite and >= 0", self.system_id));
         }
         if !self.start.is_finite() {
             return Err(format!("sim rover {}: start pose must be finite", self.system_id));
+        }
+        let o = self.ekf_origin;
+        if !(o.lat.is_finite() && o.lon.is_finite() && o.alt.is_finite()) || o.lat.abs() > 89.0 || o.lon.abs() > 180.0 {
+            return Err(format!("sim rover {}: EKF origin {o:?} is not a point on the Earth", self.system_id));
         }
         if self.system_id == 0 {
             return Err("sim rover: system id 0 is the broadcast id".into());
@@ -143,21 +222,51 @@ pub fn mirror_url(url: &str) -> Option<String> {
 
 /// Simulated rovers for the MAVLink robots of `cfg` among `robots`, at their start poses with
 /// their bodies, grouped by endpoint (one [`run_sim_rovers`] or [`SimRoverThread`] per group),
-/// each serving the [`mirror_url`] of the robot's URL. Robots without a MAVLink backend or
-/// with a URL that cannot be mirrored (serial) are skipped.
+/// each serving the [`mirror_url`] of the robot's URL. Robots without a MAVLink backend, without
+/// a start or with a URL that cannot be mirrored (serial) are skipped.
+///
+/// Each rover is where its start is on the Earth: with `[map] origin` its EKF origin is its own
+/// home (as every ArduPilot vehicle's is), so each reports LOCAL_NED about a different point;
+/// with `frame = "local"` every EKF origin is the map origin (or [`SITL_HOME`] without one).
 pub fn sim_rovers_for_config(cfg: &formation_config::Config, robots: &[usize]) -> Vec<Vec<SimRoverOptions>> {
     let mut groups: Vec<Vec<SimRoverOptions>> = Vec::new();
-    for r in robots.iter().filter_map(|&i| cfg.robots.get(i)) {
+    for &i in robots {
+        let Some(r) = cfg.robots.get(i) else { continue };
         let formation_config::HalConfig::Mavlink(m) = &r.hal else { continue };
         let Some(url) = mirror_url(&m.url) else { continue };
-        let mut o = SimRoverOptions::new(url, m.system_id, r.start, r.params.robot);
-        o.component_id = m.component_id;
+        let Some(o) = sim_rover_for_robot(cfg, i, url) else { continue };
         match groups.iter_mut().find(|g| g[0].url == o.url) {
             Some(g) => g.push(o),
             None => groups.push(vec![o]),
         }
     }
     groups
+}
+
+/// A simulated rover for robot `i` of `cfg` serving `url`: its body, system and component
+/// id, placed at its start as [`sim_rovers_for_config`] places it. `None` without a start.
+pub fn sim_rover_for_robot(cfg: &formation_config::Config, i: usize, url: String) -> Option<SimRoverOptions> {
+    let r = cfg.robots.get(i)?;
+    let start = r.start?;
+    let mut o = SimRoverOptions::new(url, 1, start, r.params.robot);
+    if let formation_config::HalConfig::Mavlink(m) = &r.hal {
+        o.system_id = m.system_id;
+        o.component_id = m.component_id;
+    }
+    if let MapFrame::Geodetic(origin) = cfg.frame {
+        let map = MapProjection::new(origin);
+        let home = map.to_geodetic(start.origin(), origin.alt);
+        o = o.at_home(home, wrap(start.theta - meridian_convergence(map, home)));
+    } else if let Some(origin) = cfg.frame.origin() {
+        o.ekf_origin = origin;
+    }
+    Some(o)
+}
+
+/// The angle from the map's y axis to true north at `at`, rad (counter-clockwise positive).
+fn meridian_convergence(map: MapProjection, at: GeoPoint) -> f64 {
+    let north = VehicleFrame::Geodetic { ekf_origin: at, map }.pose(0.0, 0.0, 0.0, 0.0);
+    wrap(north.theta - core::f64::consts::FRAC_PI_2)
 }
 
 /// Why a simulated rover stopped with an error.
@@ -225,6 +334,23 @@ pub fn run_sim_rovers(opts: &[SimRoverOptions], stop: &AtomicBool) -> Result<(),
         }
     }
     tracing::info!(url = %first.url, "sim rover down");
+    if let Some(path) = &first.stats_json {
+        let report: Vec<serde_json::Value> = rovers
+            .iter()
+            .map(|r| {
+                let s = r.setpoint_stats();
+                serde_json::json!({
+                    "system_id": r.system_id(),
+                    "setpoints": s.count,
+                    "max_per_second": s.max_per_second,
+                    "longest_gap_while_moving_s": s.longest_gap_while_moving,
+                })
+            })
+            .collect();
+        let text = serde_json::to_string_pretty(&report).map_err(|e| SimRoverError::Options(e.to_string()))?;
+        std::fs::write(path, text + "\n")
+            .map_err(|e| SimRoverError::Options(format!("writing {}: {e}", path.display())))?;
+    }
     Ok(())
 }
 

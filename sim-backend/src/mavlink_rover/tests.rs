@@ -2,7 +2,7 @@
 //! UDP: handshake, driving, stop, link loss and reconnection, a shared link.
 
 use super::*;
-use formation_config::{CommandMessage, MavlinkHalConfig};
+use formation_config::{GeoPoint, MavlinkHalConfig};
 use formation_control::kinematics::Twist;
 use formation_hal::backend::{Backend, BackendState, Health, WheelCommand};
 use formation_hal::mavlink::messages::{self, msg_id};
@@ -128,11 +128,91 @@ fn arming_and_guided_wait_for_the_ekf() {
 }
 
 #[test]
+fn ekf_origin_and_global_position_as_ardupilot_sends_them() {
+    // Home 3 m east and 4 m north of the EKF origin, heading north.
+    let origin = GeoPoint { lat: 47.397742, lon: 8.545594, alt: 488.0 };
+    let mut o = opts("udpin:127.0.0.1:1", 1, 2.0);
+    o.ekf_origin = origin;
+    o.start = Pose::new(3.0, 4.0, core::f64::consts::FRAC_PI_2);
+    let mut v = SimVehicle::new(o, 0);
+    // Before the EKF has a position: ACCEPTED, and nothing sent (as ArduPilot does).
+    let params = messages::request_message_params(msg_id::GPS_GLOBAL_ORIGIN);
+    let out = command(&mut v, 0, apm::MavCmd::MAV_CMD_REQUEST_MESSAGE, params);
+    assert!(
+        matches!(&out[..], [MavMessage::COMMAND_ACK(a)] if a.result == apm::MavResult::MAV_RESULT_ACCEPTED),
+        "{out:?}"
+    );
+    let out = command(&mut v, 2_000 * MS, apm::MavCmd::MAV_CMD_REQUEST_MESSAGE, params);
+    let Some(MavMessage::GPS_GLOBAL_ORIGIN(g)) = out.get(1) else { panic!("{out:?}") };
+    assert_eq!((g.latitude, g.longitude, g.altitude), (473_977_420, 85_455_940, 488_000));
+    let p = messages::request_message_params(msg_id::GLOBAL_POSITION_INT);
+    let out = command(&mut v, 2_000 * MS, apm::MavCmd::MAV_CMD_REQUEST_MESSAGE, p);
+    let Some(MavMessage::GLOBAL_POSITION_INT(gp)) = out.get(1) else { panic!("{out:?}") };
+    let (n, e) = formation_hal::geo::ardupilot_distance_ne(
+        origin,
+        GeoPoint { lat: f64::from(gp.lat) * 1e-7, lon: f64::from(gp.lon) * 1e-7, alt: 488.0 },
+    );
+    assert!((n - 4.0).abs() < 0.012 && (e - 3.0).abs() < 0.012, "{n} {e}");
+    assert_eq!(gp.hdg, 0, "heading north");
+}
+
+#[test]
+fn parameters_say_how_it_steers_and_limit_it() {
+    let read = |v: &mut SimVehicle, name: &str| {
+        let mut out = Vec::new();
+        let r = apm::PARAM_REQUEST_READ_DATA {
+            param_index: -1,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+        };
+        v.handle(0, &GCS, &MavMessage::PARAM_REQUEST_READ(r), &mut out);
+        out.iter().find_map(|m| match m {
+            MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok(name) => Some(p.param_value),
+            _ => None,
+        })
+    };
+    let mut skid = SimVehicle::new(opts("udpin:127.0.0.1:1", 1, 0.0), 0);
+    assert_eq!((read(&mut skid, "SERVO1_FUNCTION"), read(&mut skid, "SERVO3_FUNCTION")), (Some(73.0), Some(74.0)));
+    assert_eq!((read(&mut skid, "ATC_STR_RAT_MAX"), read(&mut skid, "WP_SPEED")), (Some(120.0), Some(2.0)));
+    assert_eq!(read(&mut skid, "SERVO17_FUNCTION"), None, "a 16-output board");
+    assert_eq!(read(&mut skid, "NO_SUCH_PARAM"), None);
+    // The steering controller caps the turn rate at ATC_STR_RAT_MAX.
+    guided_and_armed(&mut skid, 0);
+    let mut out = Vec::new();
+    skid.handle(0, &GCS, &messages::velocity_target(1, 1, 0, Twist::new(0.0, 3.9)), &mut out);
+    assert!((skid.target().omega - 120f64.to_radians()).abs() < 1e-9, "{:?}", skid.target());
+    // A car: ground steering, no turn in place.
+    let mut o = opts("udpin:127.0.0.1:1", 1, 0.0);
+    o.steering = Steering::Car { min_turn_radius: 1.0 };
+    let mut car = SimVehicle::new(o, 0);
+    assert_eq!((read(&mut car, "SERVO1_FUNCTION"), read(&mut car, "SERVO3_FUNCTION")), (Some(26.0), Some(70.0)));
+    guided_and_armed(&mut car, 0);
+    car.handle(0, &GCS, &messages::velocity_target(1, 1, 0, Twist::new(0.0, 1.0)), &mut out);
+    assert_eq!(car.target(), Twist::ZERO, "a car does not turn standing");
+    car.handle(0, &GCS, &messages::velocity_target(1, 1, 0, Twist::new(0.3, 1.0)), &mut out);
+    assert!((car.target().omega - 0.3).abs() < 1e-6, "{:?}", car.target());
+}
+
+#[test]
+fn guided_timeout_stops_with_ardupilots_warning() {
+    let mut v = SimVehicle::new(opts("udpin:127.0.0.1:1", 1, 0.0), 0);
+    guided_and_armed(&mut v, 0);
+    let mut out = Vec::new();
+    v.handle(0, &GCS, &messages::velocity_target(1, 1, 0, Twist::new(0.3, 0.0)), &mut out);
+    let (_, out) = run(&mut v, 0, 2.9);
+    assert!(texts(&out).is_empty() && v.twist().v > 0.29);
+    let (_, out) = run(&mut v, 2_900 * MS, 0.2);
+    assert_eq!(texts(&out), vec!["target not received last 3secs, stopping".to_string()]);
+    assert_eq!(v.target(), Twist::ZERO);
+}
+
+#[test]
 fn streams_only_when_requested_and_capped() {
     let mut v = SimVehicle::new(opts("udpin:127.0.0.1:1", 1, 0.0), 0);
     let (t, out) = run(&mut v, 0, 1.0);
-    assert!(out.iter().all(|m| matches!(m, MavMessage::HEARTBEAT(_))), "only heartbeats unrequested");
-    assert_eq!(out.len(), 1);
+    // Unrequested: the heartbeat, and the EKF origin once it is set (ArduPilot's set_home).
+    assert!(matches!(&out[..], [MavMessage::HEARTBEAT(_), MavMessage::GPS_GLOBAL_ORIGIN(_)]), "{out:?}");
     let out = command(
         &mut v,
         t,
@@ -176,7 +256,7 @@ fn mirrors_urls_and_groups_config_robots() {
     assert_eq!(groups.len(), 2);
     assert_eq!(groups[0].iter().map(|o| o.system_id).collect::<Vec<_>>(), vec![2, 3]);
     assert_eq!(groups[0][0].url, "udpin:127.0.0.1:15000");
-    assert_eq!(groups[1][0].start, cfg.robots[3].start);
+    assert_eq!(Some(groups[1][0].start), cfg.robots[3].start);
 }
 
 // ---- over UDP, with the backend ----
@@ -186,15 +266,7 @@ fn free_port() -> u16 {
 }
 
 fn hal(url: &str, system_id: u8) -> MavlinkHalConfig {
-    MavlinkHalConfig {
-        url: url.into(),
-        system_id,
-        component_id: 1,
-        arm: true,
-        set_guided: true,
-        command: CommandMessage::PositionTarget,
-        hold_on_stop: true,
-    }
+    MavlinkHalConfig::new(url, system_id)
 }
 
 fn backend(urls_ids: &[(&str, u8)]) -> MavlinkBackend {
@@ -321,7 +393,7 @@ fn backend_from_config_reads_the_map_range_sensor() {
     let port = free_port();
     let mut cfg = formation_config::embedded_default().unwrap();
     // 2 m west of the circle (9, 10.2) of radius 1, facing it: P is 0.9 m from its boundary.
-    cfg.robots[0].start = Pose::new(7.0, 10.2, 0.0);
+    cfg.robots[0].start = Some(Pose::new(7.0, 10.2, 0.0));
     cfg.robots[0].hal = formation_config::HalConfig::Mavlink(hal(&format!("udpout:127.0.0.1:{port}"), 5));
     let mut groups = sim_rovers_for_config(&cfg, &[0]);
     assert_eq!(groups.len(), 1);

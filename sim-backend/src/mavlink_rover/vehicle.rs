@@ -1,10 +1,12 @@
 //! One simulated ArduPilot Rover: modes, arming, EKF readiness, requested streams, GUIDED
 //! set-points with their timeout. No I/O: messages in, messages out, time as numbers.
 
-use super::SimRoverOptions;
 use super::plant::Plant;
+use super::{SimRoverOptions, Steering};
+use formation_config::GeoPoint;
 use formation_control::kinematics::{Pose, Twist};
 use formation_hal::clock::secs_to_ns;
+use formation_hal::geo::ardupilot_offset;
 use formation_hal::mavlink::frames;
 use formation_hal::mavlink::messages::{self, ACCEL_IGNORE_BITS, POSITION_IGNORE_BITS, msg_id, rover_mode};
 use mavlink::MavHeader;
@@ -34,9 +36,24 @@ pub struct SimVehicle {
     plant: Plant,
     target: Twist,
     target_until_ns: Option<u64>,
-    streams: [Stream; 3],
+    streams: [Stream; 4],
     next_heartbeat_ns: u64,
-    last_text: Option<(&'static str, u64)>,
+    last_text: Option<(String, u64)>,
+    /// GPS_GLOBAL_ORIGIN was sent once the EKF got its position (ArduPilot's set_home).
+    origin_announced: bool,
+    /// Receive time of every set-point taken, and whether it asked to move.
+    setpoints: Vec<(u64, bool)>,
+}
+
+/// How a rover's set-points arrived: what a link budget is checked with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetPointStats {
+    /// Set-points taken (in GUIDED, armed).
+    pub count: usize,
+    /// The most taken in any one second (windows starting at each set-point).
+    pub max_per_second: usize,
+    /// The longest time without a set-point after one that asked to move, s.
+    pub longest_gap_while_moving: f64,
 }
 
 fn addressed(system: u8, component: u8, o: &SimRoverOptions) -> bool {
@@ -54,9 +71,16 @@ impl SimVehicle {
             plant: Plant::new(o.params, o.start),
             target: Twist::ZERO,
             target_until_ns: None,
-            streams: [stream(msg_id::LOCAL_POSITION_NED), stream(msg_id::ATTITUDE), stream(msg_id::EKF_STATUS_REPORT)],
+            streams: [
+                stream(msg_id::LOCAL_POSITION_NED),
+                stream(msg_id::ATTITUDE),
+                stream(msg_id::EKF_STATUS_REPORT),
+                stream(msg_id::GLOBAL_POSITION_INT),
+            ],
             next_heartbeat_ns: now,
             last_text: None,
+            origin_announced: false,
+            setpoints: Vec::new(),
             o,
         }
     }
@@ -71,9 +95,15 @@ impl SimVehicle {
         self.o.component_id
     }
 
-    /// True pose (map frame).
+    /// True pose in the rover's local frame (x east, y north of its EKF origin).
     pub fn pose(&self) -> Pose {
         self.plant.pose()
+    }
+
+    /// True position on the Earth (by ArduPilot's rule about the EKF origin).
+    pub fn position(&self) -> GeoPoint {
+        let p = self.plant.pose();
+        ardupilot_offset(self.o.ekf_origin, p.y, p.x)
     }
 
     /// Applied velocity.
@@ -105,15 +135,55 @@ impl SimVehicle {
         (now.saturating_sub(self.boot_ns) / 1_000_000) as u32
     }
 
-    fn text(&mut self, now: u64, severity: apm::MavSeverity, text: &'static str, out: &mut Vec<MavMessage>) {
-        if let Some((last, at)) = self.last_text
+    fn text(&mut self, now: u64, severity: apm::MavSeverity, text: &str, out: &mut Vec<MavMessage>) {
+        if let Some((last, at)) = &self.last_text
             && last == text
-            && now.saturating_sub(at) < TEXT_REPEAT_NS
+            && now.saturating_sub(*at) < TEXT_REPEAT_NS
         {
             return;
         }
-        self.last_text = Some((text, now));
+        self.last_text = Some((text.to_string(), now));
         out.push(messages::status_text(severity, text));
+    }
+
+    fn global_position(&self, ms: u32) -> MavMessage {
+        let p = self.position();
+        let pose = self.plant.pose();
+        let v = self.plant.twist().v;
+        let (vn, ve) = frames::enu_velocity_to_ned(v * pose.theta.cos(), v * pose.theta.sin());
+        let (_, _, yaw) = frames::enu_to_ned(pose.x, pose.y, pose.theta);
+        MavMessage::GLOBAL_POSITION_INT(apm::GLOBAL_POSITION_INT_DATA {
+            time_boot_ms: ms,
+            lat: (p.lat * 1e7).round() as i32,
+            lon: (p.lon * 1e7).round() as i32,
+            alt: (p.alt * 1e3).round() as i32,
+            relative_alt: 0,
+            vx: (vn * 100.0).round() as i16,
+            vy: (ve * 100.0).round() as i16,
+            vz: 0,
+            hdg: (yaw.to_degrees().rem_euclid(360.0) * 100.0).round() as u16 % 36000,
+        })
+    }
+
+    /// MAV_CMD_REQUEST_MESSAGE: ACCEPTED for the messages it knows, sent at once if it has
+    /// them (GPS_GLOBAL_ORIGIN only once the EKF has its position, as ArduPilot).
+    fn request_message(&mut self, now: u64, id: f32, out: &mut Vec<MavMessage>) -> apm::MavResult {
+        let ms = self.time_boot_ms(now);
+        match id as u32 {
+            msg_id::GPS_GLOBAL_ORIGIN if id == msg_id::GPS_GLOBAL_ORIGIN as f32 => {
+                if self.ekf_ready(now) {
+                    out.push(messages::gps_global_origin(self.o.ekf_origin));
+                }
+                apm::MavResult::MAV_RESULT_ACCEPTED
+            }
+            msg_id::GLOBAL_POSITION_INT if id == msg_id::GLOBAL_POSITION_INT as f32 => {
+                if self.ekf_ready(now) {
+                    out.push(self.global_position(ms));
+                }
+                apm::MavResult::MAV_RESULT_ACCEPTED
+            }
+            _ => apm::MavResult::MAV_RESULT_UNSUPPORTED,
+        }
     }
 
     fn stop_target(&mut self) {
@@ -201,6 +271,14 @@ impl SimVehicle {
                 }
             }
             apm::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_interval(c.param1, c.param2),
+            apm::MavCmd::MAV_CMD_REQUEST_MESSAGE => {
+                // The ACK first, then the message (ArduPilot's order).
+                let mut reply = Vec::new();
+                let result = self.request_message(now, c.param1, &mut reply);
+                out.push(messages::command_ack(c.command, result, from.system_id as u8, from.component_id));
+                out.append(&mut reply);
+                return;
+            }
             _ => apm::MavResult::MAV_RESULT_UNSUPPORTED,
         };
         out.push(messages::command_ack(c.command, result, from.system_id as u8, from.component_id));
@@ -210,8 +288,80 @@ impl SimVehicle {
         self.mode == rover_mode::GUIDED && self.armed
     }
 
+    /// How the set-points taken so far arrived.
+    pub fn setpoint_stats(&self) -> SetPointStats {
+        let t = &self.setpoints;
+        let mut max_per_second = 0;
+        let mut end = 0;
+        for (i, &(start, _)) in t.iter().enumerate() {
+            while end < t.len() && t[end].0 < start + 1_000_000_000 {
+                end += 1;
+            }
+            max_per_second = max_per_second.max(end - i);
+        }
+        let longest = t.windows(2).filter(|w| w[0].1).map(|w| w[1].0 - w[0].0).max().unwrap_or(0);
+        SetPointStats { count: t.len(), max_per_second, longest_gap_while_moving: longest as f64 * 1e-9 }
+    }
+
+    /// The value of parameter `name`, as ArduPilot would answer it.
+    fn param(&self, name: &str) -> Option<(f32, apm::MavParamType)> {
+        let int = apm::MavParamType::MAV_PARAM_TYPE_INT16;
+        let real = apm::MavParamType::MAV_PARAM_TYPE_REAL32;
+        match name {
+            "ATC_STR_RAT_MAX" => Some((self.o.steer_rate_max_deg as f32, real)),
+            "WP_SPEED" => Some((self.o.wp_speed as f32, real)),
+            _ => {
+                let n: u32 = name.strip_prefix("SERVO")?.strip_suffix("_FUNCTION")?.parse().ok()?;
+                // A small board: 16 outputs.
+                let f = match (self.o.steering, n) {
+                    (_, 17..) | (_, 0) => return None,
+                    (Steering::Skid, 1) => 73,
+                    (Steering::Skid, 3) => 74,
+                    (Steering::Car { .. }, 1) => 26,
+                    (Steering::Car { .. }, 3) => 70,
+                    _ => 0,
+                };
+                Some((f as f32, int))
+            }
+        }
+    }
+
+    fn param_request(&self, r: &apm::PARAM_REQUEST_READ_DATA, out: &mut Vec<MavMessage>) {
+        if !addressed(r.target_system, r.target_component, &self.o) {
+            return;
+        }
+        let Ok(name) = r.param_id.to_str() else { return };
+        // ArduPilot answers nothing for a name it does not have.
+        let Some((value, kind)) = self.param(name) else { return };
+        out.push(MavMessage::PARAM_VALUE(apm::PARAM_VALUE_DATA {
+            param_value: value,
+            param_count: 18,
+            param_index: u16::MAX,
+            param_id: name.into(),
+            param_type: kind,
+        }));
+    }
+
+    /// `target` as the rover's own controllers allow it: speed capped at WP_SPEED, turn rate
+    /// at ATC_STR_RAT_MAX, and a car's turn at its radius.
+    fn limited(&self, target: Twist) -> Twist {
+        let mut t = target;
+        if self.o.wp_speed > 0.0 {
+            t.v = t.v.clamp(-self.o.wp_speed, self.o.wp_speed);
+        }
+        let mut max_turn =
+            if self.o.steer_rate_max_deg > 0.0 { self.o.steer_rate_max_deg.to_radians() } else { f64::INFINITY };
+        if let Steering::Car { min_turn_radius } = self.o.steering {
+            max_turn = max_turn.min(t.v.abs() / min_turn_radius);
+        }
+        t.omega = t.omega.clamp(-max_turn, max_turn);
+        t
+    }
+
     fn accept_target(&mut self, now: u64, target: Twist) {
-        self.target = if target.is_finite() { target } else { Twist::ZERO };
+        self.setpoints.push((now, target.v.abs() > 1e-3 || target.omega.abs() > 1e-3));
+        let target = if target.is_finite() { target } else { Twist::ZERO };
+        self.target = self.limited(target);
         self.target_until_ns = Some(now + secs_to_ns(self.o.guided_timeout_s));
     }
 
@@ -291,6 +441,7 @@ impl SimVehicle {
                 self.set_mode(now, m.custom_mode, out);
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(p) => self.position_target(now, p, out),
+            MavMessage::PARAM_REQUEST_READ(r) => self.param_request(r, out),
             MavMessage::SET_ATTITUDE_TARGET(a) => self.attitude_target(now, a, out),
             _ => {}
         }
@@ -303,6 +454,11 @@ impl SimVehicle {
         }
         if self.target_until_ns.is_some_and(|t| now >= t) {
             tracing::debug!(system_id = self.o.system_id, "sim rover: GUIDED set-point timed out, stopping");
+            // ArduPilot Rover's words (mode_guided.cpp), sent only if the rover was asked to move.
+            if self.target != Twist::ZERO {
+                let text = format!("target not received last {}secs, stopping", self.o.guided_timeout_s.round());
+                self.text(now, apm::MavSeverity::MAV_SEVERITY_WARNING, &text, out);
+            }
             self.stop_target();
         }
         self.plant.step(self.target, dt);
@@ -313,6 +469,11 @@ impl SimVehicle {
         }
         let ready = self.ekf_ready(now);
         let ms = self.time_boot_ms(now);
+        if ready && !self.origin_announced {
+            // ArduPilot sets its home and EKF origin at the first fix and says so.
+            self.origin_announced = true;
+            out.push(messages::gps_global_origin(self.o.ekf_origin));
+        }
         let pose = self.plant.pose();
         let twist = self.plant.twist();
         for i in 0..self.streams.len() {
@@ -324,6 +485,7 @@ impl SimVehicle {
             s.next_ns = if now - s.next_ns > interval { now + interval } else { s.next_ns + interval };
             match s.id {
                 msg_id::LOCAL_POSITION_NED if ready => out.push(messages::local_position_ned(ms, &pose, twist)),
+                msg_id::GLOBAL_POSITION_INT if ready => out.push(self.global_position(ms)),
                 msg_id::ATTITUDE => {
                     let (_, _, yaw) = frames::enu_to_ned(pose.x, pose.y, pose.theta);
                     out.push(MavMessage::ATTITUDE(apm::ATTITUDE_DATA {
