@@ -58,6 +58,19 @@ pub fn summary(cfg: &Config) -> String {
         circles,
         cfg.map.obstacles.len() - circles
     );
+    let _ = match cfg.frame {
+        formation_config::MapFrame::Geodetic(o) => {
+            writeln!(
+                s,
+                "map frame: geodetic, origin {:.7}, {:.7}, {:.1} m (each vehicle's EKF origin placed on it)",
+                o.lat, o.lon, o.alt
+            )
+        }
+        formation_config::MapFrame::Local(_) => {
+            writeln!(s, "map frame: local (every vehicle's EKF origin is the map origin)")
+        }
+        formation_config::MapFrame::Unspecified => writeln!(s, "map frame: simulated robots only"),
+    };
     let goals: Vec<String> = cfg.mission.goals.iter().map(|g| format!("({:.1}, {:.1})", g.x, g.y)).collect();
     let _ = writeln!(
         s,
