@@ -264,6 +264,20 @@ fn a_car_like_rover_is_refused_with_how_to_make_it_skid_steer() {
 }
 
 #[test]
+fn a_link_that_never_came_up_is_not_called_lost_and_the_hal_runs_apart() {
+    // No rover behind the leader's link at all.
+    let (_, path) = fleet("n", &[local_map(), mavlink_leader(free_port(), "")]);
+    let log = path.with_extension("log");
+    let mut daemon = Proc::spawn_logged(&["run", "--config", path.to_str().unwrap()], Some(&log));
+    std::thread::sleep(Duration::from_secs(4));
+    assert_eq!(daemon.term(), Some(0));
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.contains("no HEARTBEAT from the vehicle yet"), "{text}");
+    assert!(!text.contains("link lost"), "a link that never came up was called lost:\n{text}");
+    assert!(text.contains("hal=\"own process (pid ") && !text.contains("sim (in process)"), "{text}");
+}
+
+#[test]
 fn killing_the_loop_stops_the_rovers_within_the_command_timeout() {
     let pl = free_port();
     let (_, path) = fleet("k", &[local_map(), mavlink_leader(pl, "")]);
