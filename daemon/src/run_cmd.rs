@@ -246,6 +246,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
             result = Err(anyhow::Error::new(e).context("HAL bridge"));
             break;
         }
+        control.apply_goal_requests();
         let on_time = control.timing.record_tick(deadline, wake, ready, end, period);
         let counter = if on_time { &health.on_time_ticks } else { &health.missed_ticks };
         counter.fetch_add(1, Ordering::Relaxed);

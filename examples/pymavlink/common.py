@@ -45,10 +45,22 @@ def denial(msg):
     return msg.get_type() == "STATUSTEXT" and "denied" in msg.text
 
 
+def keep_alive(m, state={}):
+    """Sends our HEARTBEAT once a second: the goal server forgets clients that go quiet, and
+    a ground station that waits for a long goal must not be forgotten."""
+    from pymavlink import mavutil
+
+    now = time.time()
+    if now - state.get("last", 0.0) >= 1.0:
+        state["last"] = now
+        m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+
 def wait_reached(m, last_seq, timeout):
     """Waits for MISSION_ITEM_REACHED of `last_seq`, printing progress; fails on a denial."""
     deadline = time.time() + timeout
     while time.time() < deadline:
+        keep_alive(m)
         msg = m.recv_match(type=["MISSION_ITEM_REACHED", "STATUSTEXT"], blocking=True, timeout=1.0)
         if msg is None:
             continue

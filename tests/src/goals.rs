@@ -104,8 +104,12 @@ fn pymavlink_examples_drive_the_fleet() {
     let (code, out) = example("goto.py", port, &["--x", "20", "--y", "8.4", "--timeout", "10"]);
     assert_eq!(code, 2, "goal in obstacle: {out}");
     assert!(out.contains("denied: (20.0, 8.4) inside obstacle"), "{out}");
-    let (code, out) = example("goto.py", port, &["--x", "6", "--y", "8.5", "--timeout", "60", "--mavlink1"]);
+    // A goal of more than 15 s (the server forgets a client silent for 15 s): the example
+    // sends heartbeats while it waits.
+    let t0 = Instant::now();
+    let (code, out) = example("goto.py", port, &["--x", "14", "--y", "8.5", "--timeout", "90", "--mavlink1"]);
     assert_eq!(code, 0, "goto: {out}");
+    assert!(t0.elapsed() > Duration::from_secs(15), "the goal took only {:?}", t0.elapsed());
     assert!(out.contains("reached item 0") && out.contains("arrived"), "{out}");
     // A mission through the mission protocol, started with MISSION_START.
     let (code, out) = example("mission.py", port, &["--points", "7.5,9", "9,8", "--timeout", "60"]);
@@ -331,4 +335,356 @@ fn signing_rejects_unsigned_and_wrongly_signed_messages() {
     let log = daemon.stop();
     assert!(!log.contains(&hex), "the key must never be logged");
     assert!(log.contains("rejected_unsigned") && !log.contains("rejected_unsigned: 0"), "{log}");
+}
+
+/// Connects to the goal server on `port` (heartbeats until it answers).
+fn connect(port: u16) -> UdpSocket {
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.connect(("127.0.0.1", port)).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+    let t0 = Instant::now();
+    while wait_for(&sock, Duration::from_millis(300), |m| matches!(m, MavMessage::HEARTBEAT(_))).is_none() {
+        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &heartbeat()));
+        assert!(t0.elapsed() < Duration::from_secs(20), "no heartbeat from the daemon");
+    }
+    sock
+}
+
+fn param_set(name: &str, value: f32) -> MavMessage {
+    MavMessage::PARAM_SET(apm::PARAM_SET_DATA {
+        param_value: value,
+        target_system: 245,
+        target_component: 191,
+        param_id: name.into(),
+        param_type: apm::MavParamType::MAV_PARAM_TYPE_REAL32,
+    })
+}
+
+/// Every message from `sock` for `d`.
+fn collect(sock: &UdpSocket, d: Duration) -> Vec<MavMessage> {
+    let t0 = Instant::now();
+    let mut out = Vec::new();
+    let mut buf = [0u8; 2048];
+    while t0.elapsed() < d {
+        let Ok(n) = sock.recv(&mut buf) else { continue };
+        let mut r = mavlink::MavlinkReader::with_capacity(n, &buf[..n]);
+        while let Ok((_, m)) = r.read_any_message::<MavMessage>() {
+            out.push(m);
+        }
+    }
+    out
+}
+
+#[test]
+fn a_burst_of_requests_is_answered_only_with_what_the_loop_does() {
+    use crate::procs::modes;
+    use formation_control::automaton::Mode;
+    let (cfg, port) = config("t", "");
+    let fleet = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .split("name = \"")
+        .nth(1)
+        .unwrap()
+        .split('"')
+        .next()
+        .unwrap()
+        .to_string();
+    let daemon = Daemon::start(&cfg);
+    let observer = formation_hal::channels::Channels::open(&fleet, "test-observer-t").unwrap();
+    let status = observer.status_subscriber().unwrap();
+    let (leader, tail) = (observer.state_subscriber("leader").unwrap(), observer.state_subscriber("tail").unwrap());
+    let sock = connect(port);
+    // The demo drives its mission; then, in one burst, 40 gain sets, a slot change and a pause
+    // (what `param load` of a tuned file and a pause do).
+    let mut burst: Vec<Vec<u8>> =
+        (0..40).map(|k| frame(MavlinkVersion::V2, 200, &param_set("FORM_K_L", 1.0 + 0.01 * k as f32))).collect();
+    burst.push(frame(MavlinkVersion::V2, 200, &param_set("F3_L_D", 2.4)));
+    let pause = MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
+        command: apm::MavCmd::MAV_CMD_DO_PAUSE_CONTINUE,
+        param1: 0.0,
+        target_system: 245,
+        target_component: 191,
+        ..Default::default()
+    });
+    burst.push(frame(MavlinkVersion::V2, 200, &pause));
+    for b in &burst {
+        let _ = sock.send(b);
+    }
+    let got = collect(&sock, Duration::from_secs(3));
+    // Every PARAM_SET is answered by one PARAM_VALUE; the pause by one COMMAND_ACK.
+    let echoes: Vec<(String, f32)> = got
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::PARAM_VALUE(p) => Some((p.param_id.to_str().unwrap_or("").to_string(), p.param_value)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(echoes.len(), 41, "{echoes:?}");
+    let ack = got.iter().find_map(|m| match m {
+        MavMessage::COMMAND_ACK(a) if a.command == apm::MavCmd::MAV_CMD_DO_PAUSE_CONTINUE => Some(a.result),
+        _ => None,
+    });
+    let slot = echoes.iter().find(|(n, _)| n == "F3_L_D").map(|e| e.1).expect("the slot's echo");
+    let applied = echoes.iter().filter(|(n, v)| n == "FORM_K_L" && *v != 1.0).count();
+    eprintln!("burst: {applied} of 40 gain sets applied, slot echo {slot}, pause {ack:?}");
+    // What was echoed is what the loop does: a refused request says so.
+    let texts: Vec<String> = got.iter().filter_map(text_of).collect();
+    if slot != 2.4 {
+        assert!(texts.iter().any(|t| t.contains("F3_L_D not set: the control loop is busy")), "{texts:?}");
+    }
+    match ack {
+        Some(apm::MavResult::MAV_RESULT_ACCEPTED) => {
+            assert!(texts.iter().any(|t| t.contains("paused: leader holds")), "{texts:?}");
+            std::thread::sleep(Duration::from_millis(1500));
+            let v = leader.newest().unwrap().expect("a leader state").v;
+            assert!(v.abs() < 0.02, "acknowledged pause, yet the leader drives at {v} m/s");
+        }
+        Some(apm::MavResult::MAV_RESULT_TEMPORARILY_REJECTED) => {
+            assert!(texts.iter().any(|t| t.contains("MAV_CMD_DO_PAUSE_CONTINUE not done")), "{texts:?}")
+        }
+        other => panic!("the pause was answered {other:?}"),
+    }
+    // Once the burst is through, the slot is set (echo 2.4) and the tail does keep it.
+    let resume = MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA { param1: 1.0, ..pause_data(&pause) });
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &resume));
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &param_set("F3_L_D", 2.4)));
+    let echo = wait_for(
+        &sock,
+        Duration::from_secs(3),
+        |m| matches!(m, MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok("F3_L_D")),
+    );
+    let Some(MavMessage::PARAM_VALUE(p)) = echo else { panic!("no echo of F3_L_D") };
+    assert_eq!(p.param_value, 2.4);
+    std::thread::sleep(Duration::from_secs(6));
+    let s = status.newest().unwrap().expect("a status");
+    assert!(modes(&s)[3] == Mode::Formation, "tail mode {:?}", modes(&s)[3]);
+    let (l, t) = (leader.newest().unwrap().unwrap(), tail.newest().unwrap().unwrap());
+    let p_tail = (t.x + 0.1 * t.theta.cos(), t.y + 0.1 * t.theta.sin());
+    let d = (p_tail.0 - l.x).hypot(p_tail.1 - l.y);
+    assert!((d - 2.4).abs() < 0.1, "the loop keeps the tail at {d:.2} m after the echo said 2.4");
+    daemon.stop();
+}
+
+fn pause_data(m: &MavMessage) -> apm::COMMAND_LONG_DATA {
+    match m {
+        MavMessage::COMMAND_LONG(d) => d.clone(),
+        _ => unreachable!("a COMMAND_LONG"),
+    }
+}
+
+#[test]
+fn a_loop_that_takes_no_requests_gets_none_acknowledged() {
+    // The goal server in this process, with a loop side that never services the port.
+    let mut cfg = formation_config::embedded_default().unwrap();
+    cfg.goal_server.url = "udpin:127.0.0.1:0".to_string();
+    let (mut loop_side, server_side) = formationd::rt::goal_port::port(cfg.robots.len());
+    let mut server = formationd::goal_server::GoalServer::new(std::sync::Arc::new(cfg), server_side).unwrap();
+    let port = server.local_addr().unwrap().port();
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.connect(("127.0.0.1", port)).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &heartbeat()));
+    // 10 slot sets (one loop request each) and a pause.
+    for k in 0..10 {
+        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &param_set("F3_L_D", 1.7 + 0.1 * k as f32)));
+    }
+    let pause = MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
+        command: apm::MavCmd::MAV_CMD_DO_PAUSE_CONTINUE,
+        target_system: 245,
+        target_component: 191,
+        ..Default::default()
+    });
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &pause));
+    for _ in 0..20 {
+        server.step();
+    }
+    // Nothing is answered while the loop has not replied.
+    let got = collect(&sock, Duration::from_millis(300));
+    assert!(!got.iter().any(|m| matches!(m, MavMessage::PARAM_VALUE(_) | MavMessage::COMMAND_ACK(_))), "{got:?}");
+    // The loop applies the first three only, and replies.
+    for _ in 0..3 {
+        let t = loop_side.requests.pop().expect("a request");
+        let _ = loop_side.replies.push(formationd::rt::goal_port::Reply {
+            ticket: t.ticket,
+            outcome: formationd::rt::goal_port::Outcome::Applied,
+        });
+    }
+    for _ in 0..5 {
+        server.step();
+    }
+    let got = collect(&sock, Duration::from_millis(300));
+    let echoes: Vec<f32> = got
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok("F3_L_D") => Some(p.param_value),
+            _ => None,
+        })
+        .collect();
+    let sent: Vec<f32> = (0..3).map(|k| 1.7 + 0.1 * k as f32).collect();
+    assert_eq!(echoes, sent, "exactly the applied sets are echoed, in order");
+    assert!(!got.iter().any(|m| matches!(m, MavMessage::COMMAND_ACK(_))), "the pause is not applied yet");
+    // A 33rd request finds the queue full: refused after the wait, with the value in force.
+    for k in 0..30 {
+        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &param_set("F3_L_D", 2.0 + 0.01 * k as f32)));
+    }
+    for _ in 0..40 {
+        server.step();
+    }
+    let got = collect(&sock, Duration::from_millis(300));
+    let refused: Vec<f32> = got
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok("F3_L_D") => Some(p.param_value),
+            _ => None,
+        })
+        .collect();
+    // 8 in flight + 24 new fill 32; the other 6 are refused, each echoing the value in force.
+    assert_eq!(refused, vec![sent[2]; 6], "{refused:?}");
+    assert!(got.iter().filter_map(text_of).any(|t| t.contains("F3_L_D not set: the control loop is busy")));
+}
+
+#[test]
+fn fence_and_rally_uploads_leave_the_mission_alone() {
+    let mut cfg = formation_config::embedded_default().unwrap();
+    cfg.goal_server.url = "udpin:127.0.0.1:0".to_string();
+    let (mut loop_side, server_side) = formationd::rt::goal_port::port(cfg.robots.len());
+    let mut server = formationd::goal_server::GoalServer::new(std::sync::Arc::new(cfg), server_side).unwrap();
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.connect(("127.0.0.1", server.local_addr().unwrap().port())).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    for t in [apm::MavMissionType::MAV_MISSION_TYPE_FENCE, apm::MavMissionType::MAV_MISSION_TYPE_RALLY] {
+        let count = apm::MISSION_COUNT_DATA { count: 0, target_system: 245, mission_type: t, ..Default::default() };
+        let clear = apm::MISSION_CLEAR_ALL_DATA { target_system: 245, mission_type: t, ..Default::default() };
+        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &MavMessage::MISSION_COUNT(count)));
+        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &MavMessage::MISSION_CLEAR_ALL(clear)));
+        for _ in 0..5 {
+            server.step();
+        }
+        let acks: Vec<(apm::MavMissionResult, apm::MavMissionType)> = collect(&sock, Duration::from_millis(200))
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::MISSION_ACK(a) => Some((a.mavtype, a.mission_type)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(acks, vec![(apm::MavMissionResult::MAV_MISSION_UNSUPPORTED, t); 2], "{t:?}");
+        assert!(loop_side.requests.pop().is_err(), "{t:?} reached the loop");
+    }
+    // An empty mission of the mission type clears it, answered once the loop did.
+    let count = apm::MISSION_COUNT_DATA { count: 0, target_system: 245, ..Default::default() };
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &MavMessage::MISSION_COUNT(count)));
+    for _ in 0..5 {
+        server.step();
+    }
+    assert!(!collect(&sock, Duration::from_millis(200)).iter().any(|m| matches!(m, MavMessage::MISSION_ACK(_))));
+    let t = loop_side.requests.pop().expect("the clear reaches the loop");
+    let _ = loop_side.replies.push(formationd::rt::goal_port::Reply {
+        ticket: t.ticket,
+        outcome: formationd::rt::goal_port::Outcome::Applied,
+    });
+    for _ in 0..5 {
+        server.step();
+    }
+    let got = collect(&sock, Duration::from_millis(200));
+    assert!(
+        got.iter().any(
+            |m| matches!(m, MavMessage::MISSION_ACK(a) if a.mavtype == apm::MavMissionResult::MAV_MISSION_ACCEPTED)
+        )
+    );
+}
+
+#[test]
+fn a_mission_uploaded_is_downloaded_as_it_was() {
+    let mut cfg = formation_config::embedded_default().unwrap();
+    cfg.goal_server.url = "udpin:127.0.0.1:0".to_string();
+    let (_loop_side, server_side) = formationd::rt::goal_port::port(cfg.robots.len());
+    let mut server = formationd::goal_server::GoalServer::new(std::sync::Arc::new(cfg), server_side).unwrap();
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.connect(("127.0.0.1", server.local_addr().unwrap().port())).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    let mut exchange = |m: MavMessage| {
+        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &m));
+        for _ in 0..3 {
+            server.step();
+        }
+        collect(&sock, Duration::from_millis(100))
+    };
+    // Upload two local waypoints: (north, east) x 1e4.
+    let points = [(85_000, 70_000), (95_000, 120_000)];
+    let count = apm::MISSION_COUNT_DATA { count: 2, target_system: 245, ..Default::default() };
+    let mut got = exchange(MavMessage::MISSION_COUNT(count));
+    for (seq, (x, y)) in points.iter().enumerate() {
+        assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_REQUEST_INT(r) if r.seq == seq as u16)), "{got:?}");
+        let item = apm::MISSION_ITEM_INT_DATA {
+            x: *x,
+            y: *y,
+            seq: seq as u16,
+            command: apm::MavCmd::MAV_CMD_NAV_WAYPOINT,
+            target_system: 245,
+            frame: apm::MavFrame::MAV_FRAME_LOCAL_NED,
+            autocontinue: 1,
+            ..Default::default()
+        };
+        got = exchange(MavMessage::MISSION_ITEM_INT(item));
+    }
+    assert!(
+        got.iter().any(
+            |m| matches!(m, MavMessage::MISSION_ACK(a) if a.mavtype == apm::MavMissionResult::MAV_MISSION_ACCEPTED)
+        )
+    );
+    // Download it.
+    let list = apm::MISSION_REQUEST_LIST_DATA { target_system: 245, ..Default::default() };
+    let got = exchange(MavMessage::MISSION_REQUEST_LIST(list));
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_COUNT(c) if c.count == 2)), "{got:?}");
+    for (seq, (x, y)) in points.iter().enumerate() {
+        let req = apm::MISSION_REQUEST_INT_DATA { seq: seq as u16, target_system: 245, ..Default::default() };
+        let got = exchange(MavMessage::MISSION_REQUEST_INT(req));
+        let item = got.iter().find_map(|m| match m {
+            MavMessage::MISSION_ITEM_INT(i) => Some(i.clone()),
+            _ => None,
+        });
+        let item = item.unwrap_or_else(|| panic!("no item {seq}: {got:?}"));
+        assert_eq!((item.seq, item.x, item.y, item.frame), (seq as u16, *x, *y, apm::MavFrame::MAV_FRAME_LOCAL_NED));
+        assert_eq!(item.command, apm::MavCmd::MAV_CMD_NAV_WAYPOINT);
+    }
+    let req = apm::MISSION_REQUEST_INT_DATA { seq: 2, target_system: 245, ..Default::default() };
+    let got = exchange(MavMessage::MISSION_REQUEST_INT(req));
+    assert!(got.iter().any(
+        |m| matches!(m, MavMessage::MISSION_ACK(a) if a.mavtype == apm::MavMissionResult::MAV_MISSION_INVALID_SEQUENCE)
+    ));
+    let fence = apm::MISSION_REQUEST_LIST_DATA {
+        target_system: 245,
+        mission_type: apm::MavMissionType::MAV_MISSION_TYPE_FENCE,
+        ..Default::default()
+    };
+    let got = exchange(MavMessage::MISSION_REQUEST_LIST(fence));
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_COUNT(c) if c.count == 0 && c.mission_type == apm::MavMissionType::MAV_MISSION_TYPE_FENCE)));
+}
+
+#[test]
+fn every_component_numbers_its_own_messages() {
+    let (cfg, port) = config("q", "");
+    let daemon = Daemon::start(&cfg);
+    let sock = connect(port);
+    // Per (system, component): the sequence numbers of 3 s of telemetry on loopback.
+    let t0 = Instant::now();
+    let mut last: std::collections::HashMap<(u32, u8), u8> = std::collections::HashMap::new();
+    let (mut messages, mut gaps) = (0u32, 0u32);
+    let mut buf = [0u8; 2048];
+    while t0.elapsed() < Duration::from_secs(3) {
+        if t0.elapsed().as_millis() % 1000 < 20 {
+            let _ = sock.send(&frame(MavlinkVersion::V2, 200, &heartbeat()));
+        }
+        let Ok(n) = sock.recv(&mut buf) else { continue };
+        let mut r = mavlink::MavlinkReader::with_capacity(n, &buf[..n]);
+        while let Ok((h, _)) = r.read_any_message::<MavMessage>() {
+            messages += 1;
+            if let Some(prev) = last.insert((h.system_id, h.component_id), h.sequence) {
+                gaps += u32::from(h.sequence.wrapping_sub(prev).wrapping_sub(1));
+            }
+        }
+    }
+    assert!(messages > 100 && last.len() >= 5, "{messages} messages from {} components", last.len());
+    assert_eq!(gaps, 0, "{gaps} sequence gaps in {messages} messages from {:?}", last.keys());
+    daemon.stop();
 }

@@ -7,14 +7,23 @@
 //!   COMMAND_LONG with MAV_CMD_DO_REPOSITION or MAV_CMD_NAV_WAYPOINT (COMMAND_INT local frames:
 //!   x, y in metres x 1e4; global frames and COMMAND_LONG: latitude/longitude, which needs the
 //!   configured geodetic origin). A goal is a one-item mission and starts at once.
-//! - Missions: MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT (or MISSION_ITEM) /
-//!   MISSION_ACK, MISSION_CLEAR_ALL, MISSION_SET_CURRENT; MAV_CMD_MISSION_START runs it and
-//!   MAV_CMD_DO_PAUSE_CONTINUE (param1 0 pause, 1 continue) holds and resumes the leader.
+//! - Missions: upload (MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT or MISSION_ITEM
+//!   / MISSION_ACK) and download (MISSION_REQUEST_LIST / MISSION_COUNT / MISSION_REQUEST_INT or
+//!   MISSION_REQUEST / MISSION_ITEM_INT), MISSION_CLEAR_ALL, MISSION_SET_CURRENT; fence and
+//!   rally points are answered MAV_MISSION_UNSUPPORTED and leave the mission alone;
+//!   MAV_CMD_MISSION_START runs it and MAV_CMD_DO_PAUSE_CONTINUE (param1 0 pause, 1 continue)
+//!   holds and resumes the leader.
 //! - Parameters: PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET, PARAM_VALUE (see [`params`]).
 //! - Reports: LOCAL_POSITION_NED of robot k at 10 Hz with component id 25 + k (and
 //!   GLOBAL_POSITION_INT with an origin), MISSION_CURRENT at 1 Hz, MISSION_ITEM_REACHED as the
 //!   leader reaches items, STATUSTEXT for mode changes, failsafes and every denial, COMMAND_ACK
 //!   and MISSION_ACK with the denial's result.
+//!
+//! Nothing is acknowledged before the loop did it: a goal's or a command's COMMAND_ACK
+//! ACCEPTED, a PARAM_SET's PARAM_VALUE echo, "paused: leader holds", a cleared mission's
+//! MISSION_ACK all wait for the loop's reply to the request ([`pending`]). A request that finds
+//! the loop's queue full for 250 ms is answered MAV_RESULT_TEMPORARILY_REJECTED (a PARAM_SET:
+//! the value in force and a STATUSTEXT), never dropped.
 //!
 //! The server runs in its own thread; it talks to the control loop only through the
 //! wait-free [`crate::rt::goal_port`].
@@ -26,11 +35,14 @@
 pub mod geo;
 pub mod mission;
 pub mod params;
+pub mod pending;
 pub mod transport;
 
 use crate::planning::{MissionError, MissionPlanner, check_goals, plan_legs};
 use crate::rt::events::LoopEvent;
-use crate::rt::goal_port::{GoalList, LoopReport, LoopRequest, Reason, RobotReport, ServerSide};
+use crate::rt::goal_port::{
+    GoalList, LoopReport, LoopRequest, Outcome, REQUEST_CAPACITY, Reason, RobotReport, ServerSide, Ticketed,
+};
 use formation_config::Config;
 use formation_config::geometry::MapGeometry;
 use formation_control::automaton::Mode;
@@ -40,6 +52,8 @@ use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
 use mavlink::types::CharArray;
 use mission::{ActiveMission, MAX_ITEMS, MAX_RETRIES, RETRY_AFTER, Upload};
 use params::ParamTable;
+use pending::{Answer, Asker, Followup, Pending};
+use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -78,7 +92,13 @@ pub struct GoalServer {
     reports: Vec<Option<RobotReport>>,
     mission: ActiveMission,
     upload: Option<Upload>,
+    /// The parameters the loop uses (its replies commit them).
     params: ParamTable,
+    /// The parameters after every set still in flight (new sets build on them).
+    params_staged: ParamTable,
+    /// Requests sent to the loop and not yet answered, oldest first.
+    pending: VecDeque<Pending>,
+    next_ticket: u32,
     started: Instant,
     last_heartbeat: Option<Instant>,
     last_telemetry: Instant,
@@ -92,6 +112,9 @@ pub struct GoalServer {
     /// Replans of the running mission after stalls.
     replans: usize,
 }
+
+/// A request that finds the loop's queue full waits this long for room before it is refused.
+const QUEUE_WAIT: Duration = Duration::from_millis(250);
 
 /// Most replans of one mission after stalls before the leader is BLOCKED.
 const MAX_REPLANS: usize = 5;
@@ -153,7 +176,10 @@ impl GoalServer {
             reports: vec![None; n],
             mission: ActiveMission::default(),
             upload: None,
+            params_staged: params.clone(),
             params,
+            pending: VecDeque::with_capacity(REQUEST_CAPACITY),
+            next_ticket: 1,
             started: now,
             last_heartbeat: None,
             last_telemetry: now,
@@ -202,6 +228,7 @@ impl GoalServer {
             self.handle(m);
         }
         self.incoming = incoming;
+        self.drain_replies();
         self.drain_reports();
         self.periodic();
     }
@@ -248,27 +275,22 @@ impl GoalServer {
         match m.message {
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) if self.for_us(d.target_system) => self.on_position_target(&d),
             MavMessage::COMMAND_LONG(d) if self.for_us(d.target_system) => {
-                let result = self.on_command(
-                    d.command,
-                    [d.param1, d.param2, d.param3, d.param4],
-                    None,
-                    d.param5 as f64,
-                    d.param6 as f64,
-                );
-                self.send(from, messages::command_ack(d.command, result, sys, comp));
+                let asker = Asker { addr: from, system_id: sys, component_id: comp };
+                let p = [d.param1, d.param2, d.param3, d.param4];
+                // `None`: the answer comes with the loop's reply.
+                if let Some(result) = self.on_command(asker, d.command, p, None, d.param5 as f64, d.param6 as f64) {
+                    self.send(from, messages::command_ack(d.command, result, sys, comp));
+                }
             }
             MavMessage::COMMAND_INT(d) if self.for_us(d.target_system) => {
-                let result = self.on_command(
-                    d.command,
-                    [d.param1, d.param2, d.param3, d.param4],
-                    Some(d.frame),
-                    d.x as f64,
-                    d.y as f64,
-                );
-                self.send(from, messages::command_ack(d.command, result, sys, comp));
+                let asker = Asker { addr: from, system_id: sys, component_id: comp };
+                let p = [d.param1, d.param2, d.param3, d.param4];
+                if let Some(result) = self.on_command(asker, d.command, p, Some(d.frame), d.x as f64, d.y as f64) {
+                    self.send(from, messages::command_ack(d.command, result, sys, comp));
+                }
             }
             MavMessage::MISSION_COUNT(d) if self.for_us(d.target_system) => {
-                self.on_mission_count(from, sys, comp, d.count)
+                self.on_mission_count(from, sys, comp, d.count, d.mission_type)
             }
             MavMessage::MISSION_ITEM_INT(d) if self.for_us(d.target_system) => {
                 let pos = self.item_position(d.frame, d.x as f64, d.y as f64, true);
@@ -278,19 +300,31 @@ impl GoalServer {
                 let pos = self.item_position(d.frame, d.x as f64, d.y as f64, false);
                 self.on_mission_item(from, d.seq, d.command, pos);
             }
+            MavMessage::MISSION_REQUEST_LIST(d) if self.for_us(d.target_system) => {
+                // Download: the mission's items; no fence or rally points.
+                let mission = d.mission_type == apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
+                let count = if mission { self.mission.items.len() as u16 } else { 0 };
+                let m = apm::MISSION_COUNT_DATA {
+                    count,
+                    target_system: sys,
+                    target_component: comp,
+                    mission_type: d.mission_type,
+                    ..Default::default()
+                };
+                self.send(from, MavMessage::MISSION_COUNT(m));
+            }
+            MavMessage::MISSION_REQUEST_INT(d) if self.for_us(d.target_system) => {
+                self.send_item(from, sys, comp, d.seq, d.mission_type)
+            }
+            MavMessage::MISSION_REQUEST(d) if self.for_us(d.target_system) => {
+                self.send_item(from, sys, comp, d.seq, d.mission_type)
+            }
             MavMessage::MISSION_CLEAR_ALL(d) if self.for_us(d.target_system) => {
-                self.mission = ActiveMission::default();
-                self.upload = None;
-                self.request(LoopRequest::SetGoals {
-                    robot: self.leader,
-                    goals: GoalList::new(&[]).expect("empty list"),
-                });
-                self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
-                self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, "mission cleared: leader holds");
+                self.clear_mission(Asker { addr: from, system_id: sys, component_id: comp }, d.mission_type)
             }
             MavMessage::MISSION_SET_CURRENT(d) if self.for_us(d.target_system) => {
                 if (d.seq as usize) < self.mission.items.len() {
-                    self.start_mission(d.seq as usize, from, sys, comp);
+                    self.start_mission(d.seq as usize, Asker { addr: from, system_id: sys, component_id: comp });
                 } else {
                     self.statustext(
                         apm::MavSeverity::MAV_SEVERITY_WARNING,
@@ -318,16 +352,214 @@ impl GoalServer {
                 }
             }
             MavMessage::PARAM_SET(d) if self.for_us(d.target_system) => {
-                self.on_param_set(from, &id_str(&d.param_id), d.param_value)
+                let asker = Asker { addr: from, system_id: sys, component_id: comp };
+                self.on_param_set(asker, &id_str(&d.param_id), d.param_value)
             }
             _ => {}
         }
     }
 
-    fn request(&mut self, r: LoopRequest) {
-        if self.port.requests.push(r).is_err() {
-            tracing::warn!("goal server: the control loop's request queue is full; request dropped");
+    /// Sends `requests` to the loop as one group: `followup` becomes true and `answer` is sent
+    /// when the loop has applied the last of them. With no room for the whole group (the loop
+    /// is slow, or a burst outran it) nothing is sent and the asker is told so at once.
+    fn request(&mut self, requests: &[LoopRequest], followup: Followup, answer: Answer) -> bool {
+        // The loop takes requests every tick: a full queue frees within a few periods. Wait
+        // that long (this thread is not the loop's), then refuse.
+        let room = |s: &Self| {
+            s.pending.len() + requests.len() <= REQUEST_CAPACITY && s.port.requests.slots() >= requests.len()
+        };
+        let deadline = Instant::now() + QUEUE_WAIT;
+        while !room(self) && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(1));
+            self.drain_replies();
         }
+        if !room(self) {
+            self.refused(answer, "the control loop is busy; try again");
+            return false;
+        }
+        if requests.is_empty() {
+            self.applied(Pending { ticket: 0, followup, answer });
+            return true;
+        }
+        let last = requests.len() - 1;
+        let (mut followup, mut answer) = (Some(followup), Some(answer));
+        for (k, r) in requests.iter().enumerate() {
+            let ticket = self.next_ticket;
+            self.next_ticket = self.next_ticket.wrapping_add(1).max(1);
+            // Room was checked above.
+            let _ = self.port.requests.push(Ticketed { ticket, request: *r });
+            let (f, a) = if k == last {
+                (followup.take().unwrap_or(Followup::Nothing), answer.take().unwrap_or(Answer::Nobody))
+            } else {
+                (Followup::Nothing, Answer::Nobody)
+            };
+            self.pending.push_back(Pending { ticket, followup: f, answer: a });
+        }
+        true
+    }
+
+    /// The loop's replies: what they confirm becomes true and is answered.
+    fn drain_replies(&mut self) {
+        while let Ok(reply) = self.port.replies.pop() {
+            let Some(k) = self.pending.iter().position(|p| p.ticket == reply.ticket) else { continue };
+            let Some(p) = self.pending.remove(k) else { continue };
+            match reply.outcome {
+                Outcome::Applied => self.applied(p),
+                Outcome::Refused(why) => {
+                    // A refused parameter set leaves the staged table where the loop is.
+                    if matches!(p.followup, Followup::Param(_)) {
+                        self.params_staged = self.params.clone();
+                    }
+                    tracing::warn!("the control loop refused a request: {}", why.as_str());
+                    self.refused(p.answer, why.as_str());
+                }
+            }
+        }
+    }
+
+    /// A request the loop applied: its followup becomes true, its asker is answered.
+    fn applied(&mut self, p: Pending) {
+        match p.followup {
+            Followup::Nothing | Followup::Blocked => {}
+            Followup::Mission { mission, replans, text } => {
+                self.mission = mission;
+                self.replans = replans;
+                self.stats.goals_accepted += u64::from(replans == 0);
+                if let Some(t) = text {
+                    self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, &t);
+                }
+            }
+            Followup::Pause(paused) => {
+                self.mission.paused = paused;
+                let t = if paused { "paused: leader holds" } else { "continuing" };
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, t);
+            }
+            Followup::Cleared => {
+                self.mission = ActiveMission::default();
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, "mission cleared: leader holds");
+            }
+            Followup::Param(table) => {
+                self.params = *table;
+                self.stats.params_set += 1;
+            }
+        }
+        match p.answer {
+            Answer::Nobody => {}
+            Answer::Command(a, command) => {
+                let ack =
+                    messages::command_ack(command, apm::MavResult::MAV_RESULT_ACCEPTED, a.system_id, a.component_id);
+                self.send(a.addr, ack);
+            }
+            Answer::Mission(a) => {
+                self.send(a.addr, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, a.system_id, a.component_id))
+            }
+            Answer::Current(a, seq) => {
+                let total = self.mission.items.len() as u16;
+                let current = apm::MISSION_CURRENT_DATA { seq, total, ..Default::default() };
+                self.send(a.addr, MavMessage::MISSION_CURRENT(current));
+            }
+            Answer::Param(a, index) => self.send_param(a.addr, index),
+        }
+    }
+
+    /// Tells the asker that its request was not carried out, and why.
+    fn refused(&mut self, answer: Answer, why: &str) {
+        match answer {
+            Answer::Nobody => tracing::warn!("goal server: a request of its own was not carried out: {why}"),
+            Answer::Command(a, command) => {
+                let result = apm::MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+                self.send(a.addr, messages::command_ack(command, result, a.system_id, a.component_id));
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{command:?} not done: {why}"));
+            }
+            Answer::Mission(a) => {
+                let ack = mission_ack(apm::MavMissionResult::MAV_MISSION_ERROR, a.system_id, a.component_id);
+                self.send(a.addr, ack);
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("mission not changed: {why}"));
+            }
+            Answer::Current(_, seq) => {
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("item {seq} not started: {why}"))
+            }
+            Answer::Param(a, index) => {
+                let name = self.params.name(index).unwrap_or("?").to_string();
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{name} not set: {why}"));
+                // The value in force, as after a denial.
+                self.send_param(a.addr, index);
+            }
+        }
+    }
+
+    /// Fence and rally points are not taken: answered MAV_MISSION_UNSUPPORTED, the mission
+    /// left alone. True for the mission itself.
+    fn mission_type_supported(&mut self, from: SocketAddr, sys: u8, comp: u8, t: apm::MavMissionType) -> bool {
+        if t == apm::MavMissionType::MAV_MISSION_TYPE_MISSION {
+            return true;
+        }
+        let ack = apm::MISSION_ACK_DATA {
+            target_system: sys,
+            target_component: comp,
+            mavtype: apm::MavMissionResult::MAV_MISSION_UNSUPPORTED,
+            mission_type: t,
+            ..Default::default()
+        };
+        self.send(from, MavMessage::MISSION_ACK(ack));
+        false
+    }
+
+    /// Item `seq` of the mission for a download, as MISSION_ITEM_INT: global (degE7) with a map
+    /// origin, else MAV_FRAME_LOCAL_NED (north, east in metres x 1e4).
+    fn send_item(&mut self, to: SocketAddr, sys: u8, comp: u8, seq: u16, t: apm::MavMissionType) {
+        let mission = t == apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
+        let Some(&p) = self.mission.items.get(seq as usize).filter(|_| mission) else {
+            let ack = apm::MISSION_ACK_DATA {
+                target_system: sys,
+                target_component: comp,
+                mavtype: apm::MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+                mission_type: t,
+                ..Default::default()
+            };
+            self.send(to, MavMessage::MISSION_ACK(ack));
+            return;
+        };
+        let (frame, x, y) = match self.cfg.frame.origin() {
+            Some(o) => {
+                let (lat, lon) = geo::to_global(p, o);
+                (
+                    apm::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    (lat * 1e7).round() as i32,
+                    (lon * 1e7).round() as i32,
+                )
+            }
+            None => {
+                let (n, e) = geo::to_local_ned(p);
+                (apm::MavFrame::MAV_FRAME_LOCAL_NED, (n * 1e4).round() as i32, (e * 1e4).round() as i32)
+            }
+        };
+        let subgoal = self.reports[self.leader].map_or(0, |r| r.subgoal);
+        let current = self.mission.started && self.mission.current_item(subgoal) == seq as usize;
+        let item = apm::MISSION_ITEM_INT_DATA {
+            x,
+            y,
+            seq,
+            command: apm::MavCmd::MAV_CMD_NAV_WAYPOINT,
+            target_system: sys,
+            target_component: comp,
+            frame,
+            current: u8::from(current),
+            autocontinue: 1,
+            mission_type: t,
+            ..Default::default()
+        };
+        self.send(to, MavMessage::MISSION_ITEM_INT(item));
+    }
+
+    /// MISSION_CLEAR_ALL (or an empty upload): the leader holds, answered when it does.
+    fn clear_mission(&mut self, asker: Asker, t: apm::MavMissionType) {
+        if !self.mission_type_supported(asker.addr, asker.system_id, asker.component_id, t) {
+            return;
+        }
+        self.upload = None;
+        let clear = LoopRequest::SetGoals { robot: self.leader, goals: GoalList::new(&[]).expect("empty list") };
+        self.request(&[clear], Followup::Cleared, Answer::Mission(asker));
     }
 
     /// The leader's measured position, or its configured start before its first state.
@@ -339,8 +571,17 @@ impl GoalServer {
         }
     }
 
-    /// Validates, plans and sends `goals` (items `first..`) to the leader.
-    fn drive(&mut self, items: Vec<Vec2>, first: usize) -> Result<(), MissionError> {
+    /// Validates and plans `items` (from item `first`) for the leader, then sends them; `text`
+    /// is announced and `answer` sent once the loop runs them. A plan that fails is the error
+    /// (nothing sent); a loop that cannot take it answers the asker itself (`Ok(false)`).
+    fn drive(
+        &mut self,
+        items: Vec<Vec2>,
+        first: usize,
+        replans: usize,
+        text: Option<String>,
+        answer: Answer,
+    ) -> Result<bool, MissionError> {
         let robot = &self.cfg.robots[self.leader];
         let start = self.leader_position()?;
         let (subgoals, ends) =
@@ -353,9 +594,7 @@ impl GoalServer {
                 reason: "too many sub-goals".into(),
             });
         };
-        self.request(LoopRequest::SetGoals { robot: self.leader, goals: list });
-        self.replans = 0;
-        self.mission = ActiveMission {
+        let mission = ActiveMission {
             items,
             item_end: ends,
             first,
@@ -364,8 +603,8 @@ impl GoalServer {
             paused: false,
             complete: false,
         };
-        self.stats.goals_accepted += 1;
-        Ok(())
+        let set = LoopRequest::SetGoals { robot: self.leader, goals: list };
+        Ok(self.request(&[set], Followup::Mission { mission, replans, text }, answer))
     }
 
     /// True when another denial may be logged and announced now: at most
@@ -412,12 +651,9 @@ impl GoalServer {
             return;
         }
         let goal = geo::from_local_ned(d.x as f64, d.y as f64);
-        match self.drive(vec![goal], 0) {
-            Ok(()) => self.statustext(
-                apm::MavSeverity::MAV_SEVERITY_INFO,
-                &format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y),
-            ),
-            Err(e) => self.deny(&e),
+        let text = format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y);
+        if let Err(e) = self.drive(vec![goal], 0, 0, Some(text), Answer::Nobody) {
+            self.deny(&e);
         }
     }
 
@@ -442,16 +678,19 @@ impl GoalServer {
         }
     }
 
+    /// One command; `Some(result)` is the answer now, `None` means the loop's reply brings it.
     fn on_command(
         &mut self,
+        asker: Asker,
         command: apm::MavCmd,
         p: [f32; 4],
         frame: Option<apm::MavFrame>,
         x: f64,
         y: f64,
-    ) -> apm::MavResult {
+    ) -> Option<apm::MavResult> {
         use apm::MavCmd::*;
         use apm::MavResult::*;
+        let later = Answer::Command(asker, command);
         match command {
             MAV_CMD_DO_REPOSITION | MAV_CMD_NAV_WAYPOINT => match self.command_position(frame, x, y) {
                 Err(reason) => {
@@ -460,49 +699,40 @@ impl GoalServer {
                         tracing::warn!("goal denied: {reason}");
                         self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("denied: {reason}"));
                     }
-                    MAV_RESULT_DENIED
+                    Some(MAV_RESULT_DENIED)
                 }
-                Ok(goal) => match self.drive(vec![goal], 0) {
-                    Ok(()) => {
-                        self.statustext(
-                            apm::MavSeverity::MAV_SEVERITY_INFO,
-                            &format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y),
-                        );
-                        MAV_RESULT_ACCEPTED
+                Ok(goal) => {
+                    let text = format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y);
+                    match self.drive(vec![goal], 0, 0, Some(text), later) {
+                        Ok(_) => None,
+                        Err(e) => {
+                            self.deny(&e);
+                            Some(MAV_RESULT_DENIED)
+                        }
                     }
-                    Err(e) => {
-                        self.deny(&e);
-                        MAV_RESULT_DENIED
-                    }
-                },
+                }
             },
             MAV_CMD_MISSION_START => {
                 if self.mission.items.is_empty() {
                     self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "MISSION_START: no mission uploaded");
-                    return MAV_RESULT_DENIED;
+                    return Some(MAV_RESULT_DENIED);
                 }
                 let first = (p[0].max(0.0) as usize).min(self.mission.items.len() - 1);
-                match self.drive(self.mission.items.clone(), first) {
-                    Ok(()) => MAV_RESULT_ACCEPTED,
+                match self.drive(self.mission.items.clone(), first, 0, None, later) {
+                    Ok(_) => None,
                     Err(e) => {
                         self.deny(&e);
-                        MAV_RESULT_DENIED
+                        Some(MAV_RESULT_DENIED)
                     }
                 }
             }
             MAV_CMD_DO_PAUSE_CONTINUE => {
-                if p[0] == 0.0 {
-                    self.request(LoopRequest::Pause);
-                    self.mission.paused = true;
-                    self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, "paused: leader holds");
-                } else {
-                    self.request(LoopRequest::Resume);
-                    self.mission.paused = false;
-                    self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, "continuing");
-                }
-                MAV_RESULT_ACCEPTED
+                let pause = p[0] == 0.0;
+                let r = if pause { LoopRequest::Pause } else { LoopRequest::Resume };
+                self.request(&[r], Followup::Pause(pause), later);
+                None
             }
-            _ => MAV_RESULT_UNSUPPORTED,
+            _ => Some(MAV_RESULT_UNSUPPORTED),
         }
     }
 
@@ -523,10 +753,13 @@ impl GoalServer {
         }
     }
 
-    fn on_mission_count(&mut self, from: SocketAddr, sys: u8, comp: u8, count: u16) {
+    fn on_mission_count(&mut self, from: SocketAddr, sys: u8, comp: u8, count: u16, t: apm::MavMissionType) {
+        if !self.mission_type_supported(from, sys, comp, t) {
+            return;
+        }
         if count == 0 {
-            self.mission = ActiveMission::default();
-            self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
+            // An empty mission: as MISSION_CLEAR_ALL.
+            self.clear_mission(Asker { addr: from, system_id: sys, component_id: comp }, t);
             return;
         }
         if count > MAX_ITEMS {
@@ -593,18 +826,9 @@ impl GoalServer {
         }
     }
 
-    fn start_mission(&mut self, first: usize, from: SocketAddr, sys: u8, comp: u8) {
-        match self.drive(self.mission.items.clone(), first) {
-            Ok(()) => {
-                let current = apm::MISSION_CURRENT_DATA {
-                    seq: first as u16,
-                    total: self.mission.items.len() as u16,
-                    ..Default::default()
-                };
-                self.send(from, MavMessage::MISSION_CURRENT(current));
-                let _ = (sys, comp);
-            }
-            Err(e) => self.deny(&e),
+    fn start_mission(&mut self, first: usize, asker: Asker) {
+        if let Err(e) = self.drive(self.mission.items.clone(), first, 0, None, Answer::Current(asker, first as u16)) {
+            self.deny(&e);
         }
     }
 
@@ -622,26 +846,34 @@ impl GoalServer {
         self.send(to, MavMessage::PARAM_VALUE(msg));
     }
 
-    fn on_param_set(&mut self, from: SocketAddr, name: &str, value: f32) {
-        match self.params.set(name, f64::from(value)) {
+    /// PARAM_SET: validated against the table with every set still in flight; the PARAM_VALUE
+    /// echo comes when the loop uses the new value (the value in force when denied or refused).
+    fn on_param_set(&mut self, asker: Asker, name: &str, value: f32) {
+        let Some(index) = self.params.index_of(name) else {
+            tracing::warn!("PARAM_SET of unknown parameter {name}");
+            self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("unknown parameter {name}"));
+            return;
+        };
+        let mut next = self.params_staged.clone();
+        match next.set(name, f64::from(value)) {
             Ok(change) => {
-                self.stats.params_set += 1;
-                for (robot, params) in change.params {
-                    self.request(LoopRequest::SetParams { robot, params });
+                let requests: Vec<LoopRequest> = change
+                    .params
+                    .iter()
+                    .map(|&(robot, params)| LoopRequest::SetParams { robot, params })
+                    .chain(change.slots.iter().map(|&(robot, spec)| LoopRequest::SetFormation { robot, spec }))
+                    .collect();
+                let followup = Followup::Param(Box::new(next.clone()));
+                if self.request(&requests, followup, Answer::Param(asker, index)) {
+                    self.params_staged = next;
+                    tracing::info!("parameter {name} = {value} sent to the loop");
                 }
-                for (robot, spec) in change.slots {
-                    self.request(LoopRequest::SetFormation { robot, spec });
-                }
-                tracing::info!("parameter {name} = {value}");
             }
             Err(why) => {
                 tracing::warn!("PARAM_SET {name} = {value} denied: {why}");
                 self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{name} denied: {why}"));
+                self.send_param(asker.addr, index);
             }
-        }
-        // Answer with the value now in force (the old one when denied).
-        if let Some(i) = self.params.index_of(name) {
-            self.send_param(from, i);
         }
     }
 
@@ -689,23 +921,23 @@ impl GoalServer {
             let subgoal = self.reports[robot].map_or(0, |r| r.subgoal);
             let item = self.mission.current_item(subgoal);
             let items = self.mission.items.clone();
-            let driven = self.drive(items, item);
-            // `drive` starts a new count; this is the same mission.
-            self.replans = replans;
-            driven.map(|()| replans).map_err(|e| format!("no progress, no path: {e}"))
+            let text = format!("{id} no progress: replanned");
+            self.drive(items, item, replans, Some(text), Answer::Nobody)
+                .map(|_| replans)
+                .map_err(|e| format!("no progress, no path: {e}"))
         };
         match why {
             Ok(n) => {
                 tracing::warn!(
                     robot = id,
                     replans = n,
-                    "no progress for the stall time: replanned from where it stands"
+                    "no progress for the stall time: replanning from where it stands"
                 );
-                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{id} no progress: replanned"));
             }
             Err(reason) => {
                 tracing::warn!(robot = id, "BLOCKED: {reason}");
-                self.request(LoopRequest::Block { robot, reason: Reason::new(&reason) });
+                let block = LoopRequest::Block { robot, reason: Reason::new(&reason) };
+                self.request(&[block], Followup::Blocked, Answer::Nobody);
                 self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{id} BLOCKED: {reason}"));
             }
         }

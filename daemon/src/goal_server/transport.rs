@@ -76,7 +76,9 @@ pub struct Transport {
     fixed_peer: Option<SocketAddr>,
     clients: Vec<Client>,
     signing: Option<SigningData>,
-    sequence: u8,
+    /// The next sequence number of each of our component ids: a receiver counts gaps per
+    /// (system, component), so one shared counter would look like heavy loss.
+    sequences: [u8; 256],
     buf: Vec<u8>,
     out: Vec<u8>,
     /// What arrived so far.
@@ -142,7 +144,7 @@ impl Transport {
             fixed_peer,
             clients,
             signing,
-            sequence: 0,
+            sequences: [0; 256],
             buf: vec![0; 65536],
             out: Vec::with_capacity(300),
             stats: TransportStats::default(),
@@ -237,8 +239,9 @@ impl Transport {
 
     fn encode(&mut self, system_id: u8, component_id: u8, msg: &MavMessage) -> bool {
         self.out.clear();
-        let header = MavHeader { system_id: u32::from(system_id), component_id, sequence: self.sequence };
-        self.sequence = self.sequence.wrapping_add(1);
+        let seq = &mut self.sequences[usize::from(component_id)];
+        let header = MavHeader { system_id: u32::from(system_id), component_id, sequence: *seq };
+        *seq = seq.wrapping_add(1);
         mavlink::write_versioned_msg_signed(&mut self.out, MavlinkVersion::V2, header, msg, self.signing.as_ref())
             .is_ok()
     }

@@ -7,7 +7,9 @@
 //! the per-robot channel layout, one per tick in the fleet layout.
 
 use super::events::LoopEvent;
-use super::goal_port::{LoopReport, LoopRequest, LoopSide, MAX_SUBGOALS, Reason, RobotReport};
+use super::goal_port::{
+    LoopReport, LoopRequest, LoopSide, MAX_SUBGOALS, Outcome, Reason, Reply, RobotReport, Ticketed,
+};
 use super::systemd::LoopHealth;
 use super::timing::Timing;
 use formation_config::Config;
@@ -347,42 +349,8 @@ impl ControlLoop {
     /// Applies the goal server's requests and sends it every robot's state (between ticks;
     /// allocation-free: goal lists are copied into preallocated vectors).
     pub fn service_goal_port(&mut self, now_ns: u64) {
+        self.apply_goal_requests();
         let Some(port) = self.goal_port.as_mut() else { return };
-        while let Ok(req) = port.requests.pop() {
-            match req {
-                LoopRequest::SetGoals { robot, goals } => {
-                    if let Some(g) = self.goals.get_mut(robot) {
-                        g.clear();
-                        g.extend_from_slice(goals.as_slice());
-                        self.paused = false;
-                        self.controller.start_mission();
-                        if self.status_msg.blocked_robot == robot as u32 {
-                            self.status_msg.blocked_robot = NO_ROBOT;
-                            self.status_msg.blocked_reason = [0; BLOCKED_REASON_BYTES];
-                        }
-                    }
-                }
-                LoopRequest::Pause => self.paused = true,
-                LoopRequest::Resume => self.paused = false,
-                LoopRequest::SetParams { robot, params } => {
-                    if robot < self.controller.len() {
-                        self.controller.set_params(robot, params);
-                    }
-                }
-                LoopRequest::SetFormation { robot, spec } => {
-                    if robot < self.controller.len() {
-                        self.controller.set_formation(robot, spec);
-                    }
-                }
-                LoopRequest::Block { robot, reason } => {
-                    if robot < self.controller.len() {
-                        self.controller.block(robot);
-                        self.status_msg.blocked_robot = robot as u32;
-                        self.status_msg.blocked_reason = *reason.bytes();
-                    }
-                }
-            }
-        }
         for i in 0..self.observations.len() {
             let o = &self.observations[i];
             let report = RobotReport {
@@ -396,6 +364,67 @@ impl ControlLoop {
             };
             if port.reports.push(LoopReport::Robot(report)).is_err() {
                 break;
+            }
+        }
+    }
+
+    /// Applies the goal server's waiting requests and replies to each (between ticks, every
+    /// tick: a burst of parameter sets is through in a few periods).
+    pub fn apply_goal_requests(&mut self) {
+        loop {
+            let Some(port) = self.goal_port.as_mut() else { return };
+            let Ok(Ticketed { ticket, request }) = port.requests.pop() else { break };
+            let known = match request {
+                LoopRequest::Pause | LoopRequest::Resume => true,
+                LoopRequest::SetGoals { robot, .. }
+                | LoopRequest::SetParams { robot, .. }
+                | LoopRequest::SetFormation { robot, .. }
+                | LoopRequest::Block { robot, .. } => robot < self.controller.len(),
+            };
+            let outcome = if known { Outcome::Applied } else { Outcome::Refused(Reason::new("no such robot")) };
+            if known {
+                self.apply(request);
+            }
+            // The server keeps at most REQUEST_CAPACITY requests in flight: the reply fits.
+            if let Some(port) = self.goal_port.as_mut() {
+                let _ = port.replies.push(Reply { ticket, outcome });
+            }
+        }
+    }
+
+    /// Applies one request of the goal server (its robot index checked).
+    fn apply(&mut self, request: LoopRequest) {
+        match request {
+            LoopRequest::SetGoals { robot, goals } => {
+                if let Some(g) = self.goals.get_mut(robot) {
+                    g.clear();
+                    g.extend_from_slice(goals.as_slice());
+                    self.paused = false;
+                    self.controller.start_mission();
+                    if self.status_msg.blocked_robot == robot as u32 {
+                        self.status_msg.blocked_robot = NO_ROBOT;
+                        self.status_msg.blocked_reason = [0; BLOCKED_REASON_BYTES];
+                    }
+                }
+            }
+            LoopRequest::Pause => self.paused = true,
+            LoopRequest::Resume => self.paused = false,
+            LoopRequest::SetParams { robot, params } => {
+                if robot < self.controller.len() {
+                    self.controller.set_params(robot, params);
+                }
+            }
+            LoopRequest::SetFormation { robot, spec } => {
+                if robot < self.controller.len() {
+                    self.controller.set_formation(robot, spec);
+                }
+            }
+            LoopRequest::Block { robot, reason } => {
+                if robot < self.controller.len() {
+                    self.controller.block(robot);
+                    self.status_msg.blocked_robot = robot as u32;
+                    self.status_msg.blocked_reason = *reason.bytes();
+                }
             }
         }
     }

@@ -1,6 +1,12 @@
 //! The wait-free link between the goal server thread and the control loop: fixed-size
-//! requests in (goals, pause, parameters), reports out (robot states, events). The loop
-//! services it between ticks at the status rate; nothing crossing it allocates.
+//! requests in (goals, pause, parameters), one reply out per request (applied, or refused with
+//! the reason), reports out (robot states, events). The loop services it between ticks at the
+//! status rate; nothing crossing it allocates.
+//!
+//! The goal server acknowledges nothing before the loop's reply: an ACK, a PARAM_VALUE echo
+//! or "paused" states what the loop now uses. It keeps at most [`REQUEST_CAPACITY`] requests
+//! unanswered, so neither ring can overflow; a request beyond that is refused to the client
+//! at once (MAV_RESULT_TEMPORARILY_REJECTED), never dropped.
 
 use super::events::LoopEvent;
 use formation_control::automaton::{FormationSpec, Mode};
@@ -76,6 +82,36 @@ pub enum LoopRequest {
     },
 }
 
+/// Most requests the goal server has in flight (sent, not yet answered by the loop).
+pub const REQUEST_CAPACITY: usize = 32;
+
+/// A request with the number its reply carries.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ticketed {
+    /// Matches the [`Reply`].
+    pub ticket: u32,
+    /// What to do.
+    pub request: LoopRequest,
+}
+
+/// What the loop did with one request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Applied: the loop uses it from its next tick on.
+    Applied,
+    /// Not applied, and why.
+    Refused(Reason),
+}
+
+/// The loop's answer to the request with `ticket`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Reply {
+    /// The request's ticket.
+    pub ticket: u32,
+    /// What the loop did.
+    pub outcome: Outcome,
+}
+
 /// Bytes of a [`Reason`].
 pub const REASON_BYTES: usize = formation_hal::wire::BLOCKED_REASON_BYTES;
 
@@ -141,7 +177,9 @@ pub enum LoopReport {
 /// The loop's side of the port.
 pub struct LoopSide {
     /// Requests from the goal server.
-    pub requests: rtrb::Consumer<LoopRequest>,
+    pub requests: rtrb::Consumer<Ticketed>,
+    /// One reply per request, in order.
+    pub replies: rtrb::Producer<Reply>,
     /// Reports to the goal server.
     pub reports: rtrb::Producer<LoopReport>,
 }
@@ -149,14 +187,20 @@ pub struct LoopSide {
 /// The goal server's side of the port.
 pub struct ServerSide {
     /// Requests to the loop.
-    pub requests: rtrb::Producer<LoopRequest>,
+    pub requests: rtrb::Producer<Ticketed>,
+    /// The loop's replies.
+    pub replies: rtrb::Consumer<Reply>,
     /// Reports from the loop.
     pub reports: rtrb::Consumer<LoopReport>,
 }
 
 /// Creates a connected pair of port sides.
 pub fn port(robots: usize) -> (LoopSide, ServerSide) {
-    let (rq_tx, rq_rx) = rtrb::RingBuffer::new(32);
+    let (rq_tx, rq_rx) = rtrb::RingBuffer::new(REQUEST_CAPACITY);
+    let (re_tx, re_rx) = rtrb::RingBuffer::new(REQUEST_CAPACITY);
     let (rp_tx, rp_rx) = rtrb::RingBuffer::new(robots * 8 + 256);
-    (LoopSide { requests: rq_rx, reports: rp_tx }, ServerSide { requests: rq_tx, reports: rp_rx })
+    (
+        LoopSide { requests: rq_rx, replies: re_tx, reports: rp_tx },
+        ServerSide { requests: rq_tx, replies: re_rx, reports: rp_rx },
+    )
 }
