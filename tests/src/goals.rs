@@ -176,14 +176,8 @@ fn text_of(m: &MavMessage) -> Option<String> {
 fn malformed_and_hostile_frames_change_nothing() {
     let (cfg, port) = config("b", "");
     let mut daemon = Daemon::start(&cfg);
-    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
-    sock.connect(("127.0.0.1", port)).unwrap();
+    let sock = connect(port);
     sock.set_read_timeout(Some(Duration::from_millis(100))).unwrap();
-    let t0 = Instant::now();
-    while wait_for(&sock, Duration::from_millis(300), |m| matches!(m, MavMessage::HEARTBEAT(_))).is_none() {
-        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &heartbeat()));
-        assert!(t0.elapsed() < Duration::from_secs(20), "no heartbeat from the daemon");
-    }
     // Random datagrams, truncated and corrupted frames, unknown ids.
     let mut x: u64 = 0x2545F4914F6CDD1D;
     let mut rnd = || {
@@ -380,15 +374,7 @@ fn a_burst_of_requests_is_answered_only_with_what_the_loop_does() {
     use crate::procs::modes;
     use formation_control::automaton::Mode;
     let (cfg, port) = config("t", "");
-    let fleet = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .split("name = \"")
-        .nth(1)
-        .unwrap()
-        .split('"')
-        .next()
-        .unwrap()
-        .to_string();
+    let fleet = crate::procs::quoted_after(&cfg, "name = \"");
     let daemon = Daemon::start(&cfg);
     let observer = formation_hal::channels::Channels::open(&fleet, "test-observer-t").unwrap();
     let status = observer.status_subscriber().unwrap();
@@ -472,17 +458,42 @@ fn pause_data(m: &MavMessage) -> apm::COMMAND_LONG_DATA {
     }
 }
 
+/// The demo's goal server in this process on a free port, the loop's side of its port (which
+/// nothing services unless the test does), and a client socket connected to it.
+fn in_process_server() -> (formationd::goal_server::GoalServer, formationd::rt::goal_port::LoopSide, UdpSocket) {
+    let mut cfg = formation_config::embedded_default().unwrap();
+    cfg.goal_server.url = "udpin:127.0.0.1:0".to_string();
+    let (loop_side, server_side) = formationd::rt::goal_port::port(cfg.robots.len());
+    let server = formationd::goal_server::GoalServer::new(std::sync::Arc::new(cfg), server_side).unwrap();
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.connect(("127.0.0.1", server.local_addr().unwrap().port())).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    (server, loop_side, sock)
+}
+
+/// The values of every PARAM_VALUE of `name` in `got`, in order.
+fn values_of(got: &[MavMessage], name: &str) -> Vec<f32> {
+    got.iter()
+        .filter_map(|m| match m {
+            MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok(name) => Some(p.param_value),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The loop's side applying the oldest waiting request.
+fn apply_one(loop_side: &mut formationd::rt::goal_port::LoopSide) {
+    let t = loop_side.requests.pop().expect("a request");
+    let _ = loop_side.replies.push(formationd::rt::goal_port::Reply {
+        ticket: t.ticket,
+        outcome: formationd::rt::goal_port::Outcome::Applied,
+    });
+}
+
 #[test]
 fn a_loop_that_takes_no_requests_gets_none_acknowledged() {
     // The goal server in this process, with a loop side that never services the port.
-    let mut cfg = formation_config::embedded_default().unwrap();
-    cfg.goal_server.url = "udpin:127.0.0.1:0".to_string();
-    let (mut loop_side, server_side) = formationd::rt::goal_port::port(cfg.robots.len());
-    let mut server = formationd::goal_server::GoalServer::new(std::sync::Arc::new(cfg), server_side).unwrap();
-    let port = server.local_addr().unwrap().port();
-    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
-    sock.connect(("127.0.0.1", port)).unwrap();
-    sock.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    let (mut server, mut loop_side, sock) = in_process_server();
     let _ = sock.send(&frame(MavlinkVersion::V2, 200, &heartbeat()));
     // 10 slot sets (one loop request each) and a pause.
     for k in 0..10 {
@@ -503,23 +514,13 @@ fn a_loop_that_takes_no_requests_gets_none_acknowledged() {
     assert!(!got.iter().any(|m| matches!(m, MavMessage::PARAM_VALUE(_) | MavMessage::COMMAND_ACK(_))), "{got:?}");
     // The loop applies the first three only, and replies.
     for _ in 0..3 {
-        let t = loop_side.requests.pop().expect("a request");
-        let _ = loop_side.replies.push(formationd::rt::goal_port::Reply {
-            ticket: t.ticket,
-            outcome: formationd::rt::goal_port::Outcome::Applied,
-        });
+        apply_one(&mut loop_side);
     }
     for _ in 0..5 {
         server.step();
     }
     let got = collect(&sock, Duration::from_millis(300));
-    let echoes: Vec<f32> = got
-        .iter()
-        .filter_map(|m| match m {
-            MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok("F3_L_D") => Some(p.param_value),
-            _ => None,
-        })
-        .collect();
+    let echoes = values_of(&got, "F3_L_D");
     let sent: Vec<f32> = (0..3).map(|k| 1.7 + 0.1 * k as f32).collect();
     assert_eq!(echoes, sent, "exactly the applied sets are echoed, in order");
     assert!(!got.iter().any(|m| matches!(m, MavMessage::COMMAND_ACK(_))), "the pause is not applied yet");
@@ -531,13 +532,7 @@ fn a_loop_that_takes_no_requests_gets_none_acknowledged() {
         server.step();
     }
     let got = collect(&sock, Duration::from_millis(300));
-    let refused: Vec<f32> = got
-        .iter()
-        .filter_map(|m| match m {
-            MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok("F3_L_D") => Some(p.param_value),
-            _ => None,
-        })
-        .collect();
+    let refused = values_of(&got, "F3_L_D");
     // 8 in flight + 24 new fill 32; the other 6 are refused, each echoing the value in force.
     assert_eq!(refused, vec![sent[2]; 6], "{refused:?}");
     assert!(got.iter().filter_map(text_of).any(|t| t.contains("F3_L_D not set: the control loop is busy")));
@@ -545,13 +540,7 @@ fn a_loop_that_takes_no_requests_gets_none_acknowledged() {
 
 #[test]
 fn fence_and_rally_uploads_leave_the_mission_alone() {
-    let mut cfg = formation_config::embedded_default().unwrap();
-    cfg.goal_server.url = "udpin:127.0.0.1:0".to_string();
-    let (mut loop_side, server_side) = formationd::rt::goal_port::port(cfg.robots.len());
-    let mut server = formationd::goal_server::GoalServer::new(std::sync::Arc::new(cfg), server_side).unwrap();
-    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
-    sock.connect(("127.0.0.1", server.local_addr().unwrap().port())).unwrap();
-    sock.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    let (mut server, mut loop_side, sock) = in_process_server();
     for t in [apm::MavMissionType::MAV_MISSION_TYPE_FENCE, apm::MavMissionType::MAV_MISSION_TYPE_RALLY] {
         let count = apm::MISSION_COUNT_DATA { count: 0, target_system: 245, mission_type: t, ..Default::default() };
         let clear = apm::MISSION_CLEAR_ALL_DATA { target_system: 245, mission_type: t, ..Default::default() };
@@ -577,11 +566,7 @@ fn fence_and_rally_uploads_leave_the_mission_alone() {
         server.step();
     }
     assert!(!collect(&sock, Duration::from_millis(200)).iter().any(|m| matches!(m, MavMessage::MISSION_ACK(_))));
-    let t = loop_side.requests.pop().expect("the clear reaches the loop");
-    let _ = loop_side.replies.push(formationd::rt::goal_port::Reply {
-        ticket: t.ticket,
-        outcome: formationd::rt::goal_port::Outcome::Applied,
-    });
+    apply_one(&mut loop_side);
     for _ in 0..5 {
         server.step();
     }
@@ -595,13 +580,7 @@ fn fence_and_rally_uploads_leave_the_mission_alone() {
 
 #[test]
 fn a_mission_uploaded_is_downloaded_as_it_was() {
-    let mut cfg = formation_config::embedded_default().unwrap();
-    cfg.goal_server.url = "udpin:127.0.0.1:0".to_string();
-    let (_loop_side, server_side) = formationd::rt::goal_port::port(cfg.robots.len());
-    let mut server = formationd::goal_server::GoalServer::new(std::sync::Arc::new(cfg), server_side).unwrap();
-    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
-    sock.connect(("127.0.0.1", server.local_addr().unwrap().port())).unwrap();
-    sock.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    let (mut server, _loop_side, sock) = in_process_server();
     let mut exchange = |m: MavMessage| {
         let _ = sock.send(&frame(MavlinkVersion::V2, 200, &m));
         for _ in 0..3 {

@@ -85,6 +85,13 @@ pub fn wait_status(
     panic!("timed out waiting for {what}; last modes {modes:?}");
 }
 
+/// The text of `file` between `after` and the next `"` (a value of a TOML file).
+pub fn quoted_after(file: &std::path::Path, after: &str) -> String {
+    let text = std::fs::read_to_string(file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    let rest = text.split(after).nth(1).unwrap_or_else(|| panic!("`{after}` not in {}", file.display()));
+    rest.split('"').next().unwrap_or_default().to_string()
+}
+
 /// Every robot's mode in a status.
 pub fn modes(s: &StatusMsg) -> Vec<Mode> {
     s.modes[..s.robots as usize].iter().map(|&m| Mode::from_u8(m).unwrap()).collect()

@@ -557,15 +557,7 @@ fn mavlink_rover_link_loss_stops_the_followers_and_they_resume() {
     let status = observer.status_subscriber().unwrap();
     wait_status(&status, Duration::from_secs(30), "the fleet driving behind the MAVLink leader", driving);
     // The pymavlink examples work the same with a MAVLink leader: telemetry and a goal.
-    let gs_port = std::fs::read_to_string(&path)
-        .unwrap()
-        .split("udpin:127.0.0.1:")
-        .nth(1)
-        .unwrap()
-        .split('"')
-        .next()
-        .unwrap()
-        .to_string();
+    let gs_port = crate::procs::quoted_after(&path, "udpin:127.0.0.1:");
     let py = |script: &str, args: &[&str]| {
         let out = Command::new(workspace().join(".venv/bin/python"))
             .arg(workspace().join("examples/pymavlink").join(script))

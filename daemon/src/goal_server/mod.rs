@@ -494,14 +494,7 @@ impl GoalServer {
         if t == apm::MavMissionType::MAV_MISSION_TYPE_MISSION {
             return true;
         }
-        let ack = apm::MISSION_ACK_DATA {
-            target_system: sys,
-            target_component: comp,
-            mavtype: apm::MavMissionResult::MAV_MISSION_UNSUPPORTED,
-            mission_type: t,
-            ..Default::default()
-        };
-        self.send(from, MavMessage::MISSION_ACK(ack));
+        self.send(from, typed_mission_ack(apm::MavMissionResult::MAV_MISSION_UNSUPPORTED, t, sys, comp));
         false
     }
 
@@ -510,14 +503,7 @@ impl GoalServer {
     fn send_item(&mut self, to: SocketAddr, sys: u8, comp: u8, seq: u16, t: apm::MavMissionType) {
         let mission = t == apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
         let Some(&p) = self.mission.items.get(seq as usize).filter(|_| mission) else {
-            let ack = apm::MISSION_ACK_DATA {
-                target_system: sys,
-                target_component: comp,
-                mavtype: apm::MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
-                mission_type: t,
-                ..Default::default()
-            };
-            self.send(to, MavMessage::MISSION_ACK(ack));
+            self.send(to, typed_mission_ack(apm::MavMissionResult::MAV_MISSION_INVALID_SEQUENCE, t, sys, comp));
             return;
         };
         let (frame, x, y) = match self.cfg.frame.origin() {
@@ -1040,10 +1026,15 @@ impl GoalServer {
 }
 
 fn mission_ack(result: apm::MavMissionResult, sys: u8, comp: u8) -> MavMessage {
+    typed_mission_ack(result, apm::MavMissionType::MAV_MISSION_TYPE_MISSION, sys, comp)
+}
+
+fn typed_mission_ack(result: apm::MavMissionResult, t: apm::MavMissionType, sys: u8, comp: u8) -> MavMessage {
     MavMessage::MISSION_ACK(apm::MISSION_ACK_DATA {
         target_system: sys,
         target_component: comp,
         mavtype: result,
+        mission_type: t,
         ..Default::default()
     })
 }
