@@ -667,3 +667,34 @@ fn every_component_numbers_its_own_messages() {
     assert_eq!(gaps, 0, "{gaps} sequence gaps in {messages} messages from {:?}", last.keys());
     daemon.stop();
 }
+
+#[test]
+fn a_dead_hal_stops_the_telemetry_and_the_heartbeat_says_critical() {
+    use crate::procs::Proc;
+    let (cfg, port) = config("d", "");
+    let c = cfg.to_str().unwrap();
+    let _control = Proc::spawn(&["run", "--config", c, "--no-hal"]);
+    let mut hal = Proc::spawn(&["hal", "--config", c]);
+    let sock = connect(port);
+    let positions = |sock: &UdpSocket, d: Duration| {
+        collect(sock, d).into_iter().filter(|m| matches!(m, MavMessage::LOCAL_POSITION_NED(_))).count()
+    };
+    let t0 = Instant::now();
+    while positions(&sock, Duration::from_millis(500)) == 0 {
+        assert!(t0.elapsed() < Duration::from_secs(20), "no telemetry with the HAL up");
+        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &heartbeat()));
+    }
+    hal.kill9();
+    // What was sent while the states were still fresh (0.25 s) is in the socket: drop it.
+    std::thread::sleep(Duration::from_millis(800));
+    let _ = collect(&sock, Duration::from_millis(100));
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &heartbeat()));
+    let got = collect(&sock, Duration::from_millis(2500));
+    let stale = got.iter().filter(|m| matches!(m, MavMessage::LOCAL_POSITION_NED(_))).count();
+    assert_eq!(stale, 0, "{stale} LOCAL_POSITION_NED from frozen states after the HAL died");
+    let status = got.iter().find_map(|m| match m {
+        MavMessage::HEARTBEAT(h) => Some(h.system_status),
+        _ => None,
+    });
+    assert_eq!(status, Some(apm::MavState::MAV_STATE_CRITICAL), "the heartbeat hides the failsafe");
+}

@@ -955,13 +955,25 @@ impl GoalServer {
         let now = Instant::now();
         if self.last_heartbeat.is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1)) {
             self.last_heartbeat = Some(now);
-            self.broadcast(messages::companion_heartbeat());
+            // CRITICAL while a robot is in FAILSAFE or BLOCKED or its state is stale.
+            let trouble = self
+                .reports
+                .iter()
+                .any(|r| r.is_some_and(|r| !r.fresh || matches!(r.mode, Mode::Failsafe | Mode::Blocked)));
+            let mut hb = messages::companion_heartbeat();
+            if let MavMessage::HEARTBEAT(h) = &mut hb
+                && trouble
+            {
+                h.system_status = apm::MavState::MAV_STATE_CRITICAL;
+            }
+            self.broadcast(hb);
         }
         if now.duration_since(self.last_telemetry) >= Duration::from_millis(100) {
             self.last_telemetry = now;
             let t = self.ms();
             for i in 0..self.reports.len() {
-                let Some(r) = self.reports[i].filter(|r| r.valid) else { continue };
+                // Only fresh states: a dead HAL's last pose is not live telemetry.
+                let Some(r) = self.reports[i].filter(|r| r.valid && r.fresh) else { continue };
                 let comp = ROBOT_COMPONENT_BASE.saturating_add(i.min(74) as u8);
                 self.transport.broadcast(self.system_id, comp, &messages::local_position_ned(t, &r.pose, r.twist));
                 if let Some(o) = self.cfg.frame.origin() {

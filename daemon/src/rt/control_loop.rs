@@ -350,13 +350,16 @@ impl ControlLoop {
     /// allocation-free: goal lists are copied into preallocated vectors).
     pub fn service_goal_port(&mut self, now_ns: u64) {
         self.apply_goal_requests();
+        let now = self.secs(now_ns);
         let Some(port) = self.goal_port.as_mut() else { return };
         for i in 0..self.observations.len() {
             let o = &self.observations[i];
+            let stale_after = self.controller.params(i).failsafe.stale_after;
             let report = RobotReport {
                 robot: i,
                 t_ns: now_ns,
                 valid: o.valid,
+                fresh: o.valid && !o.unhealthy && now - o.stamp <= stale_after,
                 pose: o.pose,
                 twist: o.twist,
                 mode: self.controller.mode(i),

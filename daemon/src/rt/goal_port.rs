@@ -155,6 +155,9 @@ pub struct RobotReport {
     pub t_ns: u64,
     /// True once a state was received.
     pub valid: bool,
+    /// The state is fresh: healthy and younger than the robot's `stale_after` (telemetry is
+    /// sent only from fresh states).
+    pub fresh: bool,
     /// Pose (map frame).
     pub pose: Pose,
     /// Applied velocity.
