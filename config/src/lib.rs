@@ -19,6 +19,7 @@ mod error;
 pub mod geometry;
 pub mod map;
 mod model;
+pub mod ranges;
 mod raw;
 pub mod slots;
 mod span;

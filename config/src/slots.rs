@@ -89,3 +89,11 @@ pub fn slot_problem(robots: &[RobotConfig], slot_of: impl Fn(usize) -> Option<Fo
     }
     None
 }
+
+/// The longest distance a slot asks for, m.
+pub fn longest_distance(spec: &FormationSpec) -> f64 {
+    match spec {
+        FormationSpec::LPsi(s) => s.l_d,
+        FormationSpec::Ll(s) => s.l13_d.max(s.l23_d),
+    }
+}

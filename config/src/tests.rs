@@ -235,6 +235,18 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "robots[3].hal.command_rate_hz",
         ),
         (
+            "slot beyond the map",
+            patched("slot = { l_d = 1.6,", "slot = { l_d = 1e30,"),
+            "does not fit the map (its diagonal is 34.0 m)",
+            "robots[3].slot",
+        ),
+        (
+            "gain outside its range",
+            patched("[control]\n", "[control]\nnav = { c1 = 1e-30 }\n"),
+            "is outside 0.050 to 20.000 1/s",
+            "control.nav.c1",
+        ),
+        (
             "telemetry too slow for stale_after",
             local_frame(&patched(
                 "id = \"tail\"\nrole = \"follower\"",

@@ -638,6 +638,10 @@ pub(crate) fn config(
                 ),
             ));
         }
+        if let Err(e) = crate::ranges::check_params(&params) {
+            let path: Vec<Seg> = e.config.split('.').map(Seg::Key).collect();
+            return Err(src.invalid(&path, format!("{} of robot `{}`: {}", e.config, r.id, e.message)));
+        }
         let spath = with(&path, &[Seg::Key("start")]);
         let hal = hal(src, &with(&path, &[Seg::Key("hal")]), r.hal.as_ref())?;
         let start = match (r.start, &hal) {
@@ -727,6 +731,19 @@ pub(crate) fn config(
     check_cycles(src, &robots)?;
     if let Some(p) = crate::slots::slot_problem(&robots, |i| robots[i].formation.map(|f| f.spec)) {
         return Err(src.invalid(&[Seg::Key("robots"), Seg::Index(p.robot), Seg::Key("slot")], p.message));
+    }
+    let longest = crate::ranges::max_slot_distance(&map.bounds);
+    for (i, r) in robots.iter().enumerate() {
+        let d = r.formation.map_or(0.0, |f| crate::slots::longest_distance(&f.spec));
+        if !(d <= longest) {
+            return Err(src.invalid(
+                &[Seg::Key("robots"), Seg::Index(i), Seg::Key("slot")],
+                format!(
+                    "slot distance {d} m of robot `{}` does not fit the map (its diagonal is {longest:.1} m)",
+                    r.id
+                ),
+            ));
+        }
     }
     if !robots.iter().any(|r| r.role == Role::Leader) {
         return Err(src.invalid(&[Seg::Key("robots")], "the fleet has no leader"));

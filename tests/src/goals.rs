@@ -448,6 +448,14 @@ fn a_burst_of_requests_is_answered_only_with_what_the_loop_does() {
     let p_tail = (t.x + 0.1 * t.theta.cos(), t.y + 0.1 * t.theta.sin());
     let d = (p_tail.0 - l.x).hypot(p_tail.1 - l.y);
     assert!((d - 2.4).abs() < 0.1, "the loop keeps the tail at {d:.2} m after the echo said 2.4");
+    // A slot whose point would lie off the map at the leader's pose is refused, old value kept.
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &param_set("F1_L_D", 10.0)));
+    let got = collect(&sock, Duration::from_secs(1));
+    assert_eq!(values_of(&got, "F1_L_D"), vec![1.0], "{got:?}");
+    let texts: Vec<String> = got.iter().filter_map(text_of).collect();
+    // (Longer than 50 bytes: two STATUSTEXT chunks.)
+    let joined = texts.concat();
+    assert!(joined.contains("F1_L_D denied: F1 slot point") && joined.contains("off the map"), "{texts:?}");
     daemon.stop();
 }
 

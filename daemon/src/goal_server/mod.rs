@@ -832,6 +832,25 @@ impl GoalServer {
         self.send(to, MavMessage::PARAM_VALUE(msg));
     }
 
+    /// Every changed l-psi slot's point, at its leader's current pose, lies inside the map by
+    /// the follower's radius.
+    fn slots_fit(&self, change: &params::Change) -> Result<(), String> {
+        for &(robot, spec) in &change.slots {
+            let (formation_control::automaton::FormationSpec::LPsi(s), Some(f)) =
+                (spec, self.cfg.robots[robot].formation)
+            else {
+                continue;
+            };
+            let Some(leader) = f.leaders[0].and_then(|l| self.reports[l]).filter(|r| r.valid) else { continue };
+            let p = leader.pose.origin() + s.l_d * formation_control::vec2::e(leader.pose.theta + s.psi_d);
+            let radius = self.cfg.robots[robot].params.robot.radius;
+            if !(self.cfg.map.bounds.inner_distance(p) >= radius) {
+                return Err(format!("F{robot} slot point ({:.1}, {:.1}) off the map", p.x, p.y));
+            }
+        }
+        Ok(())
+    }
+
     /// PARAM_SET: validated against the table with every set still in flight; the PARAM_VALUE
     /// echo comes when the loop uses the new value (the value in force when denied or refused).
     fn on_param_set(&mut self, asker: Asker, name: &str, value: f32) {
@@ -841,7 +860,7 @@ impl GoalServer {
             return;
         };
         let mut next = self.params_staged.clone();
-        match next.set(name, f64::from(value)) {
+        match next.set(name, f64::from(value)).and_then(|change| self.slots_fit(&change).map(|()| change)) {
             Ok(change) => {
                 let requests: Vec<LoopRequest> = change
                     .params

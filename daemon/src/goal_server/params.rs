@@ -42,6 +42,8 @@ pub struct ParamTable {
     spacing: f64,
     robots: Vec<RobotConfig>,
     roles: Vec<Role>,
+    /// The longest slot distance that fits the map, m.
+    longest_slot: f64,
 }
 
 /// The effect of an accepted PARAM_SET.
@@ -99,6 +101,7 @@ impl ParamTable {
             spacing: 1.0,
             robots: cfg.robots.clone(),
             roles: cfg.robots.iter().map(|r| r.role).collect(),
+            longest_slot: formation_config::ranges::max_slot_distance(&cfg.map.bounds),
         }
     }
 
@@ -274,8 +277,20 @@ impl ParamTable {
         Ok(change)
     }
 
-    /// The checks the configuration makes, for the whole table.
+    /// The checks the configuration makes, for the whole table: the ranges of
+    /// [`formation_config::ranges`], the obstacle distances' order, the slots' spacing and
+    /// their fit in the map.
     fn check(&self) -> Result<(), String> {
+        for p in &self.params {
+            formation_config::ranges::check_params(p).map_err(|e| format!("{} {}", e.param, e.message))?;
+        }
+        for i in 0..self.params.len() {
+            let Some(slot) = self.effective_slot(i) else { continue };
+            let d = formation_config::slots::longest_distance(&slot);
+            if !(d <= self.longest_slot) {
+                return Err(format!("F{i} slot {d:.1} m > map {:.1} m", self.longest_slot));
+            }
+        }
         for p in &self.params {
             let o = &p.obstacle;
             if o.d_act <= o.d_safe {
@@ -314,5 +329,31 @@ mod tests {
         assert_eq!(t.value(t.index_of("FORM_SPACING").unwrap()), Some(1.5), "a rejected set leaves the table alone");
         let c = t.set("NAV_SPEED_MAX", 0.3).unwrap();
         assert_eq!(c.params.len(), 1);
+    }
+
+    #[test]
+    fn values_outside_the_physical_ranges_are_refused() {
+        let cfg = formation_config::embedded_default().unwrap();
+        let mut t = ParamTable::new(&cfg);
+        let refused = [
+            ("F1_L_D", 10.0, None),
+            ("F1_L_D", 1000.0, Some("F1 slot 1000.0 m > map 34.0 m")),
+            ("NAV_GAIN", 1e-30, Some("NAV_GAIN 0.000000000000000000000000000001 is outside 0.050 to 20.000 1/s")),
+            ("FORM_SPACING", 1e38, Some("> map 34.0 m")),
+            ("SLIDE_SPEED", 1.4e-45, Some("SLIDE_SPEED")),
+            ("OBS_D_SAFE", 1e-30, Some("OBS_D_SAFE")),
+            ("NAV_SPEED_MAX", 5.0, Some("outside 0.010 to 0.841 m/s")),
+        ];
+        for (name, v, why) in refused {
+            let before = t.value(t.index_of(name).unwrap());
+            match (t.set(name, v), why) {
+                (Err(e), Some(w)) => assert!(e.contains(w), "{name} = {v}: {e}"),
+                (Ok(_), None) => {}
+                (r, w) => panic!("{name} = {v}: {r:?}, expected {w:?}"),
+            }
+            if why.is_some() {
+                assert_eq!(t.value(t.index_of(name).unwrap()), before, "{name} left alone");
+            }
+        }
     }
 }
