@@ -735,7 +735,7 @@ pub(crate) fn config(
     let longest = crate::ranges::max_slot_distance(&map.bounds);
     for (i, r) in robots.iter().enumerate() {
         let d = r.formation.map_or(0.0, |f| crate::slots::longest_distance(&f.spec));
-        if !(d <= longest) {
+        if d.is_nan() || d > longest {
             return Err(src.invalid(
                 &[Seg::Key("robots"), Seg::Index(i), Seg::Key("slot")],
                 format!(

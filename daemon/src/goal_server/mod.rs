@@ -844,7 +844,8 @@ impl GoalServer {
             let Some(leader) = f.leaders[0].and_then(|l| self.reports[l]).filter(|r| r.valid) else { continue };
             let p = leader.pose.origin() + s.l_d * formation_control::vec2::e(leader.pose.theta + s.psi_d);
             let radius = self.cfg.robots[robot].params.robot.radius;
-            if !(self.cfg.map.bounds.inner_distance(p) >= radius) {
+            let inside = self.cfg.map.bounds.inner_distance(p);
+            if inside.is_nan() || inside < radius {
                 return Err(format!("F{robot} slot point ({:.1}, {:.1}) off the map", p.x, p.y));
             }
         }

@@ -287,7 +287,7 @@ impl ParamTable {
         for i in 0..self.params.len() {
             let Some(slot) = self.effective_slot(i) else { continue };
             let d = formation_config::slots::longest_distance(&slot);
-            if !(d <= self.longest_slot) {
+            if d.is_nan() || d > self.longest_slot {
                 return Err(format!("F{i} slot {d:.1} m > map {:.1} m", self.longest_slot));
             }
         }
