@@ -469,8 +469,16 @@ fn pause_data(m: &MavMessage) -> apm::COMMAND_LONG_DATA {
 /// The demo's goal server in this process on a free port, the loop's side of its port (which
 /// nothing services unless the test does), and a client socket connected to it.
 fn in_process_server() -> (formationd::goal_server::GoalServer, formationd::rt::goal_port::LoopSide, UdpSocket) {
+    in_process_server_with(|_| {})
+}
+
+/// [`in_process_server`] with the demo configuration changed by `edit` first.
+fn in_process_server_with(
+    edit: impl FnOnce(&mut formation_config::Config),
+) -> (formationd::goal_server::GoalServer, formationd::rt::goal_port::LoopSide, UdpSocket) {
     let mut cfg = formation_config::embedded_default().unwrap();
     cfg.goal_server.url = "udpin:127.0.0.1:0".to_string();
+    edit(&mut cfg);
     let (loop_side, server_side) = formationd::rt::goal_port::port(cfg.robots.len());
     let server = formationd::goal_server::GoalServer::new(std::sync::Arc::new(cfg), server_side).unwrap();
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -705,4 +713,46 @@ fn a_dead_hal_stops_the_telemetry_and_the_heartbeat_says_critical() {
         _ => None,
     });
     assert_eq!(status, Some(apm::MavState::MAV_STATE_CRITICAL), "the heartbeat hides the failsafe");
+}
+
+#[test]
+#[allow(deprecated)] // MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: superseded, still sent by older ground stations.
+fn command_int_global_positions_are_degrees_e7_in_every_global_frame() {
+    // The map origin at the demo's south-west corner; a goal at map (6, 8).
+    let origin = formation_config::GeoPoint { lat: 47.397742, lon: 8.545594, alt: 488.0 };
+    let (mut server, mut loop_side, sock) =
+        in_process_server_with(|cfg| cfg.frame = formation_config::MapFrame::Local(Some(origin)));
+    let goal =
+        formation_hal::geo::MapProjection::new(origin).to_geodetic(formation_control::vec2::Vec2::new(6.0, 8.0), 488.0);
+    for frame_kind in [apm::MavFrame::MAV_FRAME_GLOBAL, apm::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT] {
+        let cmd = apm::COMMAND_INT_DATA {
+            x: (goal.lat * 1e7).round() as i32,
+            y: (goal.lon * 1e7).round() as i32,
+            command: apm::MavCmd::MAV_CMD_DO_REPOSITION,
+            target_system: 245,
+            frame: frame_kind,
+            ..Default::default()
+        };
+        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &MavMessage::COMMAND_INT(cmd)));
+        for _ in 0..5 {
+            server.step();
+        }
+        let t = loop_side.requests.pop().unwrap_or_else(|_| panic!("{frame_kind:?}: no goal reached the loop"));
+        let formationd::rt::goal_port::LoopRequest::SetGoals { goals, .. } = t.request else { panic!("{t:?}") };
+        let last = *goals.as_slice().last().expect("sub-goals");
+        assert!((last - formation_control::vec2::Vec2::new(6.0, 8.0)).norm() < 0.02, "{frame_kind:?}: {last:?}");
+        let _ = loop_side.replies.push(formationd::rt::goal_port::Reply {
+            ticket: t.ticket,
+            outcome: formationd::rt::goal_port::Outcome::Applied,
+        });
+        for _ in 0..3 {
+            server.step();
+        }
+        let got = collect(&sock, Duration::from_millis(100));
+        assert!(
+            got.iter()
+                .any(|m| matches!(m, MavMessage::COMMAND_ACK(a) if a.result == apm::MavResult::MAV_RESULT_ACCEPTED)),
+            "{frame_kind:?}: {got:?}"
+        );
+    }
 }

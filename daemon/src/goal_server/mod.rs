@@ -643,14 +643,20 @@ impl GoalServer {
         }
     }
 
-    /// A position from a command: local frames in metres (COMMAND_INT scales x, y by 1e4),
-    /// global frames (and COMMAND_LONG) in degrees relative to the configured origin.
+    /// A position from a command: COMMAND_INT local frames in metres x 1e4, COMMAND_INT global
+    /// frames (with or without the `_INT` suffix: its x and y are always integers) in degE7,
+    /// COMMAND_LONG (`frame` None) in degrees; global ones relative to the map origin.
     fn command_position(&self, frame: Option<apm::MavFrame>, x: f64, y: f64) -> Result<Vec2, String> {
         use apm::MavFrame::*;
         match frame {
             Some(MAV_FRAME_LOCAL_NED) => Ok(geo::from_local_ned(x / 1e4, y / 1e4)),
-            Some(MAV_FRAME_GLOBAL_INT | MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) => self.global(x / 1e7, y / 1e7),
-            None | Some(MAV_FRAME_GLOBAL | MAV_FRAME_GLOBAL_RELATIVE_ALT) => self.global(x, y),
+            Some(
+                MAV_FRAME_GLOBAL_INT
+                | MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+                | MAV_FRAME_GLOBAL
+                | MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            ) => self.global(x / 1e7, y / 1e7),
+            None => self.global(x, y),
             Some(f) => Err(format!("frame {f:?} is not supported; use MAV_FRAME_LOCAL_NED or a global frame")),
         }
     }
