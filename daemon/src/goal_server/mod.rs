@@ -5,8 +5,8 @@
 //!
 //! - Goals: SET_POSITION_TARGET_LOCAL_NED (position, MAV_FRAME_LOCAL_NED), COMMAND_INT or
 //!   COMMAND_LONG with MAV_CMD_DO_REPOSITION or MAV_CMD_NAV_WAYPOINT (COMMAND_INT local frames:
-//!   x, y in metres x 1e4; global frames and COMMAND_LONG: latitude/longitude, which needs the
-//!   configured geodetic origin). A goal is a one-item mission and starts at once.
+//!   x, y in metres x 1e4; COMMAND_INT global frames: degE7; COMMAND_LONG: degrees; global
+//!   positions need `[map] origin`). A goal is a one-item mission and starts at once.
 //! - Missions: upload (MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT or MISSION_ITEM
 //!   / MISSION_ACK) and download (MISSION_REQUEST_LIST / MISSION_COUNT / MISSION_REQUEST_INT or
 //!   MISSION_REQUEST / MISSION_ITEM_INT), MISSION_CLEAR_ALL, MISSION_SET_CURRENT; fence and
