@@ -120,6 +120,9 @@ pub struct FleetController {
     fleet_speed: f64,
     /// The offset points of the fleet, for each robot's nearest neighbours.
     grid: NeighbourGrid,
+    /// Every robot brakes to a stop at its wheel-acceleration limit (a disarmed fleet); the
+    /// automata keep stepping, so modes and formation errors stay current.
+    halted: bool,
 }
 
 impl FleetController {
@@ -167,6 +170,7 @@ impl FleetController {
             fleet_reach: 0.0,
             fleet_speed: 0.0,
             grid,
+            halted: false,
         }
     }
 
@@ -195,6 +199,18 @@ impl FleetController {
         if let Automaton::Leader(l) = &mut self.slots[i].automaton {
             l.start_mission();
         }
+    }
+
+    /// Halts (true) or releases (false) the whole fleet: while halted every robot's nominal
+    /// command is a stop, braked at its wheel-acceleration limit and still passed through the
+    /// safety filter.
+    pub fn set_halted(&mut self, halted: bool) {
+        self.halted = halted;
+    }
+
+    /// True while the fleet is halted (see [`FleetController::set_halted`]).
+    pub fn halted(&self) -> bool {
+        self.halted
     }
 
     /// Stops leader `i` in BLOCKED until its next mission; followers are left alone.
@@ -303,7 +319,7 @@ impl FleetController {
     pub fn step_robot(&mut self, i: usize, now: f64, dt: f64, obs: &Observation, goals: &[Vec2]) -> RobotCommand {
         // Field by field: the slot is borrowed mutably beside the others.
         let world = Surroundings::of(&self.grid, &self.frames, &self.reaches, (self.fleet_reach, self.fleet_speed), i);
-        self.slots[i].step(&self.views, &world, now, dt, obs, goals)
+        self.slots[i].step(&self.views, &world, self.halted, now, dt, obs, goals)
     }
 
     /// Where the others are, as robot `i`'s safety filter needs it.
@@ -319,7 +335,7 @@ impl FleetController {
     #[inline]
     pub fn rehearse_robot(&self, i: usize, now: f64, dt: f64, obs: &Observation, goals: &[Vec2]) -> RobotCommand {
         let mut copy = self.slots[i];
-        copy.step(&self.views, &self.world(i), now, dt, obs, goals)
+        copy.step(&self.views, &self.world(i), self.halted, now, dt, obs, goals)
     }
 }
 
@@ -351,12 +367,14 @@ impl<'a> Surroundings<'a> {
 
 impl Slot {
     /// One step of this robot; `views` are the leaders as [`FleetController::begin_tick`] saw
-    /// them.
+    /// them; a `halted` robot's nominal command is a stop.
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     fn step(
         &mut self,
         views: &[Option<LeaderView>],
         world: &Surroundings<'_>,
+        halted: bool,
         now: f64,
         dt: f64,
         ob: &Observation,
@@ -381,7 +399,8 @@ impl Slot {
                 automaton.step(&input, &self.params)
             }
         };
-        let nominal = self.limiter.limit(step.twist, &self.params.robot, dt);
+        let wanted = if halted { Twist::default() } else { step.twist };
+        let nominal = self.limiter.limit(wanted, &self.params.robot, dt);
         let (drive, safety) = match (world.me, &world.frame) {
             (Some(me), Some(frame)) if self.params.safety.enabled && step.mode != Mode::Failsafe => {
                 let input = SafetyInput {

@@ -584,3 +584,95 @@ fn stalled_leader_is_reported_and_blocks() {
         pose = integrate(&pose, lim.apply(out.twist, &p.robot, DT).twist, DT);
     }
 }
+
+/// A halted fleet (a disarmed ground station's fleet) brakes every robot to a stop at its
+/// wheel-acceleration limit, stays stopped with a goal still set, and drives again when
+/// released.
+#[test]
+fn halted_fleet_brakes_at_its_limit_and_resumes() {
+    let lp = leader_params();
+    let fp = follower_params();
+    let slot = LPsiSlot { l_d: 1.2, psi_d: PI };
+    let setups = [
+        RobotSetup { params: lp, role: RobotRole::Leader },
+        RobotSetup {
+            params: fp,
+            role: RobotRole::Follower { spec: FormationSpec::LPsi(slot), leaders: [Some(0), None] },
+        },
+    ];
+    let mut fleet = FleetController::new(&setups, &[0, 1]);
+    let mut poses = [Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 0.0, 0.0)];
+    poses[1] = slot_start(&poses[0], &slot, fp.robot.a, Vec2::zeros(), 0.0);
+    let goals = [Vec2::new(40.0, 0.0)];
+    let empty: [Vec2; 0] = [];
+    let goal_refs: [&[Vec2]; 2] = [&goals, &empty];
+    let mut obs = [Observation::default(); 2];
+    let mut cmds = [RobotCommand::default(); 2];
+    let mut prev = [crate::drive::WheelSpeeds::default(); 2];
+    let mut run = |fleet: &mut FleetController, t: f64, poses: &mut [Pose; 2]| {
+        for i in 0..2 {
+            obs[i] = Observation {
+                valid: true,
+                stamp: t,
+                pose: poses[i],
+                twist: obs[i].twist,
+                // An open field, seen to 5 m.
+                boundaries: crate::safety::BoundarySet::empty(5.0),
+                is_new: true,
+                ..Observation::default()
+            };
+        }
+        fleet.tick(t, DT, &obs, &goal_refs, &mut cmds);
+        for i in 0..2 {
+            let w = cmds[i].drive.wheels;
+            let accel = (w.left - prev[i].left).abs().max((w.right - prev[i].right).abs()) / DT;
+            let limit = setups[i].params.robot.max_wheel_accel;
+            assert!(accel <= limit * (1.0 + 1e-9), "robot {i} at {t}: wheel acceleration {accel} > {limit}");
+            prev[i] = w;
+            poses[i] = integrate(&poses[i], cmds[i].drive.twist, DT);
+            obs[i].twist = cmds[i].drive.twist;
+        }
+        [cmds[0].drive.twist.v.abs(), cmds[1].drive.twist.v.abs()]
+    };
+    let mut t = 0.0;
+    while t < 10.0 {
+        run(&mut fleet, t, &mut poses);
+        t += DT;
+    }
+    let cruising = run(&mut fleet, t, &mut poses);
+    assert!(cruising[0] > 0.1, "the leader drives before the halt: {cruising:?}");
+    fleet.set_halted(true);
+    assert!(fleet.halted());
+    // Braking from the top wheel speed at the acceleration limit takes speed / accel.
+    let brake =
+        lp.robot.max_wheel_speed.max(fp.robot.max_wheel_speed) / lp.robot.max_wheel_accel.min(fp.robot.max_wheel_accel);
+    let halted_at = t;
+    let (mut moved_after_stop, mut stopped_at) = (0.0_f64, None);
+    while t < halted_at + brake + 5.0 {
+        t += DT;
+        let before = poses;
+        let speeds = run(&mut fleet, t, &mut poses);
+        if stopped_at.is_none() && speeds.iter().all(|&v| v < 1e-12) {
+            stopped_at = Some(t);
+        }
+        if stopped_at.is_some() {
+            for i in 0..2 {
+                moved_after_stop = moved_after_stop.max((poses[i].origin() - before[i].origin()).norm());
+            }
+        }
+    }
+    let stopped_at = stopped_at.expect("the halted fleet stops");
+    assert!(
+        stopped_at - halted_at <= brake + 2.0 * DT,
+        "stopped {:.2} s after the halt (brake {brake:.2} s)",
+        stopped_at - halted_at
+    );
+    assert_eq!(moved_after_stop, 0.0, "nothing moves once stopped");
+    fleet.set_halted(false);
+    let mut resumed = 0.0_f64;
+    for _ in 0..40 {
+        t += DT;
+        resumed = resumed.max(run(&mut fleet, t, &mut poses)[0]);
+    }
+    assert!(resumed > 0.1, "released, the leader drives on: {resumed}");
+}
