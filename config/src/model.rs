@@ -316,10 +316,24 @@ pub struct MissionConfig {
 pub struct GoalServerConfig {
     /// Endpoint URL.
     pub url: String,
-    /// Our system id.
+    /// The fleet's system id (its leader's; follower k of the configuration order is system
+    /// `system_id + k` while that stays at most 255).
     pub system_id: u8,
+    /// The system id the MAVLink HAL speaks to the vehicles with (a ground-control id, as
+    /// ArduPilot expects of whoever commands it).
+    pub hal_system_id: u8,
+    /// The fleet starts disarmed (every robot held) until a ground station arms it.
+    pub start_disarmed: bool,
     /// MAVLink 2 signing key file (32 bytes, or 64 hex digits), if signing is on.
     pub signing_key_file: Option<PathBuf>,
+}
+
+impl GoalServerConfig {
+    /// The default fleet system id: 1, as an ArduPilot vehicle's (ground stations use 245 to
+    /// 255).
+    pub const DEFAULT_SYSTEM_ID: u8 = 1;
+    /// The default system id of the MAVLink HAL towards the vehicles.
+    pub const DEFAULT_HAL_SYSTEM_ID: u8 = 245;
 }
 
 /// Settings of the simulated backend.

@@ -247,6 +247,8 @@ pub struct RawMission {
 pub struct RawGoalServer {
     pub url: Option<String>,
     pub system_id: Option<u8>,
+    pub hal_system_id: Option<u8>,
+    pub start_disarmed: Option<bool>,
     pub signing_key_file: Option<String>,
     /// Moved to `[map] origin`: kept to say so.
     pub origin: Option<toml::Value>,

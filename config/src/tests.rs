@@ -257,7 +257,7 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
         ),
         (
             "goal server origin moved to the map",
-            patched("system_id = 245\n", "system_id = 245\norigin = [47.0, 8.0, 400.0]\n"),
+            patched("system_id = 1 ", "origin = [47.0, 8.0, 400.0]\nsystem_id = 1 "),
             "moved to `[map] origin",
             "goal_server.origin",
         ),

@@ -773,6 +773,17 @@ pub(crate) fn config(
         ));
     }
     let goal_server = goal_server(src, raw.goal_server.as_ref())?;
+    if let Some(i) =
+        robots.iter().position(|r| matches!(&r.hal, HalConfig::Mavlink(m) if m.system_id == goal_server.hal_system_id))
+    {
+        return Err(src.invalid(
+            &[Seg::Key("robots"), Seg::Index(i), Seg::Key("hal"), Seg::Key("system_id")],
+            format!(
+                "vehicle `{}` has system id {}, the id formationd speaks to the vehicles with (`[goal_server] hal_system_id`); give one of them another id",
+                robots[i].id, goal_server.hal_system_id
+            ),
+        ));
+    }
     let sim = sim(src, raw.sim.as_ref(), g.control.period())?;
     let scenario = ScenarioConfig {
         name: raw.scenario.as_ref().and_then(|s| s.name.clone()).unwrap_or_else(|| "scenario".to_string()),
@@ -788,6 +799,14 @@ pub(crate) fn config(
         return Err(src.invalid(
             &[Seg::Key("fleet"), Seg::Key("name")],
             format!("fleet name `{fleet_name}` must be [A-Za-z0-9_-]+"),
+        ));
+    }
+    // It is part of every channel's name, and those names (and the files behind them) are
+    // bounded.
+    if fleet_name.len() > MAX_FLEET_NAME {
+        return Err(src.invalid(
+            &[Seg::Key("fleet"), Seg::Key("name")],
+            format!("fleet name of {} characters: at most {MAX_FLEET_NAME}", fleet_name.len()),
         ));
     }
     Ok(Config {
@@ -864,8 +883,17 @@ fn mission(
     Ok(MissionConfig { goals, plan: raw.plan.unwrap_or(true) })
 }
 
+/// Longest fleet name: it is part of every channel's name.
+const MAX_FLEET_NAME: usize = 64;
+
 fn goal_server(src: &Source<'_>, raw: Option<&RawGoalServer>) -> Result<GoalServerConfig, ConfigError> {
-    let mut out = GoalServerConfig { url: "udpin:127.0.0.1:14550".to_string(), system_id: 245, signing_key_file: None };
+    let mut out = GoalServerConfig {
+        url: "udpin:127.0.0.1:14550".to_string(),
+        system_id: GoalServerConfig::DEFAULT_SYSTEM_ID,
+        hal_system_id: GoalServerConfig::DEFAULT_HAL_SYSTEM_ID,
+        start_disarmed: false,
+        signing_key_file: None,
+    };
     let Some(raw) = raw else { return Ok(out) };
     if let Some(url) = &raw.url {
         check_mavlink_url(url).map_err(|m| src.invalid(&[Seg::Key("goal_server"), Seg::Key("url")], m))?;
@@ -880,6 +908,16 @@ fn goal_server(src: &Source<'_>, raw: Option<&RawGoalServer>) -> Result<GoalServ
         }
         out.system_id = id;
     }
+    if let Some(id) = raw.hal_system_id {
+        if id == 0 {
+            return Err(src.invalid(
+                &[Seg::Key("goal_server"), Seg::Key("hal_system_id")],
+                "system id 0 is the broadcast id; use 1 to 255",
+            ));
+        }
+        out.hal_system_id = id;
+    }
+    out.start_disarmed = raw.start_disarmed.unwrap_or(false);
     out.signing_key_file = raw.signing_key_file.as_ref().map(std::path::PathBuf::from);
     if raw.origin.is_some() {
         return Err(src.invalid(
