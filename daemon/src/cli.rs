@@ -330,6 +330,10 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::CheckConfig { file } => match load_config(file.as_deref()) {
             Ok(cfg) => {
+                // Every check `run` makes before it drives.
+                if let Err(e) = crate::preflight::check(&cfg) {
+                    return not_startable(&e);
+                }
                 println!("{}", check_config::summary(&cfg));
                 Ok(ExitCode::SUCCESS)
             }
@@ -356,6 +360,9 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
             };
+            if let Err(e) = crate::preflight::check(&cfg) {
+                return not_startable(&e);
+            }
             let demo = config.is_none();
             let args = crate::run_cmd::RunArgs {
                 no_hal,
@@ -489,6 +496,12 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// A valid configuration that `run` cannot start with: exit 2, as for a bad one.
+fn not_startable(e: &crate::preflight::PreflightError) -> Result<ExitCode> {
+    eprintln!("formationd: configuration cannot run: {e}");
+    Ok(ExitCode::from(EXIT_BAD_INPUT))
 }
 
 fn bad_config(e: &ConfigError) -> Result<ExitCode> {

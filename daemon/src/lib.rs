@@ -15,6 +15,7 @@ pub mod mavbench_cmd;
 pub mod ping_cmd;
 pub mod plan_cmd;
 pub mod planning;
+pub mod preflight;
 pub mod rt;
 pub mod run_cmd;
 pub mod simulate;

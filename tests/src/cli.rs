@@ -168,3 +168,52 @@ fn logs_to_a_pipe_are_plain_text() {
     assert!(err.contains("WARN"), "the run logs a warning: {err}");
     assert!(!err.contains('\u{1b}'), "colour codes in a piped log: {err:?}");
 }
+
+/// A configuration that validates but that `run` would not start with: `check-config` says
+/// so with exit 2 (as `run` does), naming the reason.
+#[test]
+fn check_config_makes_every_check_run_makes() {
+    let dir = std::env::temp_dir().join(format!("formation-preflight-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let demo = formation_config::EMBEDDED_DEFAULT;
+    // 600 robots on a grid, 1.5 m apart, in the per-robot layout.
+    let mut crowd = String::from("[fleet]\nname = \"crowd\"\n[control]\nchannel_layout = \"per-robot\"\n");
+    crowd += "[[robots]]\nid = \"r0\"\nrole = \"leader\"\nstart = [1.0, 1.0, 0.0]\n";
+    for i in 1..600 {
+        let (x, y) = (1.0 + (i % 25) as f64 * 1.5, 1.0 + (i / 25) as f64 * 1.5);
+        let (dx, dy) = (x - 1.0, y - 1.0);
+        crowd += &format!(
+            "[[robots]]\nid = \"r{i}\"\nrole = \"follower\"\nleaders = [\"r0\"]\nslot = {{ l_d = {:.4}, psi_d = {:.4} }}\nstart = [{x}, {y}, 0.0]\n",
+            dx.hypot(dy),
+            dy.atan2(dx)
+        );
+    }
+    crowd += "[map.bounds]\nmin = [0.0, 0.0]\nmax = [40.0, 40.0]\n";
+    let cases = [
+        ("overlap.toml", demo.replacen("start = [2.4, 8.866, 0.0]", "start = [3.1, 8.1, 0.0]", 1), "overlaps robot"),
+        (
+            "nokey.toml",
+            demo.replacen("system_id = 1 ", "signing_key_file = \"/nonexistent/fleet.key\"\nsystem_id = 1 ", 1),
+            "signing_key_file",
+        ),
+        (
+            "longname.toml",
+            demo.replacen("name = \"demo\"", &format!("name = \"{}\"", "f".repeat(300)), 1),
+            "at most 64",
+        ),
+        ("crowd.toml", crowd, "channel_layout = \"fleet\""),
+    ];
+    for (name, text, expect) in cases {
+        let p = dir.join(name);
+        std::fs::write(&p, &text).unwrap();
+        let (code, _, err) = run(&["check-config", p.to_str().unwrap()]);
+        assert_eq!(code, 2, "{name}: {err}");
+        assert!(err.contains(expect), "{name}: {err}");
+        // `run` refuses it the same way, before driving anything.
+        if name != "longname.toml" {
+            let (code, _, err) = run(&["run", "--config", p.to_str().unwrap(), "--duration", "1"]);
+            assert_eq!(code, 2, "run {name}: {err}");
+            assert!(err.contains(expect), "run {name}: {err}");
+        }
+    }
+}
