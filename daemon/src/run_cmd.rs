@@ -77,7 +77,7 @@ impl Bridges {
         let mavlink = if mav.is_empty() {
             None
         } else {
-            let backend = MavlinkBackend::from_config(cfg, &mav, cfg.goal_server.system_id)
+            let backend = MavlinkBackend::from_config(cfg, &mav, cfg.goal_server.hal_system_id)
                 .context("starting the MAVLink backend")?;
             Some((Bridge::new(backend, &mav, timeout), ids(&mav)))
         };

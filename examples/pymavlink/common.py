@@ -20,7 +20,9 @@ def parse_args(description, extra=None):
 
 def connect(args):
     """Connects, announces ourselves (formationd answers whoever talks to it) and waits for
-    formationd's HEARTBEAT. Returns the connection, with target_system set to formationd's."""
+    the fleet's HEARTBEAT: a ground rover's, from component 1 (the robots' own systems say
+    mode FOLLOW; the fleet's is the first, but a follower's may arrive first on a busy link).
+    Returns the connection, with target_system and target_component set to the fleet's."""
     from pymavlink import mavutil
 
     m = mavutil.mavlink_connection(args.url, source_system=254, source_component=190)
@@ -28,7 +30,8 @@ def connect(args):
     while time.time() < deadline:
         m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
-        if hb is not None and hb.type == mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER:
+        follower = hb is not None and hb.custom_mode == 6  # FOLLOW
+        if hb is not None and hb.type == mavutil.mavlink.MAV_TYPE_GROUND_ROVER and not follower:
             m.target_system = hb.get_srcSystem()
             m.target_component = hb.get_srcComponent()
             return m

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-"""Print the fleet's telemetry: formationd sends LOCAL_POSITION_NED of robot k with
-component id 25 + k (k in the order of [[robots]] in the configuration).
+"""Print the fleet's telemetry: every robot is a MAVLink system of its own, the leader the
+fleet's (formationd's `[goal_server] system_id`), robot k (the other robots in the order of
+[[robots]] in the configuration) the fleet's id + k; each sends LOCAL_POSITION_NED.
 
     python3 telemetry.py --url udpout:127.0.0.1:14550 --seconds 5 --robots 4
 
@@ -28,7 +29,7 @@ def main():
         if msg.get_type() == "STATUSTEXT":
             print("formationd: " + msg.text)
             continue
-        k = msg.get_srcComponent() - 25
+        k = msg.get_srcSystem() - m.target_system
         seen[k] = msg
         print("robot %d: east %.2f m north %.2f m, v_east %.2f v_north %.2f m/s" % (k, msg.y, msg.x, msg.vy, msg.vx))
     if len(seen) < args.robots:

@@ -10,12 +10,12 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// A free UDP port on loopback (bound, read, released).
-fn free_port() -> u16 {
+pub(crate) fn free_port() -> u16 {
     UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
 /// The demo configuration with its own fleet name, goal-server port and optional extras.
-fn config(tag: &str, extra_goal_server: &str) -> (PathBuf, u16) {
+pub(crate) fn config(tag: &str, extra_goal_server: &str) -> (PathBuf, u16) {
     let port = free_port();
     let fleet = format!("g{tag}{}", std::process::id());
     let text =
@@ -31,10 +31,10 @@ fn config(tag: &str, extra_goal_server: &str) -> (PathBuf, u16) {
     (path, port)
 }
 
-struct Daemon(Child, PathBuf);
+pub(crate) struct Daemon(Child, PathBuf);
 
 impl Daemon {
-    fn start(cfg: &std::path::Path) -> Self {
+    pub(crate) fn start(cfg: &std::path::Path) -> Self {
         // The log goes to a file: a pipe nobody reads would block the daemon once full.
         let log = cfg.with_extension("log");
         let child = Command::new(formationd())
@@ -49,7 +49,7 @@ impl Daemon {
     fn alive(&mut self) -> bool {
         matches!(self.0.try_wait(), Ok(None))
     }
-    fn stop(mut self) -> String {
+    pub(crate) fn stop(mut self) -> String {
         // SAFETY: signalling our own child.
         unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
         let status = self.0.wait().unwrap();
@@ -65,7 +65,7 @@ impl Drop for Daemon {
     }
 }
 
-fn python() -> PathBuf {
+pub(crate) fn python() -> PathBuf {
     let p = workspace().join(".venv/bin/python");
     assert!(p.exists(), "{} missing: run `bash .ci/provision` (installs pymavlink)", p.display());
     p
@@ -118,7 +118,7 @@ fn pymavlink_examples_drive_the_fleet() {
     daemon.stop();
 }
 
-fn frame(version: MavlinkVersion, sys: u8, msg: &MavMessage) -> Vec<u8> {
+pub(crate) fn frame(version: MavlinkVersion, sys: u8, msg: &MavMessage) -> Vec<u8> {
     let mut v = Vec::new();
     mavlink::write_versioned_msg(
         &mut v,
@@ -131,7 +131,11 @@ fn frame(version: MavlinkVersion, sys: u8, msg: &MavMessage) -> Vec<u8> {
 }
 
 /// Reads messages from `sock` until `pred` accepts one or `timeout` passes.
-fn wait_for(sock: &UdpSocket, timeout: Duration, mut pred: impl FnMut(&MavMessage) -> bool) -> Option<MavMessage> {
+pub(crate) fn wait_for(
+    sock: &UdpSocket,
+    timeout: Duration,
+    mut pred: impl FnMut(&MavMessage) -> bool,
+) -> Option<MavMessage> {
     let t0 = Instant::now();
     let mut buf = [0u8; 2048];
     while t0.elapsed() < timeout {
@@ -156,7 +160,7 @@ fn goal(north: f32, east: f32) -> MavMessage {
     })
 }
 
-fn heartbeat() -> MavMessage {
+pub(crate) fn heartbeat() -> MavMessage {
     MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA {
         mavtype: apm::MavType::MAV_TYPE_GCS,
         autopilot: apm::MavAutopilot::MAV_AUTOPILOT_INVALID,
@@ -165,7 +169,7 @@ fn heartbeat() -> MavMessage {
     })
 }
 
-fn text_of(m: &MavMessage) -> Option<String> {
+pub(crate) fn text_of(m: &MavMessage) -> Option<String> {
     match m {
         MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
         _ => None,
@@ -332,7 +336,7 @@ fn signing_rejects_unsigned_and_wrongly_signed_messages() {
 }
 
 /// Connects to the goal server on `port` (heartbeats until it answers).
-fn connect(port: u16) -> UdpSocket {
+pub(crate) fn connect(port: u16) -> UdpSocket {
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     sock.connect(("127.0.0.1", port)).unwrap();
     sock.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
@@ -347,7 +351,7 @@ fn connect(port: u16) -> UdpSocket {
 fn param_set(name: &str, value: f32) -> MavMessage {
     MavMessage::PARAM_SET(apm::PARAM_SET_DATA {
         param_value: value,
-        target_system: 245,
+        target_system: 1,
         target_component: 191,
         param_id: name.into(),
         param_type: apm::MavParamType::MAV_PARAM_TYPE_REAL32,
@@ -355,7 +359,7 @@ fn param_set(name: &str, value: f32) -> MavMessage {
 }
 
 /// Every message from `sock` for `d`.
-fn collect(sock: &UdpSocket, d: Duration) -> Vec<MavMessage> {
+pub(crate) fn collect(sock: &UdpSocket, d: Duration) -> Vec<MavMessage> {
     let t0 = Instant::now();
     let mut out = Vec::new();
     let mut buf = [0u8; 2048];
@@ -388,7 +392,7 @@ fn a_burst_of_requests_is_answered_only_with_what_the_loop_does() {
     let pause = MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
         command: apm::MavCmd::MAV_CMD_DO_PAUSE_CONTINUE,
         param1: 0.0,
-        target_system: 245,
+        target_system: 1,
         target_component: 191,
         ..Default::default()
     });
@@ -517,7 +521,7 @@ fn a_loop_that_takes_no_requests_gets_none_acknowledged() {
     }
     let pause = MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
         command: apm::MavCmd::MAV_CMD_DO_PAUSE_CONTINUE,
-        target_system: 245,
+        target_system: 1,
         target_component: 191,
         ..Default::default()
     });
@@ -558,8 +562,8 @@ fn a_loop_that_takes_no_requests_gets_none_acknowledged() {
 fn fence_and_rally_uploads_leave_the_mission_alone() {
     let (mut server, mut loop_side, sock) = in_process_server();
     for t in [apm::MavMissionType::MAV_MISSION_TYPE_FENCE, apm::MavMissionType::MAV_MISSION_TYPE_RALLY] {
-        let count = apm::MISSION_COUNT_DATA { count: 0, target_system: 245, mission_type: t, ..Default::default() };
-        let clear = apm::MISSION_CLEAR_ALL_DATA { target_system: 245, mission_type: t, ..Default::default() };
+        let count = apm::MISSION_COUNT_DATA { count: 0, target_system: 1, mission_type: t, ..Default::default() };
+        let clear = apm::MISSION_CLEAR_ALL_DATA { target_system: 1, mission_type: t, ..Default::default() };
         let _ = sock.send(&frame(MavlinkVersion::V2, 200, &MavMessage::MISSION_COUNT(count)));
         let _ = sock.send(&frame(MavlinkVersion::V2, 200, &MavMessage::MISSION_CLEAR_ALL(clear)));
         for _ in 0..5 {
@@ -576,7 +580,7 @@ fn fence_and_rally_uploads_leave_the_mission_alone() {
         assert!(loop_side.requests.pop().is_err(), "{t:?} reached the loop");
     }
     // An empty mission of the mission type clears it, answered once the loop did.
-    let count = apm::MISSION_COUNT_DATA { count: 0, target_system: 245, ..Default::default() };
+    let count = apm::MISSION_COUNT_DATA { count: 0, target_system: 1, ..Default::default() };
     let _ = sock.send(&frame(MavlinkVersion::V2, 200, &MavMessage::MISSION_COUNT(count)));
     for _ in 0..5 {
         server.step();
@@ -606,7 +610,7 @@ fn a_mission_uploaded_is_downloaded_as_it_was() {
     };
     // Upload two local waypoints: (north, east) x 1e4.
     let points = [(85_000, 70_000), (95_000, 120_000)];
-    let count = apm::MISSION_COUNT_DATA { count: 2, target_system: 245, ..Default::default() };
+    let count = apm::MISSION_COUNT_DATA { count: 2, target_system: 1, ..Default::default() };
     let mut got = exchange(MavMessage::MISSION_COUNT(count));
     for (seq, (x, y)) in points.iter().enumerate() {
         assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_REQUEST_INT(r) if r.seq == seq as u16)), "{got:?}");
@@ -615,7 +619,7 @@ fn a_mission_uploaded_is_downloaded_as_it_was() {
             y: *y,
             seq: seq as u16,
             command: apm::MavCmd::MAV_CMD_NAV_WAYPOINT,
-            target_system: 245,
+            target_system: 1,
             frame: apm::MavFrame::MAV_FRAME_LOCAL_NED,
             autocontinue: 1,
             ..Default::default()
@@ -628,11 +632,11 @@ fn a_mission_uploaded_is_downloaded_as_it_was() {
         )
     );
     // Download it.
-    let list = apm::MISSION_REQUEST_LIST_DATA { target_system: 245, ..Default::default() };
+    let list = apm::MISSION_REQUEST_LIST_DATA { target_system: 1, ..Default::default() };
     let got = exchange(MavMessage::MISSION_REQUEST_LIST(list));
     assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_COUNT(c) if c.count == 2)), "{got:?}");
     for (seq, (x, y)) in points.iter().enumerate() {
-        let req = apm::MISSION_REQUEST_INT_DATA { seq: seq as u16, target_system: 245, ..Default::default() };
+        let req = apm::MISSION_REQUEST_INT_DATA { seq: seq as u16, target_system: 1, ..Default::default() };
         let got = exchange(MavMessage::MISSION_REQUEST_INT(req));
         let item = got.iter().find_map(|m| match m {
             MavMessage::MISSION_ITEM_INT(i) => Some(i.clone()),
@@ -642,13 +646,13 @@ fn a_mission_uploaded_is_downloaded_as_it_was() {
         assert_eq!((item.seq, item.x, item.y, item.frame), (seq as u16, *x, *y, apm::MavFrame::MAV_FRAME_LOCAL_NED));
         assert_eq!(item.command, apm::MavCmd::MAV_CMD_NAV_WAYPOINT);
     }
-    let req = apm::MISSION_REQUEST_INT_DATA { seq: 2, target_system: 245, ..Default::default() };
+    let req = apm::MISSION_REQUEST_INT_DATA { seq: 2, target_system: 1, ..Default::default() };
     let got = exchange(MavMessage::MISSION_REQUEST_INT(req));
     assert!(got.iter().any(
         |m| matches!(m, MavMessage::MISSION_ACK(a) if a.mavtype == apm::MavMissionResult::MAV_MISSION_INVALID_SEQUENCE)
     ));
     let fence = apm::MISSION_REQUEST_LIST_DATA {
-        target_system: 245,
+        target_system: 1,
         mission_type: apm::MavMissionType::MAV_MISSION_TYPE_FENCE,
         ..Default::default()
     };
@@ -729,7 +733,7 @@ fn command_int_global_positions_are_degrees_e7_in_every_global_frame() {
             x: (goal.lat * 1e7).round() as i32,
             y: (goal.lon * 1e7).round() as i32,
             command: apm::MavCmd::MAV_CMD_DO_REPOSITION,
-            target_system: 245,
+            target_system: 1,
             frame: frame_kind,
             ..Default::default()
         };
@@ -755,4 +759,53 @@ fn command_int_global_positions_are_degrees_e7_in_every_global_frame() {
             "{frame_kind:?}: {got:?}"
         );
     }
+}
+
+#[test]
+fn a_flood_of_new_clients_does_not_push_out_a_ground_station() {
+    let (mut server, _loop_side, gcs) = in_process_server();
+    let port = server.local_addr().unwrap().port();
+    // The ground station commands us (a parameter list): it is trusted from then on.
+    let list = apm::PARAM_REQUEST_LIST_DATA { target_system: 1, target_component: 1 };
+    gcs.send(&frame(MavlinkVersion::V2, 255, &MavMessage::PARAM_REQUEST_LIST(list))).unwrap();
+    for _ in 0..5 {
+        server.step();
+    }
+    // 400 new source ports from this host, each with one HEARTBEAT (what evicted the ground
+    // station from a 32-place table before).
+    let hb = frame(MavlinkVersion::V2, 200, &heartbeat());
+    let flood: Vec<UdpSocket> = (0..400).map(|_| UdpSocket::bind("127.0.0.1:0").unwrap()).collect();
+    for s in &flood {
+        s.send_to(&hb, ("127.0.0.1", port)).unwrap();
+        server.step();
+    }
+    for _ in 0..20 {
+        server.step();
+    }
+    assert!(server.clients() <= 32, "{} clients", server.clients());
+    // The ground station still gets the broadcasts: the next heartbeats reach it.
+    let _ = collect(&gcs, Duration::from_millis(50));
+    let t0 = Instant::now();
+    let mut beats = 0;
+    let mut buf = [0u8; 2048];
+    while t0.elapsed() < Duration::from_millis(2500) {
+        server.step();
+        while let Ok(n) = gcs.recv(&mut buf) {
+            let mut r = mavlink::MavlinkReader::with_capacity(n, &buf[..n]);
+            while let Ok((h, m)) = r.read_any_message::<MavMessage>() {
+                beats += usize::from(h.system_id == 1 && h.component_id == 1 && matches!(m, MavMessage::HEARTBEAT(_)));
+            }
+        }
+    }
+    assert!(beats >= 2, "the ground station got {beats} fleet heartbeats in 2.5 s after the flood");
+    // Most of the flood was never broadcast to: 4 untrusted places per host, each heartbeat
+    // round (about 3 in this test) reaching the 4 newcomers then present.
+    let reached = flood
+        .iter()
+        .filter(|s| {
+            s.set_read_timeout(Some(Duration::from_millis(1))).unwrap();
+            s.recv(&mut buf).is_ok()
+        })
+        .count();
+    assert!(reached <= 12, "{reached} flooding sockets got broadcasts");
 }

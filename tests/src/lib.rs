@@ -42,6 +42,8 @@ pub fn formationd() -> &'static Path {
 #[cfg(test)]
 mod alloc_count;
 #[cfg(test)]
+mod autopilot;
+#[cfg(test)]
 mod cli;
 #[cfg(test)]
 mod goals;

@@ -31,6 +31,8 @@ pub struct Upload {
     pub requested_at: Instant,
     /// Re-requests of the current item.
     pub retries: u8,
+    /// Item 0 is the mission's home (a global mission's, as ArduPilot has it).
+    pub home_item: bool,
 }
 
 impl Upload {
@@ -44,6 +46,7 @@ impl Upload {
             items: Vec::with_capacity(count as usize),
             requested_at: Instant::now(),
             retries: 0,
+            home_item: false,
         }
     }
 
@@ -75,6 +78,8 @@ pub struct ActiveMission {
     pub paused: bool,
     /// Every item reached.
     pub complete: bool,
+    /// Item 0 is the mission's home: downloaded, never driven.
+    pub home_item: bool,
 }
 
 impl ActiveMission {

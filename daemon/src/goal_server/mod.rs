@@ -1,7 +1,16 @@
-//! The MAVLink goal server of `formationd run`: a companion-computer endpoint (our system id,
-//! MAV_COMP_ID_ONBOARD_COMPUTER, HEARTBEAT at 1 Hz) that takes goals, missions, mission
-//! start/pause and parameters from pymavlink, MAVProxy or a ground station, and reports the
-//! fleet back.
+//! The MAVLink goal server of `formationd run`: the fleet as a ground-rover autopilot
+//! (`[goal_server] system_id`, component 1, see [`autopilot`]; component 191,
+//! MAV_COMP_ID_ONBOARD_COMPUTER, answers too) that takes goals, missions, modes, arming and
+//! parameters from pymavlink, MAVProxy, MAVSDK or QGroundControl, and reports the fleet back.
+//!
+//! - Identity: HEARTBEAT (MAV_TYPE_GROUND_ROVER, ArduPilot Rover's mode numbers, armed flag),
+//!   AUTOPILOT_VERSION, PING, MAV_CMD_REQUEST_MESSAGE, SET_MESSAGE_INTERVAL and
+//!   GET_MESSAGE_INTERVAL for its streams; modes HOLD, AUTO, GUIDED, RTL by MAV_CMD_DO_SET_MODE
+//!   or SET_MODE; MAV_CMD_COMPONENT_ARM_DISARM (a disarmed fleet brakes every robot to a stop);
+//!   MAV_CMD_NAV_RETURN_TO_LAUNCH. Commands are answered from the component addressed.
+//! - Robots: the leader is the fleet's own system; every other robot, in configuration order,
+//!   is system `system_id + k` with its own HEARTBEAT (mode FOLLOW), SYS_STATUS, ATTITUDE,
+//!   LOCAL_POSITION_NED and GLOBAL_POSITION_INT, so a multi-vehicle view draws the fleet.
 //!
 //! - Goals: SET_POSITION_TARGET_LOCAL_NED (position, MAV_FRAME_LOCAL_NED), COMMAND_INT or
 //!   COMMAND_LONG with MAV_CMD_DO_REPOSITION or MAV_CMD_NAV_WAYPOINT (COMMAND_INT local frames:
@@ -14,8 +23,9 @@
 //!   MAV_CMD_MISSION_START runs it and MAV_CMD_DO_PAUSE_CONTINUE (param1 0 pause, 1 continue)
 //!   holds and resumes the leader.
 //! - Parameters: PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET, PARAM_VALUE (see [`params`]).
-//! - Reports: LOCAL_POSITION_NED of robot k at 10 Hz with component id 25 + k (and
-//!   GLOBAL_POSITION_INT with an origin), MISSION_CURRENT at 1 Hz, MISSION_ITEM_REACHED as the
+//! - Reports: per robot system SYS_STATUS (1 Hz), ATTITUDE and LOCAL_POSITION_NED (10 Hz), with
+//!   an origin GLOBAL_POSITION_INT (10 Hz) and the fleet's HOME_POSITION (1 Hz), each re-rated
+//!   by SET_MESSAGE_INTERVAL; MISSION_CURRENT at 1 Hz, MISSION_ITEM_REACHED as the
 //!   leader reaches items, STATUSTEXT for mode changes, failsafes and every denial, COMMAND_ACK
 //!   and MISSION_ACK with the denial's result.
 //!
@@ -32,6 +42,7 @@
 // older ground stations; the server accepts them on purpose.
 #![allow(deprecated)]
 
+pub mod autopilot;
 pub mod geo;
 pub mod mission;
 pub mod params;
@@ -43,6 +54,7 @@ use crate::rt::events::LoopEvent;
 use crate::rt::goal_port::{
     GoalList, LoopReport, LoopRequest, Outcome, REQUEST_CAPACITY, Reason, RobotReport, ServerSide, Ticketed,
 };
+use autopilot::{AUTOPILOT_COMPONENT, FleetMode, Stream, Streams};
 use formation_config::Config;
 use formation_config::geometry::MapGeometry;
 use formation_control::automaton::Mode;
@@ -60,12 +72,22 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use transport::{Incoming, Transport};
 
-/// Our component id: MAV_COMP_ID_ONBOARD_COMPUTER.
-pub const COMPONENT_ID: u8 = 191;
+/// Our second component id: MAV_COMP_ID_ONBOARD_COMPUTER (the companion computer that
+/// formationd is); it answers what is addressed to it, as component 1 does.
+pub const COMPANION_COMPONENT: u8 = 191;
 /// Denials logged and announced per second at most.
 const DENIALS_PER_SECOND: u32 = 10;
-/// Robot k's telemetry goes out with component id `ROBOT_COMPONENT_BASE + k`.
-pub const ROBOT_COMPONENT_BASE: u8 = 25;
+
+/// One robot as a MAVLink system of its own.
+#[derive(Debug, Clone)]
+struct RobotSystem {
+    /// Its system id.
+    system_id: u8,
+    /// The robot (index in the configuration).
+    robot: usize,
+    /// Its streams.
+    streams: Streams,
+}
 
 /// Counters of the server, for tests and the shutdown summary.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -111,6 +133,16 @@ pub struct GoalServer {
     denials_suppressed: u32,
     /// Replans of the running mission after stalls.
     replans: usize,
+    /// The fleet's mode.
+    mode: FleetMode,
+    /// The mode the running mission was started in (GUIDED, AUTO or RTL).
+    running: FleetMode,
+    /// Robots may move.
+    armed: bool,
+    /// The leader's home: its configured start, else its first measured position.
+    home: Option<Vec2>,
+    /// The fleet's systems: the leader's (the fleet's own id) first.
+    systems: Vec<RobotSystem>,
 }
 
 /// A request that finds the loop's queue full waits this long for room before it is refused.
@@ -165,6 +197,26 @@ impl GoalServer {
         };
         let n = cfg.robots.len();
         let now = Instant::now();
+        let system_id = cfg.goal_server.system_id;
+        let others = (0..n).filter(|&i| i != leader);
+        let systems = std::iter::once(leader)
+            .chain(others)
+            .enumerate()
+            .map_while(|(k, robot)| {
+                let id = usize::from(system_id) + k;
+                (id <= 255).then(|| RobotSystem { system_id: id as u8, robot, streams: Streams::default() })
+            })
+            .collect::<Vec<_>>();
+        if systems.len() < n {
+            tracing::warn!(
+                robots = n,
+                systems = systems.len(),
+                "system ids end at 255: only the first robots are MAVLink systems of their own"
+            );
+        }
+        let armed = !cfg.goal_server.start_disarmed;
+        let mode = if cfg.mission.goals.is_empty() { FleetMode::Hold } else { FleetMode::Auto };
+        let home = cfg.robots[leader].start.map(|s| s.origin());
         Ok(Self {
             system_id: cfg.goal_server.system_id,
             cfg,
@@ -191,12 +243,23 @@ impl GoalServer {
             denials_in_window: 0,
             denials_suppressed: 0,
             replans: 0,
+            // The configured mission runs from the start, as an AUTO mission.
+            mode,
+            running: FleetMode::Auto,
+            armed,
+            home,
+            systems,
         })
     }
 
     /// The bound address (tests bind port 0).
     pub fn local_addr(&self) -> Option<SocketAddr> {
         self.transport.local_addr()
+    }
+
+    /// Clients in the broadcast table now.
+    pub fn clients(&self) -> usize {
+        self.transport.clients()
     }
 
     /// Counters so far.
@@ -237,12 +300,18 @@ impl GoalServer {
         self.started.elapsed().as_millis() as u32
     }
 
+    /// Sends `msg` to one client from the autopilot component.
     fn send(&mut self, to: SocketAddr, msg: MavMessage) {
-        self.transport.send_to(to, self.system_id, COMPONENT_ID, &msg);
+        self.transport.send_to(to, self.system_id, AUTOPILOT_COMPONENT, &msg);
+    }
+
+    /// Sends `msg` to one client from our component `ours` of system `system`.
+    fn send_from(&mut self, to: SocketAddr, system: u8, ours: u8, msg: MavMessage) {
+        self.transport.send_to(to, system, ours, &msg);
     }
 
     fn broadcast(&mut self, msg: MavMessage) {
-        self.transport.broadcast(self.system_id, COMPONENT_ID, &msg);
+        self.transport.broadcast(self.system_id, AUTOPILOT_COMPONENT, &msg);
     }
 
     /// Sends `s` as STATUSTEXT; longer than 50 bytes it goes out in MAVLink 2 chunks (same
@@ -269,24 +338,74 @@ impl GoalServer {
         target_system == 0 || target_system == self.system_id
     }
 
+    /// The index in `systems` of another robot's system `target_system` (not the fleet's).
+    fn robot_system(&self, target_system: u8) -> Option<usize> {
+        self.systems.iter().skip(1).position(|s| s.system_id == target_system).map(|k| k + 1)
+    }
+
     fn handle(&mut self, m: Incoming) {
         let from = m.from;
         let (sys, comp) = (m.header.system_id.min(255) as u8, m.header.component_id);
+        // The answer comes from the component that was addressed.
+        let asker = |target_component: u8| Asker {
+            addr: from,
+            system_id: sys,
+            component_id: comp,
+            ours: if target_component == COMPANION_COMPONENT { COMPANION_COMPONENT } else { AUTOPILOT_COMPONENT },
+        };
+        // A client that commands us is a ground station: a flood of newcomers never evicts it.
+        if command_target(&m.message).is_some_and(|t| self.for_us(t) || self.robot_system(t).is_some()) {
+            self.transport.trust(from);
+        }
         match m.message {
+            MavMessage::PING(d) if d.target_system == 0 && d.target_component == 0 => {
+                // A ping request: answered with its own time and sequence, addressed back.
+                let pong =
+                    apm::PING_DATA { time_usec: d.time_usec, seq: d.seq, target_system: sys, target_component: comp };
+                self.send(from, MavMessage::PING(pong));
+            }
+            MavMessage::TIMESYNC(d) if d.tc1 == 0 => {
+                // A time-sync request: our clock (ns since start) with the asker's stamp.
+                let tc1 = self.started.elapsed().as_nanos().min(i64::MAX as u128) as i64;
+                let sync = apm::TIMESYNC_DATA { tc1, ts1: d.ts1, target_system: sys, target_component: comp };
+                self.send(from, MavMessage::TIMESYNC(sync));
+            }
+            MavMessage::SET_MODE(d) if self.for_us(d.target_system) => {
+                if let Some(result) =
+                    self.on_set_mode(asker(AUTOPILOT_COMPONENT), apm::MavCmd::MAV_CMD_DO_SET_MODE, d.custom_mode)
+                {
+                    // SET_MODE has no answer of its own: ArduPilot and MAVProxy use DO_SET_MODE's ACK.
+                    self.send(from, messages::command_ack(apm::MavCmd::MAV_CMD_DO_SET_MODE, result, sys, comp));
+                }
+            }
+            MavMessage::COMMAND_LONG(d) if self.robot_system(d.target_system).is_some() => {
+                let k = self.robot_system(d.target_system).unwrap_or(1);
+                let a = asker(d.target_component);
+                if let Some(result) = self.robot_command(k, a, d.command, [d.param1, d.param2, d.param3, d.param4]) {
+                    self.send_from(from, d.target_system, a.ours, messages::command_ack(d.command, result, sys, comp));
+                }
+            }
+            MavMessage::COMMAND_INT(d) if self.robot_system(d.target_system).is_some() => {
+                let k = self.robot_system(d.target_system).unwrap_or(1);
+                let a = asker(d.target_component);
+                if let Some(result) = self.robot_command(k, a, d.command, [d.param1, d.param2, d.param3, d.param4]) {
+                    self.send_from(from, d.target_system, a.ours, messages::command_ack(d.command, result, sys, comp));
+                }
+            }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) if self.for_us(d.target_system) => self.on_position_target(&d),
             MavMessage::COMMAND_LONG(d) if self.for_us(d.target_system) => {
-                let asker = Asker { addr: from, system_id: sys, component_id: comp };
+                let a = asker(d.target_component);
                 let p = [d.param1, d.param2, d.param3, d.param4];
                 // `None`: the answer comes with the loop's reply.
-                if let Some(result) = self.on_command(asker, d.command, p, None, d.param5 as f64, d.param6 as f64) {
-                    self.send(from, messages::command_ack(d.command, result, sys, comp));
+                if let Some(result) = self.on_command(a, d.command, p, None, d.param5 as f64, d.param6 as f64) {
+                    self.send_from(from, self.system_id, a.ours, messages::command_ack(d.command, result, sys, comp));
                 }
             }
             MavMessage::COMMAND_INT(d) if self.for_us(d.target_system) => {
-                let asker = Asker { addr: from, system_id: sys, component_id: comp };
+                let a = asker(d.target_component);
                 let p = [d.param1, d.param2, d.param3, d.param4];
-                if let Some(result) = self.on_command(asker, d.command, p, Some(d.frame), d.x as f64, d.y as f64) {
-                    self.send(from, messages::command_ack(d.command, result, sys, comp));
+                if let Some(result) = self.on_command(a, d.command, p, Some(d.frame), d.x as f64, d.y as f64) {
+                    self.send_from(from, self.system_id, a.ours, messages::command_ack(d.command, result, sys, comp));
                 }
             }
             MavMessage::MISSION_COUNT(d) if self.for_us(d.target_system) => {
@@ -294,11 +413,11 @@ impl GoalServer {
             }
             MavMessage::MISSION_ITEM_INT(d) if self.for_us(d.target_system) => {
                 let pos = self.item_position(d.frame, d.x as f64, d.y as f64, true);
-                self.on_mission_item(from, d.seq, d.command, pos);
+                self.on_mission_item(from, d.seq, d.command, is_global(d.frame), pos);
             }
             MavMessage::MISSION_ITEM(d) if self.for_us(d.target_system) => {
                 let pos = self.item_position(d.frame, d.x as f64, d.y as f64, false);
-                self.on_mission_item(from, d.seq, d.command, pos);
+                self.on_mission_item(from, d.seq, d.command, is_global(d.frame), pos);
             }
             MavMessage::MISSION_REQUEST_LIST(d) if self.for_us(d.target_system) => {
                 // Download: the mission's items; no fence or rally points.
@@ -320,11 +439,11 @@ impl GoalServer {
                 self.send_item(from, sys, comp, d.seq, d.mission_type)
             }
             MavMessage::MISSION_CLEAR_ALL(d) if self.for_us(d.target_system) => {
-                self.clear_mission(Asker { addr: from, system_id: sys, component_id: comp }, d.mission_type)
+                self.clear_mission(asker(AUTOPILOT_COMPONENT), d.mission_type)
             }
             MavMessage::MISSION_SET_CURRENT(d) if self.for_us(d.target_system) => {
                 if (d.seq as usize) < self.mission.items.len() {
-                    self.start_mission(d.seq as usize, Asker { addr: from, system_id: sys, component_id: comp });
+                    self.start_mission(d.seq as usize, asker(AUTOPILOT_COMPONENT));
                 } else {
                     self.statustext(
                         apm::MavSeverity::MAV_SEVERITY_WARNING,
@@ -352,8 +471,7 @@ impl GoalServer {
                 }
             }
             MavMessage::PARAM_SET(d) if self.for_us(d.target_system) => {
-                let asker = Asker { addr: from, system_id: sys, component_id: comp };
-                self.on_param_set(asker, &id_str(&d.param_id), d.param_value)
+                self.on_param_set(asker(AUTOPILOT_COMPONENT), &id_str(&d.param_id), d.param_value)
             }
             _ => {}
         }
@@ -421,17 +539,25 @@ impl GoalServer {
     fn applied(&mut self, p: Pending) {
         match p.followup {
             Followup::Nothing | Followup::Blocked => {}
-            Followup::Mission { mission, replans, text } => {
+            Followup::Mission { mission, replans, text, mode } => {
                 self.mission = mission;
                 self.replans = replans;
+                self.set_mode(mode);
+                self.running = mode;
                 self.stats.goals_accepted += u64::from(replans == 0);
                 if let Some(t) = text {
                     self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, &t);
                 }
             }
-            Followup::Pause(paused) => {
+            Followup::Pause { paused, mode } => {
                 self.mission.paused = paused;
+                self.set_mode(mode);
                 let t = if paused { "paused: leader holds" } else { "continuing" };
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, t);
+            }
+            Followup::Armed(armed) => {
+                self.armed = armed;
+                let t = if armed { "armed: robots may move" } else { "disarmed: every robot stopped" };
                 self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, t);
             }
             Followup::Cleared => {
@@ -448,7 +574,7 @@ impl GoalServer {
             Answer::Command(a, command) => {
                 let ack =
                     messages::command_ack(command, apm::MavResult::MAV_RESULT_ACCEPTED, a.system_id, a.component_id);
-                self.send(a.addr, ack);
+                self.send_from(a.addr, self.system_id, a.ours, ack);
             }
             Answer::Mission(a) => {
                 self.send(a.addr, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, a.system_id, a.component_id))
@@ -468,7 +594,8 @@ impl GoalServer {
             Answer::Nobody => tracing::warn!("goal server: a request of its own was not carried out: {why}"),
             Answer::Command(a, command) => {
                 let result = apm::MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
-                self.send(a.addr, messages::command_ack(command, result, a.system_id, a.component_id));
+                let ack = messages::command_ack(command, result, a.system_id, a.component_id);
+                self.send_from(a.addr, self.system_id, a.ours, ack);
                 self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{command:?} not done: {why}"));
             }
             Answer::Mission(a) => {
@@ -509,8 +636,14 @@ impl GoalServer {
         let (frame, x, y) = match self.cfg.frame.origin() {
             Some(o) => {
                 let (lat, lon) = geo::to_global(p, o);
+                // A home item is absolute (MAV_FRAME_GLOBAL), as ArduPilot sends its home.
+                let home = seq == 0 && self.mission.home_item;
                 (
-                    apm::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    if home {
+                        apm::MavFrame::MAV_FRAME_GLOBAL
+                    } else {
+                        apm::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+                    },
                     (lat * 1e7).round() as i32,
                     (lon * 1e7).round() as i32,
                 )
@@ -566,6 +699,7 @@ impl GoalServer {
         first: usize,
         replans: usize,
         text: Option<String>,
+        mode: FleetMode,
         answer: Answer,
     ) -> Result<bool, MissionError> {
         let robot = &self.cfg.robots[self.leader];
@@ -588,9 +722,11 @@ impl GoalServer {
             started: true,
             paused: false,
             complete: false,
+            // Item 0 of a global mission is its home (kept for download, not driven).
+            home_item: mode == FleetMode::Auto && self.mission.home_item,
         };
         let set = LoopRequest::SetGoals { robot: self.leader, goals: list };
-        Ok(self.request(&[set], Followup::Mission { mission, replans, text }, answer))
+        Ok(self.request(&[set], Followup::Mission { mission, replans, text, mode }, answer))
     }
 
     /// True when another denial may be logged and announced now: at most
@@ -636,9 +772,12 @@ impl GoalServer {
             self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "goals need MAV_FRAME_LOCAL_NED");
             return;
         }
+        if self.deny_disarmed() {
+            return;
+        }
         let goal = geo::from_local_ned(d.x as f64, d.y as f64);
         let text = format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y);
-        if let Err(e) = self.drive(vec![goal], 0, 0, Some(text), Answer::Nobody) {
+        if let Err(e) = self.drive(vec![goal], 0, 0, Some(text), FleetMode::Guided, Answer::Nobody) {
             self.deny(&e);
         }
     }
@@ -684,6 +823,7 @@ impl GoalServer {
         use apm::MavResult::*;
         let later = Answer::Command(asker, command);
         match command {
+            MAV_CMD_DO_REPOSITION | MAV_CMD_NAV_WAYPOINT if self.deny_disarmed() => Some(MAV_RESULT_DENIED),
             MAV_CMD_DO_REPOSITION | MAV_CMD_NAV_WAYPOINT => match self.command_position(frame, x, y) {
                 Err(reason) => {
                     self.stats.goals_denied += 1;
@@ -695,7 +835,7 @@ impl GoalServer {
                 }
                 Ok(goal) => {
                     let text = format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y);
-                    match self.drive(vec![goal], 0, 0, Some(text), later) {
+                    match self.drive(vec![goal], 0, 0, Some(text), FleetMode::Guided, later) {
                         Ok(_) => None,
                         Err(e) => {
                             self.deny(&e);
@@ -704,24 +844,183 @@ impl GoalServer {
                     }
                 }
             },
-            MAV_CMD_MISSION_START => {
-                if self.mission.items.is_empty() {
-                    self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "MISSION_START: no mission uploaded");
+            MAV_CMD_MISSION_START => self.run_mission(p[0].max(0.0) as usize, later),
+            MAV_CMD_DO_PAUSE_CONTINUE => {
+                let paused = p[0] == 0.0;
+                let r = if paused { LoopRequest::Pause } else { LoopRequest::Resume };
+                let mode = if paused { FleetMode::Hold } else { self.running };
+                self.request(&[r], Followup::Pause { paused, mode }, later);
+                None
+            }
+            MAV_CMD_DO_SET_MODE => self.on_set_mode(asker, command, p[1] as u32),
+            MAV_CMD_COMPONENT_ARM_DISARM => {
+                let arm = p[0] == 1.0;
+                if !arm && p[0] != 0.0 {
                     return Some(MAV_RESULT_DENIED);
                 }
-                let first = (p[0].max(0.0) as usize).min(self.mission.items.len() - 1);
-                match self.drive(self.mission.items.clone(), first, 0, None, later) {
-                    Ok(_) => None,
+                if arm == self.armed {
+                    return Some(MAV_RESULT_ACCEPTED);
+                }
+                self.request(&[LoopRequest::Arm(arm)], Followup::Armed(arm), later);
+                None
+            }
+            MAV_CMD_NAV_RETURN_TO_LAUNCH => self.return_home(later),
+            _ => self.identity_command(0, asker, command, p),
+        }
+    }
+
+    /// True (and the denial announced) while the fleet is disarmed: nothing would move.
+    fn deny_disarmed(&mut self) -> bool {
+        if self.armed {
+            return false;
+        }
+        self.stats.goals_denied += 1;
+        self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "denied: disarmed; arm the fleet first");
+        true
+    }
+
+    /// Runs the uploaded mission from item `first` (after a home item 0) in AUTO.
+    fn run_mission(&mut self, first: usize, later: Answer) -> Option<apm::MavResult> {
+        use apm::MavResult::*;
+        let driven = usize::from(self.mission.home_item);
+        if self.mission.items.len() <= driven {
+            self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "AUTO: no mission uploaded");
+            return Some(MAV_RESULT_DENIED);
+        }
+        if self.deny_disarmed() {
+            return Some(MAV_RESULT_DENIED);
+        }
+        let first = first.clamp(driven, self.mission.items.len() - 1);
+        match self.drive(self.mission.items.clone(), first, 0, None, FleetMode::Auto, later) {
+            Ok(_) => None,
+            Err(e) => {
+                self.deny(&e);
+                Some(MAV_RESULT_DENIED)
+            }
+        }
+    }
+
+    /// RTL: the leader drives back to its home.
+    fn return_home(&mut self, later: Answer) -> Option<apm::MavResult> {
+        use apm::MavResult::*;
+        let Some(home) = self.home else {
+            self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "RTL: no home yet (no start, no position)");
+            return Some(MAV_RESULT_DENIED);
+        };
+        if self.deny_disarmed() {
+            return Some(MAV_RESULT_DENIED);
+        }
+        let text = format!("RTL: returning to ({:.1}, {:.1})", home.x, home.y);
+        match self.drive(vec![home], 0, 0, Some(text), FleetMode::Rtl, later) {
+            Ok(_) => None,
+            Err(e) => {
+                self.deny(&e);
+                Some(MAV_RESULT_DENIED)
+            }
+        }
+    }
+
+    /// DO_SET_MODE or SET_MODE to Rover mode `custom_mode`.
+    fn on_set_mode(&mut self, asker: Asker, command: apm::MavCmd, custom_mode: u32) -> Option<apm::MavResult> {
+        use apm::MavResult::*;
+        let later = Answer::Command(asker, command);
+        let Some(mode) = FleetMode::from_custom(custom_mode) else {
+            self.statustext(
+                apm::MavSeverity::MAV_SEVERITY_WARNING,
+                &format!("mode {custom_mode} not available: HOLD (4), AUTO (10), RTL (11) or GUIDED (15)"),
+            );
+            return Some(MAV_RESULT_DENIED);
+        };
+        if mode == self.mode && !(mode == FleetMode::Auto && self.mission.complete) {
+            return Some(MAV_RESULT_ACCEPTED);
+        }
+        match mode {
+            // GUIDED with no goal yet holds, as ArduPilot's does.
+            FleetMode::Hold | FleetMode::Guided => {
+                self.request(&[LoopRequest::Pause], Followup::Pause { paused: true, mode }, later);
+                None
+            }
+            FleetMode::Auto if self.running == FleetMode::Auto && self.mission.started && !self.mission.complete => {
+                if self.deny_disarmed() {
+                    return Some(MAV_RESULT_DENIED);
+                }
+                self.request(&[LoopRequest::Resume], Followup::Pause { paused: false, mode }, later);
+                None
+            }
+            FleetMode::Auto => self.run_mission(0, later),
+            FleetMode::Rtl => self.return_home(later),
+        }
+    }
+
+    /// The fleet's mode becomes `mode` (announced when it changes).
+    fn set_mode(&mut self, mode: FleetMode) {
+        if mode != self.mode {
+            self.mode = mode;
+            tracing::info!(mode = mode.name(), "fleet mode");
+        }
+    }
+
+    /// A command to robot system `k` (not the fleet's): what a vehicle's identity answers;
+    /// anything else is the fleet's to take, and refused with a pointer to it.
+    fn robot_command(&mut self, k: usize, asker: Asker, command: apm::MavCmd, p: [f32; 4]) -> Option<apm::MavResult> {
+        match self.identity_command(k, asker, command, p) {
+            Some(apm::MavResult::MAV_RESULT_UNSUPPORTED) => {
+                let id = self.cfg.robots[self.systems[k].robot].id.clone();
+                let t = format!("{id} follows its leader: command the fleet, system {}", self.system_id);
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &t);
+                Some(apm::MavResult::MAV_RESULT_DENIED)
+            }
+            answer => answer,
+        }
+    }
+
+    /// The commands of a vehicle's identity, for system `k` of `systems`: REQUEST_MESSAGE,
+    /// SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES; anything else
+    /// is MAV_RESULT_UNSUPPORTED. `Some(result)` is the answer to send; `None`: answered here
+    /// (a requested message goes out after its ACK, as the specification orders them).
+    fn identity_command(
+        &mut self,
+        k: usize,
+        asker: Asker,
+        command: apm::MavCmd,
+        p: [f32; 4],
+    ) -> Option<apm::MavResult> {
+        use apm::MavCmd::*;
+        use apm::MavResult::*;
+        let system = self.systems.get(k).map_or(self.system_id, |s| s.system_id);
+        let ack = |result| messages::command_ack(command, result, asker.system_id, asker.component_id);
+        match command {
+            MAV_CMD_REQUEST_MESSAGE | MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                let id = if command == MAV_CMD_REQUEST_MESSAGE { p[0] as u32 } else { 148 };
+                let Some(msg) = self.requested_message(k, id) else {
+                    return Some(if p[0].is_finite() { MAV_RESULT_DENIED } else { MAV_RESULT_FAILED });
+                };
+                self.send_from(asker.addr, system, asker.ours, ack(MAV_RESULT_ACCEPTED));
+                self.send_from(asker.addr, system, asker.ours, msg);
+                // Answered: the ACK went out before the message.
+                None
+            }
+            MAV_CMD_SET_MESSAGE_INTERVAL => {
+                let streams = &mut self.systems.get_mut(k)?.streams;
+                match streams.set(p[0] as u32, p[1]) {
+                    Ok(_) => Some(MAV_RESULT_ACCEPTED),
                     Err(e) => {
-                        self.deny(&e);
+                        self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("SET_MESSAGE_INTERVAL: {e}"));
                         Some(MAV_RESULT_DENIED)
                     }
                 }
             }
-            MAV_CMD_DO_PAUSE_CONTINUE => {
-                let pause = p[0] == 0.0;
-                let r = if pause { LoopRequest::Pause } else { LoopRequest::Resume };
-                self.request(&[r], Followup::Pause(pause), later);
+            MAV_CMD_GET_MESSAGE_INTERVAL => {
+                let id = p[0] as u32;
+                let interval_us = match Stream::of_message(id) {
+                    Some(st) => self.systems.get(k)?.streams.interval_us(st),
+                    // HEARTBEAT at 1 Hz; anything else is not streamed.
+                    None if id == 0 => 1_000_000,
+                    None => 0,
+                };
+                self.send_from(asker.addr, system, asker.ours, ack(MAV_RESULT_ACCEPTED));
+                let m = apm::MESSAGE_INTERVAL_DATA { interval_us, message_id: id as u16 };
+                self.send_from(asker.addr, system, asker.ours, MavMessage::MESSAGE_INTERVAL(m));
                 None
             }
             _ => Some(MAV_RESULT_UNSUPPORTED),
@@ -751,7 +1050,8 @@ impl GoalServer {
         }
         if count == 0 {
             // An empty mission: as MISSION_CLEAR_ALL.
-            self.clear_mission(Asker { addr: from, system_id: sys, component_id: comp }, t);
+            let asker = Asker { addr: from, system_id: sys, component_id: comp, ours: AUTOPILOT_COMPONENT };
+            self.clear_mission(asker, t);
             return;
         }
         if count > MAX_ITEMS {
@@ -766,7 +1066,16 @@ impl GoalServer {
         self.send(from, request_item(0, sys, comp));
     }
 
-    fn on_mission_item(&mut self, from: SocketAddr, seq: u16, command: apm::MavCmd, pos: Result<Vec2, String>) {
+    /// One uploaded item. Item 0 of a global mission is its home, as ArduPilot and MAVProxy's
+    /// WPL files have it: kept for the download, never driven, not checked against the map.
+    fn on_mission_item(
+        &mut self,
+        from: SocketAddr,
+        seq: u16,
+        command: apm::MavCmd,
+        global: bool,
+        pos: Result<Vec2, String>,
+    ) {
         let Some(mut up) = self.upload.take() else { return };
         if up.client != from {
             self.upload = Some(up);
@@ -798,15 +1107,17 @@ impl GoalServer {
             Ok(p) => p,
             Err(why) => return fail(self, apm::MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME, why),
         };
-        if let Err(e) = check_goals(&self.cfg, &self.geometry, &self.cfg.robots[self.leader], &[p]) {
+        let home = seq == 0 && global;
+        if !home && let Err(e) = check_goals(&self.cfg, &self.geometry, &self.cfg.robots[self.leader], &[p]) {
             return fail(self, apm::MavMissionResult::MAV_MISSION_INVALID, e.to_string());
         }
+        up.home_item |= home;
         up.items.push(p);
         up.requested_at = Instant::now();
         up.retries = 0;
         if up.complete() {
             let n = up.items.len();
-            self.mission = ActiveMission { items: up.items, ..ActiveMission::default() };
+            self.mission = ActiveMission { items: up.items, home_item: up.home_item, ..ActiveMission::default() };
             self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
             self.statustext(
                 apm::MavSeverity::MAV_SEVERITY_INFO,
@@ -819,7 +1130,9 @@ impl GoalServer {
     }
 
     fn start_mission(&mut self, first: usize, asker: Asker) {
-        if let Err(e) = self.drive(self.mission.items.clone(), first, 0, None, Answer::Current(asker, first as u16)) {
+        let first = first.max(usize::from(self.mission.home_item));
+        let items = self.mission.items.clone();
+        if let Err(e) = self.drive(items, first, 0, None, FleetMode::Auto, Answer::Current(asker, first as u16)) {
             self.deny(&e);
         }
     }
@@ -895,6 +1208,11 @@ impl GoalServer {
                 LoopReport::Robot(rep) => {
                     if rep.robot == self.leader {
                         self.track_mission(&rep);
+                        // The configured mission (not the server's) ended: AUTO holds, as
+                        // ArduPilot's does at a mission's end.
+                        if rep.mode == Mode::Arrived && self.mode == FleetMode::Auto && !self.mission.started {
+                            self.set_mode(FleetMode::Hold);
+                        }
                     }
                     if let Some(slot) = self.reports.get_mut(rep.robot) {
                         *slot = Some(rep);
@@ -934,7 +1252,7 @@ impl GoalServer {
             let item = self.mission.current_item(subgoal);
             let items = self.mission.items.clone();
             let text = format!("{id} no progress: replanned");
-            self.drive(items, item, replans, Some(text), Answer::Nobody)
+            self.drive(items, item, replans, Some(text), self.running, Answer::Nobody)
                 .map(|_| replans)
                 .map_err(|e| format!("no progress, no path: {e}"))
         };
@@ -973,53 +1291,107 @@ impl GoalServer {
         }
         if arrived && self.mission.reached >= total {
             self.mission.complete = true;
+            // At the end of a mission or a return, ArduPilot holds.
+            if matches!(self.mode, FleetMode::Auto | FleetMode::Rtl) {
+                self.set_mode(FleetMode::Hold);
+            }
             self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, "mission complete: leader arrived");
         }
     }
 
+    /// Robot `robot`'s report when it is fresh (a dead HAL's last pose is not live telemetry).
+    fn fresh_report(&self, robot: usize) -> Option<RobotReport> {
+        self.reports.get(robot).copied().flatten().filter(|r| r.valid && r.fresh)
+    }
+
+    /// Message `id` of system `k`, as a stream or a MAV_CMD_REQUEST_MESSAGE sends it (None:
+    /// not one of ours, or nothing to say yet).
+    fn requested_message(&self, k: usize, id: u32) -> Option<MavMessage> {
+        let sys = self.systems.get(k)?;
+        let t = self.ms();
+        let origin = self.cfg.frame.origin();
+        match id {
+            0 => Some(self.heartbeat_of(k)),
+            148 => Some(autopilot::autopilot_version(u64::from(sys.system_id))),
+            49 => origin.map(messages::gps_global_origin),
+            242 if k == 0 => {
+                let (home, o) = (self.home?, origin?);
+                Some(autopilot::home_position(geo::to_local_ned(home), geo::to_global(home, o), o))
+            }
+            1 => Some(autopilot::sys_status(self.fresh_report(sys.robot).is_some(), 0)),
+            30 => self.fresh_report(sys.robot).map(|r| autopilot::attitude(t, &r.pose, r.twist)),
+            32 => self.fresh_report(sys.robot).map(|r| messages::local_position_ned(t, &r.pose, r.twist)),
+            33 => {
+                let (r, o) = (self.fresh_report(sys.robot)?, origin?);
+                let (sin, cos) = r.pose.theta.sin_cos();
+                let (vn, ve) = geo::to_local_ned(Vec2::new(r.twist.v * cos, r.twist.v * sin));
+                let (lat, lon) = geo::to_global(r.pose.origin(), o);
+                let (_, _, yaw) = formation_hal::mavlink::frames::enu_to_ned(0.0, 0.0, r.pose.theta);
+                Some(MavMessage::GLOBAL_POSITION_INT(apm::GLOBAL_POSITION_INT_DATA {
+                    time_boot_ms: t,
+                    lat: (lat * 1e7).round() as i32,
+                    lon: (lon * 1e7).round() as i32,
+                    alt: (o.alt * 1000.0).round() as i32,
+                    relative_alt: 0,
+                    vx: (vn * 100.0).round() as i16,
+                    vy: (ve * 100.0).round() as i16,
+                    vz: 0,
+                    hdg: ((yaw.to_degrees().rem_euclid(360.0) * 100.0) as u16).min(35999),
+                }))
+            }
+            _ => None,
+        }
+    }
+
+    /// System `k`'s HEARTBEAT: the fleet's mode for the leader's system, FOLLOW for the
+    /// others; CRITICAL while a robot of it is in FAILSAFE or BLOCKED or its state is stale.
+    fn heartbeat_of(&self, k: usize) -> MavMessage {
+        let trouble =
+            |r: &Option<RobotReport>| r.is_some_and(|r| !r.fresh || matches!(r.mode, Mode::Failsafe | Mode::Blocked));
+        let (mode, bad) = if k == 0 {
+            (self.mode.custom_mode(), self.reports.iter().any(trouble))
+        } else {
+            let robot = self.systems.get(k).map_or(0, |s| s.robot);
+            (formation_hal::mavlink::messages::rover_mode::FOLLOW, self.reports.get(robot).is_some_and(trouble))
+        };
+        let status = if bad {
+            apm::MavState::MAV_STATE_CRITICAL
+        } else if self.armed {
+            apm::MavState::MAV_STATE_ACTIVE
+        } else {
+            apm::MavState::MAV_STATE_STANDBY
+        };
+        autopilot::heartbeat(mode, self.armed, status)
+    }
+
     fn periodic(&mut self) {
         let now = Instant::now();
+        if self.home.is_none() {
+            self.home = self.fresh_report(self.leader).map(|r| r.pose.origin());
+        }
         if self.last_heartbeat.is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1)) {
             self.last_heartbeat = Some(now);
-            // CRITICAL while a robot is in FAILSAFE or BLOCKED or its state is stale.
-            let trouble = self
-                .reports
-                .iter()
-                .any(|r| r.is_some_and(|r| !r.fresh || matches!(r.mode, Mode::Failsafe | Mode::Blocked)));
-            let mut hb = messages::companion_heartbeat();
-            if let MavMessage::HEARTBEAT(h) = &mut hb
-                && trouble
-            {
-                h.system_status = apm::MavState::MAV_STATE_CRITICAL;
+            // The fleet's first: a ground station takes the first vehicle it hears as its target.
+            for k in 0..self.systems.len() {
+                let hb = self.heartbeat_of(k);
+                self.transport.broadcast(self.systems[k].system_id, AUTOPILOT_COMPONENT, &hb);
             }
-            self.broadcast(hb);
+            let mut companion = messages::companion_heartbeat();
+            if let (MavMessage::HEARTBEAT(h), MavMessage::HEARTBEAT(fleet)) = (&mut companion, self.heartbeat_of(0)) {
+                h.system_status = fleet.system_status;
+            }
+            self.transport.broadcast(self.system_id, COMPANION_COMPONENT, &companion);
         }
-        if now.duration_since(self.last_telemetry) >= Duration::from_millis(100) {
+        if now.duration_since(self.last_telemetry) >= Duration::from_millis(10) {
             self.last_telemetry = now;
-            let t = self.ms();
-            for i in 0..self.reports.len() {
-                // Only fresh states: a dead HAL's last pose is not live telemetry.
-                let Some(r) = self.reports[i].filter(|r| r.valid && r.fresh) else { continue };
-                let comp = ROBOT_COMPONENT_BASE.saturating_add(i.min(74) as u8);
-                self.transport.broadcast(self.system_id, comp, &messages::local_position_ned(t, &r.pose, r.twist));
-                if let Some(o) = self.cfg.frame.origin() {
-                    let (sin, cos) = r.pose.theta.sin_cos();
-                    let (vn, ve) = geo::to_local_ned(Vec2::new(r.twist.v * cos, r.twist.v * sin));
-                    let (lat, lon) = geo::to_global(r.pose.origin(), o);
-                    let (_, _, yaw) = formation_hal::mavlink::frames::enu_to_ned(0.0, 0.0, r.pose.theta);
-                    let hdg = (yaw.to_degrees().rem_euclid(360.0) * 100.0) as u16;
-                    let gp = apm::GLOBAL_POSITION_INT_DATA {
-                        time_boot_ms: t,
-                        lat: (lat * 1e7) as i32,
-                        lon: (lon * 1e7) as i32,
-                        alt: (o.alt * 1000.0) as i32,
-                        relative_alt: 0,
-                        vx: (vn * 100.0) as i16,
-                        vy: (ve * 100.0) as i16,
-                        vz: 0,
-                        hdg,
-                    };
-                    self.transport.broadcast(self.system_id, comp, &MavMessage::GLOBAL_POSITION_INT(gp));
+            for k in 0..self.systems.len() {
+                for stream in autopilot::STREAMS {
+                    if !self.systems[k].streams.due(stream, now) {
+                        continue;
+                    }
+                    if let Some(msg) = self.requested_message(k, stream.message_id()) {
+                        self.transport.broadcast(self.systems[k].system_id, AUTOPILOT_COMPONENT, &msg);
+                    }
                 }
             }
         }
@@ -1061,6 +1433,31 @@ impl GoalServer {
             }
         }
     }
+}
+
+/// The target system of a command, parameter, mission or mode message (None: not one).
+fn command_target(m: &MavMessage) -> Option<u8> {
+    match m {
+        MavMessage::COMMAND_LONG(d) => Some(d.target_system),
+        MavMessage::COMMAND_INT(d) => Some(d.target_system),
+        MavMessage::PARAM_SET(d) => Some(d.target_system),
+        MavMessage::PARAM_REQUEST_LIST(d) => Some(d.target_system),
+        MavMessage::PARAM_REQUEST_READ(d) => Some(d.target_system),
+        MavMessage::MISSION_COUNT(d) => Some(d.target_system),
+        MavMessage::MISSION_REQUEST_LIST(d) => Some(d.target_system),
+        MavMessage::SET_MODE(d) => Some(d.target_system),
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => Some(d.target_system),
+        _ => None,
+    }
+}
+
+/// True for the global frames (positions in latitude and longitude).
+fn is_global(frame: apm::MavFrame) -> bool {
+    use apm::MavFrame::*;
+    matches!(
+        frame,
+        MAV_FRAME_GLOBAL | MAV_FRAME_GLOBAL_RELATIVE_ALT | MAV_FRAME_GLOBAL_INT | MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    )
 }
 
 fn mission_ack(result: apm::MavMissionResult, sys: u8, comp: u8) -> MavMessage {

@@ -2,6 +2,7 @@
 //! becomes true and what the client is told once the loop replies. Nothing is acknowledged
 //! before that reply (see [`crate::rt::goal_port`]).
 
+use super::autopilot::FleetMode;
 use super::mission::ActiveMission;
 use super::params::ParamTable;
 use mavlink::dialects::ardupilotmega as apm;
@@ -16,6 +17,8 @@ pub struct Asker {
     pub system_id: u8,
     /// Its component id.
     pub component_id: u8,
+    /// Our component it addressed (the answer comes from there).
+    pub ours: u8,
 }
 
 /// What becomes the server's state when the loop applied a request.
@@ -31,9 +34,18 @@ pub enum Followup {
         replans: usize,
         /// STATUSTEXT to announce.
         text: Option<String>,
+        /// The fleet's mode once it runs (GUIDED for goals, AUTO for missions, RTL).
+        mode: FleetMode,
     },
-    /// Paused (true) or continuing.
-    Pause(bool),
+    /// The leader holds (true) or drives on (false); the fleet is in `mode` then.
+    Pause {
+        /// Holding.
+        paused: bool,
+        /// The mode after it.
+        mode: FleetMode,
+    },
+    /// The fleet armed (true) or disarmed.
+    Armed(bool),
     /// The mission cleared, the leader holding.
     Cleared,
     /// A parameter set: the table after it.

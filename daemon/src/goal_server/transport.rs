@@ -11,8 +11,11 @@ use std::time::{Duration, Instant};
 
 /// A client is dropped from the broadcast list after this long without a message.
 const CLIENT_TIMEOUT: Duration = Duration::from_secs(15);
-/// Most clients served at once; beyond that the longest-silent one is replaced.
+/// Most clients served at once; beyond that the longest-silent untrusted one is replaced.
 const MAX_CLIENTS: usize = 32;
+/// Most untrusted clients from one IP address: a flood of new source ports from one host
+/// cannot fill the table.
+const MAX_UNTRUSTED_PER_HOST: usize = 4;
 
 /// Why the endpoint could not be opened.
 #[derive(Debug, thiserror::Error)]
@@ -55,6 +58,8 @@ pub struct TransportStats {
 struct Client {
     addr: SocketAddr,
     last_seen: Instant,
+    /// Sent a command meant for us, or signed messages: never evicted by a newcomer.
+    trusted: bool,
 }
 
 /// A received message with its sender.
@@ -76,9 +81,10 @@ pub struct Transport {
     fixed_peer: Option<SocketAddr>,
     clients: Vec<Client>,
     signing: Option<SigningData>,
-    /// The next sequence number of each of our component ids: a receiver counts gaps per
+    /// The next sequence number of each of our (system, component) pairs (index system x 256 +
+    /// component): a receiver counts gaps per
     /// (system, component), so one shared counter would look like heavy loss.
-    sequences: [u8; 256],
+    sequences: Vec<u8>,
     buf: Vec<u8>,
     out: Vec<u8>,
     /// What arrived so far.
@@ -137,14 +143,14 @@ impl Transport {
         let signing = key.map(|k| SigningData::from_config(SigningConfig::new(k, 0, true, false)));
         let mut clients = Vec::with_capacity(MAX_CLIENTS);
         if let Some(p) = fixed_peer {
-            clients.push(Client { addr: p, last_seen: Instant::now() });
+            clients.push(Client { addr: p, last_seen: Instant::now(), trusted: true });
         }
         Ok(Self {
             socket,
             fixed_peer,
             clients,
             signing,
-            sequences: [0; 256],
+            sequences: vec![0; 256 * 256],
             buf: vec![0; 65536],
             out: Vec::with_capacity(300),
             stats: TransportStats::default(),
@@ -161,18 +167,52 @@ impl Transport {
         self.clients.len()
     }
 
+    /// Marks `addr` as a client that sent a command meant for us: a flood of newcomers never
+    /// evicts it (it still times out when it goes quiet).
+    pub fn trust(&mut self, addr: SocketAddr) {
+        if let Some(c) = self.clients.iter_mut().find(|c| c.addr == addr) {
+            c.trusted = true;
+        }
+    }
+
+    /// Records a message from `addr`. A new client takes a free place, else the place of the
+    /// longest-silent untrusted client; an IP address has at most
+    /// [`MAX_UNTRUSTED_PER_HOST`] untrusted places (signed clients are trusted from the start).
     fn touch(&mut self, addr: SocketAddr) {
         let now = Instant::now();
         if let Some(c) = self.clients.iter_mut().find(|c| c.addr == addr) {
             c.last_seen = now;
             return;
         }
-        if self.clients.len() >= MAX_CLIENTS
-            && let Some(oldest) = self.clients.iter().enumerate().min_by_key(|(_, c)| c.last_seen).map(|(i, _)| i)
-        {
-            self.clients.swap_remove(oldest);
+        let trusted = self.signing.is_some();
+        if !trusted {
+            let same_host = |c: &&Client| !c.trusted && c.addr.ip() == addr.ip();
+            let from_host: Vec<usize> = (0..self.clients.len()).filter(|&i| same_host(&&self.clients[i])).collect();
+            if from_host.len() >= MAX_UNTRUSTED_PER_HOST {
+                // The host's longest-silent untrusted place goes to the newcomer.
+                if let Some(&i) = from_host.iter().min_by_key(|&&i| self.clients[i].last_seen) {
+                    self.clients[i] = Client { addr, last_seen: now, trusted };
+                }
+                return;
+            }
         }
-        self.clients.push(Client { addr, last_seen: now });
+        if self.clients.len() >= MAX_CLIENTS {
+            let victim = self
+                .clients
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| !c.trusted)
+                .min_by_key(|(_, c)| c.last_seen)
+                .map(|(i, _)| i);
+            match victim {
+                Some(i) => {
+                    self.clients.swap_remove(i);
+                }
+                // Every place is trusted: the newcomer is answered, not broadcast to.
+                None => return,
+            }
+        }
+        self.clients.push(Client { addr, last_seen: now, trusted });
     }
 
     /// Waits up to the read timeout for one datagram and returns the messages in it.
@@ -239,7 +279,7 @@ impl Transport {
 
     fn encode(&mut self, system_id: u8, component_id: u8, msg: &MavMessage) -> bool {
         self.out.clear();
-        let seq = &mut self.sequences[usize::from(component_id)];
+        let seq = &mut self.sequences[usize::from(system_id) * 256 + usize::from(component_id)];
         let header = MavHeader { system_id: u32::from(system_id), component_id, sequence: *seq };
         *seq = seq.wrapping_add(1);
         mavlink::write_versioned_msg_signed(&mut self.out, MavlinkVersion::V2, header, msg, self.signing.as_ref())

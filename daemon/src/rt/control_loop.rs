@@ -85,7 +85,12 @@ impl ControlLoop {
         Ok(Self {
             ports,
             status,
-            controller: FleetController::new(&cfg.robot_setups(), &cfg.control_order()),
+            controller: {
+                let mut c = FleetController::new(&cfg.robot_setups(), &cfg.control_order());
+                // Held until a ground station arms the fleet.
+                c.set_halted(cfg.goal_server.start_disarmed);
+                c
+            },
             offsets: cfg.robots.iter().map(|r| r.params.robot.a).collect(),
             observations: vec![Observation::default(); n],
             commands_out: vec![RobotCommand::default(); n],
@@ -257,7 +262,8 @@ impl ControlLoop {
         }
         let i = self.rehearsal;
         self.rehearsal = if i + 1 == n { 0 } else { i + 1 };
-        let goals = if self.paused { &self.no_goals[i] } else { &self.goals[i] };
+        // A halted (disarmed) fleet holds its leaders as a pause does: no stall is seen.
+        let goals = if self.paused || self.controller.halted() { &self.no_goals[i] } else { &self.goals[i] };
         let c = self.controller.rehearse_robot(i, self.secs(now_ns), self.period_s, &self.observations[i], goals);
         std::hint::black_box(c);
     }
@@ -296,7 +302,7 @@ impl ControlLoop {
             status_msg,
             ..
         } = self;
-        let goals = if *paused { &*no_goals } else { &*goals };
+        let goals = if *paused || controller.halted() { &*no_goals } else { &*goals };
         controller.begin_tick(now, *period_s, observations);
         ports.publish_commands(|i| {
             let c = controller.step_robot(i, now, *period_s, &observations[i], &goals[i]);
@@ -378,7 +384,7 @@ impl ControlLoop {
             let Some(port) = self.goal_port.as_mut() else { return };
             let Ok(Ticketed { ticket, request }) = port.requests.pop() else { break };
             let known = match request {
-                LoopRequest::Pause | LoopRequest::Resume => true,
+                LoopRequest::Pause | LoopRequest::Resume | LoopRequest::Arm(_) => true,
                 LoopRequest::SetGoals { robot, .. }
                 | LoopRequest::SetParams { robot, .. }
                 | LoopRequest::SetFormation { robot, .. }
@@ -422,6 +428,7 @@ impl ControlLoop {
                     self.controller.set_formation(robot, spec);
                 }
             }
+            LoopRequest::Arm(armed) => self.controller.set_halted(!armed),
             LoopRequest::Block { robot, reason } => {
                 if robot < self.controller.len() {
                     self.controller.block(robot);

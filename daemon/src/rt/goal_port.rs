@@ -73,6 +73,9 @@ pub enum LoopRequest {
         /// The slot.
         spec: FormationSpec,
     },
+    /// Arm (true: robots may move) or disarm (false: every robot brakes to a stop and holds)
+    /// the fleet.
+    Arm(bool),
     /// Stop a leader in BLOCKED (no path from where it stands) until its next mission.
     Block {
         /// Robot index.

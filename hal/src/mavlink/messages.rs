@@ -12,8 +12,12 @@ pub mod rover_mode {
     pub const MANUAL: u32 = 0;
     /// HOLD: stops and stays.
     pub const HOLD: u32 = 4;
+    /// FOLLOW: follows another vehicle.
+    pub const FOLLOW: u32 = 6;
     /// AUTO (missions).
     pub const AUTO: u32 = 10;
+    /// RTL: returns to its home.
+    pub const RTL: u32 = 11;
     /// GUIDED: follows set-points from a companion computer or GCS.
     pub const GUIDED: u32 = 15;
 
@@ -24,6 +28,8 @@ pub mod rover_mode {
             HOLD => "HOLD",
             AUTO => "AUTO",
             GUIDED => "GUIDED",
+            FOLLOW => "FOLLOW",
+            RTL => "RTL",
             _ => "other",
         }
     }
