@@ -6,9 +6,12 @@
 use formation_config::{ChannelLayout, Config, HalConfig};
 use formation_sim::SimBackend;
 
-/// Most robots of the per-robot channel layout: two iceoryx2 services per robot, each with its
-/// shared-memory segments and descriptors, where the fleet layout has two for the fleet.
-pub const MAX_PER_ROBOT_LAYOUT: usize = 512;
+/// Most robots of the per-robot channel layout: two iceoryx2 services per robot (the fleet
+/// layout has two for the whole fleet), opened by the loop and by the HAL. Measured on a
+/// 2-core machine (vm.max_map_count 65530, 20000 descriptors): 1024 robots run with the HAL
+/// in the loop's process; 2500 fail opening their 6000th service port ("InternalFailure"), 5000
+/// and 10000 fail at the HAL's 5710th: about 11 memory mappings a port, the map count's limit.
+pub const MAX_PER_ROBOT_LAYOUT: usize = 1024;
 
 /// Why `run` would not start.
 #[derive(Debug, thiserror::Error)]

@@ -176,10 +176,10 @@ fn check_config_makes_every_check_run_makes() {
     let dir = std::env::temp_dir().join(format!("formation-preflight-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let demo = formation_config::EMBEDDED_DEFAULT;
-    // 600 robots on a grid, 1.5 m apart, in the per-robot layout.
+    // 1100 robots on a grid, 1.5 m apart, in the per-robot layout (at most 1024).
     let mut crowd = String::from("[fleet]\nname = \"crowd\"\n[control]\nchannel_layout = \"per-robot\"\n");
     crowd += "[[robots]]\nid = \"r0\"\nrole = \"leader\"\nstart = [1.0, 1.0, 0.0]\n";
-    for i in 1..600 {
+    for i in 1..1100 {
         let (x, y) = (1.0 + (i % 25) as f64 * 1.5, 1.0 + (i / 25) as f64 * 1.5);
         let (dx, dy) = (x - 1.0, y - 1.0);
         crowd += &format!(
@@ -188,7 +188,7 @@ fn check_config_makes_every_check_run_makes() {
             dy.atan2(dx)
         );
     }
-    crowd += "[map.bounds]\nmin = [0.0, 0.0]\nmax = [40.0, 40.0]\n";
+    crowd += "[map.bounds]\nmin = [0.0, 0.0]\nmax = [40.0, 70.0]\n";
     let cases = [
         ("overlap.toml", demo.replacen("start = [2.4, 8.866, 0.0]", "start = [3.1, 8.1, 0.0]", 1), "overlaps robot"),
         (
