@@ -26,10 +26,9 @@ pub enum MissionError {
         /// y, m.
         y: f64,
     },
-    /// A goal lies inside an obstacle inflated by the robot's radius.
-    #[error(
-        "goal {index} ({x:.2}, {y:.2}) lies inside an obstacle (clearance {clearance:.2} m, robot radius {radius:.2} m)"
-    )]
+    /// A goal lies inside an obstacle, or nearer to one (or to the map's edge) than the
+    /// robot's radius.
+    #[error("goal {index} ({x:.2}, {y:.2}) {}", too_near(*clearance, *radius, *obstacle))]
     InObstacle {
         /// Index of the goal.
         index: usize,
@@ -37,10 +36,20 @@ pub enum MissionError {
         x: f64,
         /// y, m.
         y: f64,
-        /// Its clearance, m.
+        /// Its clearance, m (negative inside the obstacle).
         clearance: f64,
         /// The robot's radius, m.
         radius: f64,
+        /// The obstacle (its index in the map), or None for the map's edge.
+        obstacle: Option<u32>,
+    },
+    /// The leader stands outside the map: no path starts there.
+    #[error("the leader at ({x:.2}, {y:.2}) is outside the map")]
+    LeaderOutside {
+        /// x, m.
+        x: f64,
+        /// y, m.
+        y: f64,
     },
     /// The planner found no path for a leg.
     #[error("leg {leg} to ({x:.2}, {y:.2}) is unreachable: {reason}")]
@@ -68,10 +77,23 @@ impl MissionError {
         match self {
             MissionError::NonFinite { .. } => "goal not finite".to_string(),
             MissionError::OutOfBounds { x, y, .. } => format!("({x:.1}, {y:.1}) outside map"),
-            MissionError::InObstacle { x, y, .. } => format!("({x:.1}, {y:.1}) inside obstacle"),
+            MissionError::InObstacle { x, y, clearance, radius, obstacle, .. } => {
+                format!("({x:.1}, {y:.1}) {}", too_near(*clearance, *radius, *obstacle))
+            }
+            MissionError::LeaderOutside { x, y } => format!("the leader at ({x:.2}, {y:.2}) is outside the map"),
             MissionError::Unreachable { x, y, .. } => format!("({x:.1}, {y:.1}) unreachable"),
             MissionError::NoStart { .. } => "leader position unknown".to_string(),
         }
+    }
+}
+
+/// What is wrong with a point `clearance` from `obstacle` (None: the map's edge) for a robot
+/// of `radius`: inside it, or how much too near.
+fn too_near(clearance: f64, radius: f64, obstacle: Option<u32>) -> String {
+    match obstacle {
+        Some(k) if clearance <= 0.0 => format!("inside obstacle {k}"),
+        Some(k) => format!("{:.2} m closer to obstacle {k} than the radius {radius:.2} m", radius - clearance),
+        None => format!("{:.2} m closer to the map edge than the radius {radius:.2} m", radius - clearance),
     }
 }
 
@@ -89,10 +111,14 @@ pub fn check_goals(
         if !cfg.map.bounds.contains(*g) {
             return Err(MissionError::OutOfBounds { index, x: g.x, y: g.y });
         }
-        let clearance = geometry.clearance(*g).min(cfg.map.bounds.inner_distance(*g));
         let radius = robot.params.robot.radius;
+        let edge = cfg.map.bounds.inner_distance(*g);
+        let (clearance, obstacle) = match geometry.nearest(*g, f64::INFINITY) {
+            Some(n) if n.distance < edge => (n.distance, Some(n.id)),
+            _ => (edge, None),
+        };
         if clearance < radius {
-            return Err(MissionError::InObstacle { index, x: g.x, y: g.y, clearance, radius });
+            return Err(MissionError::InObstacle { index, x: g.x, y: g.y, clearance, radius, obstacle });
         }
     }
     Ok(())
@@ -199,6 +225,9 @@ pub fn plan_legs(
     goals: &[Vec2],
 ) -> Result<(Vec<Vec2>, Vec<usize>), MissionError> {
     check_goals(cfg, geometry, robot, goals)?;
+    if !cfg.map.bounds.contains(start) {
+        return Err(MissionError::LeaderOutside { x: start.x, y: start.y });
+    }
     match planner {
         Some(p) => p.plan_legs(start, goals),
         None => Ok((goals.to_vec(), (0..goals.len()).collect())),

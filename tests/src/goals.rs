@@ -809,3 +809,121 @@ fn a_flood_of_new_clients_does_not_push_out_a_ground_station() {
         .count();
     assert!(reached <= 12, "{reached} flooding sockets got broadcasts");
 }
+
+/// Every STATUSTEXT text in `got`, chunks (same non-zero id) joined as ground stations join
+/// them.
+fn texts(got: &[MavMessage]) -> Vec<String> {
+    let mut out: Vec<(u16, String)> = Vec::new();
+    for m in got {
+        let MavMessage::STATUSTEXT(t) = m else { continue };
+        let piece = t.text.to_str().unwrap_or("").to_string();
+        match out.last_mut() {
+            Some((id, text)) if t.id != 0 && *id == t.id => text.push_str(&piece),
+            _ => out.push((t.id, piece)),
+        }
+    }
+    out.into_iter().map(|(_, t)| t).collect()
+}
+
+/// Steps `server` for `d`, collecting what `sock` receives.
+fn serve(server: &mut formationd::goal_server::GoalServer, sock: &UdpSocket, d: Duration) -> Vec<MavMessage> {
+    let t0 = Instant::now();
+    let mut got = Vec::new();
+    while t0.elapsed() < d {
+        server.step();
+        got.extend(collect(sock, Duration::from_millis(1)));
+    }
+    got
+}
+
+fn reposition_local(north: f64, east: f64) -> MavMessage {
+    MavMessage::COMMAND_INT(apm::COMMAND_INT_DATA {
+        x: (north * 1e4).round() as i32,
+        y: (east * 1e4).round() as i32,
+        command: apm::MavCmd::MAV_CMD_DO_REPOSITION,
+        target_system: 1,
+        target_component: 1,
+        frame: apm::MavFrame::MAV_FRAME_LOCAL_NED,
+        ..Default::default()
+    })
+}
+
+#[test]
+fn denials_say_the_real_reason_to_the_client_that_asked() {
+    // A walled pocket around (5, 3): four rectangles, a goal inside is unreachable.
+    let (mut server, mut loop_side, sock) = in_process_server_with(|cfg| {
+        use formation_config::map::Obstacle;
+        let rect = |x0: f64, y0: f64, x1: f64, y1: f64| Obstacle::Polygon {
+            vertices: vec![Vec2::new(x0, y0), Vec2::new(x1, y0), Vec2::new(x1, y1), Vec2::new(x0, y1)],
+        };
+        cfg.map.obstacles.push(rect(3.0, 1.0, 7.0, 1.5));
+        cfg.map.obstacles.push(rect(3.0, 4.5, 7.0, 5.0));
+        cfg.map.obstacles.push(rect(3.0, 1.0, 3.5, 5.0));
+        cfg.map.obstacles.push(rect(6.5, 1.0, 7.0, 5.0));
+    });
+    use formation_control::vec2::Vec2;
+    sock.send(&frame(MavlinkVersion::V2, 255, &heartbeat())).unwrap();
+    let send = |m: &MavMessage| sock.send(&frame(MavlinkVersion::V2, 255, m)).unwrap();
+    // 0.1 m outside circle 0 (centre (9, 10.2), radius 1.0): closer than the radius 0.2 m.
+    send(&reposition_local(11.3, 9.0));
+    // 0.1 m from the map's west edge.
+    send(&reposition_local(5.0, 0.1));
+    let got = texts(&serve(&mut server, &sock, Duration::from_millis(300)));
+    assert!(
+        got.iter().any(|t| t.contains("(9.0, 11.3) 0.10 m closer to obstacle 0 than the radius 0.20 m")),
+        "{got:?}"
+    );
+    assert!(
+        got.iter().any(|t| t.contains("(0.1, 5.0) 0.10 m closer to the map edge than the radius 0.20 m")),
+        "{got:?}"
+    );
+    // An unreachable item is refused at upload, with its index.
+    send(&MavMessage::MISSION_COUNT(apm::MISSION_COUNT_DATA { count: 2, target_system: 1, ..Default::default() }));
+    for (seq, (north, east)) in [(8.0, 12.0), (3.0, 5.0)].into_iter().enumerate() {
+        let _ = serve(&mut server, &sock, Duration::from_millis(50));
+        send(&MavMessage::MISSION_ITEM_INT(apm::MISSION_ITEM_INT_DATA {
+            x: (north * 1e4) as i32,
+            y: (east * 1e4) as i32,
+            seq: seq as u16,
+            command: apm::MavCmd::MAV_CMD_NAV_WAYPOINT,
+            target_system: 1,
+            frame: apm::MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        }));
+    }
+    let got = serve(&mut server, &sock, Duration::from_millis(500));
+    let acks: Vec<_> = got
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(acks, [apm::MavMissionResult::MAV_MISSION_INVALID], "{got:?}");
+    assert!(texts(&got).iter().any(|t| t.contains("item 1: (5.0, 3.0) unreachable")), "{:?}", texts(&got));
+    // A leader that stands outside the map: said so, not "unreachable".
+    let report = formationd::rt::goal_port::RobotReport {
+        robot: 0,
+        t_ns: 1,
+        valid: true,
+        fresh: true,
+        pose: formation_control::kinematics::Pose::new(0.02, -0.02, 0.0),
+        twist: formation_control::kinematics::Twist::default(),
+        mode: formation_control::automaton::Mode::Idle,
+        subgoal: 0,
+    };
+    let _ = loop_side.reports.push(formationd::rt::goal_port::LoopReport::Robot(report));
+    let _ = serve(&mut server, &sock, Duration::from_millis(50));
+    send(&reposition_local(8.0, 12.0));
+    let got = texts(&serve(&mut server, &sock, Duration::from_millis(300)));
+    assert!(got.iter().any(|t| t.contains("the leader at (0.02, -0.02) is outside the map")), "{got:?}");
+    // Beyond the rate limit (10 a second to everyone) the asker still hears every reason.
+    for _ in 0..25 {
+        send(&reposition_local(8.4, 20.0));
+    }
+    let raw = serve(&mut server, &sock, Duration::from_millis(1500));
+    let acks = raw.iter().filter(|m| matches!(m, MavMessage::COMMAND_ACK(_))).count();
+    let got = texts(&raw);
+    let n = got.iter().filter(|t| t.contains("(20.0, 8.4) inside obstacle 2")).count();
+    assert_eq!(n, 25, "{acks} acks {got:?}");
+}

@@ -157,6 +157,24 @@ impl std::fmt::Debug for GoalServer {
     }
 }
 
+/// `s` as STATUSTEXT: one message, or MAVLink 2 chunks (same non-zero id, the next of
+/// `text_id`, increasing `chunk_seq`) beyond 50 bytes.
+fn statustext_messages(severity: apm::MavSeverity, s: &str, text_id: &mut u16) -> Vec<MavMessage> {
+    if s.len() <= 50 {
+        return vec![MavMessage::STATUSTEXT(apm::STATUSTEXT_DATA { severity, text: text(s), ..Default::default() })];
+    }
+    *text_id = text_id.wrapping_add(1).max(1);
+    let id = *text_id;
+    s.as_bytes()
+        .chunks(50)
+        .enumerate()
+        .map(|(k, chunk)| {
+            let piece = String::from_utf8_lossy(chunk);
+            MavMessage::STATUSTEXT(apm::STATUSTEXT_DATA { severity, text: text(&piece), id, chunk_seq: k as u8 })
+        })
+        .collect()
+}
+
 fn text(s: &str) -> CharArray<50> {
     let mut b = [0u8; 50];
     let n = s.len().min(50);
@@ -317,20 +335,8 @@ impl GoalServer {
     /// Sends `s` as STATUSTEXT; longer than 50 bytes it goes out in MAVLink 2 chunks (same
     /// non-zero `id`, increasing `chunk_seq`), as MAVProxy and QGroundControl reassemble them.
     fn statustext(&mut self, severity: apm::MavSeverity, s: &str) {
-        if s.len() <= 50 {
-            self.broadcast(MavMessage::STATUSTEXT(apm::STATUSTEXT_DATA {
-                severity,
-                text: text(s),
-                ..Default::default()
-            }));
-            return;
-        }
-        self.text_id = self.text_id.wrapping_add(1).max(1);
-        let bytes = s.as_bytes();
-        for (k, chunk) in bytes.chunks(50).enumerate() {
-            let piece = String::from_utf8_lossy(chunk);
-            let msg = apm::STATUSTEXT_DATA { severity, text: text(&piece), id: self.text_id, chunk_seq: k as u8 };
-            self.broadcast(MavMessage::STATUSTEXT(msg));
+        for m in statustext_messages(severity, s, &mut self.text_id) {
+            self.broadcast(m);
         }
     }
 
@@ -392,7 +398,9 @@ impl GoalServer {
                     self.send_from(from, d.target_system, a.ours, messages::command_ack(d.command, result, sys, comp));
                 }
             }
-            MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) if self.for_us(d.target_system) => self.on_position_target(&d),
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) if self.for_us(d.target_system) => {
+                self.on_position_target(from, &d)
+            }
             MavMessage::COMMAND_LONG(d) if self.for_us(d.target_system) => {
                 let a = asker(d.target_component);
                 let p = [d.param1, d.param2, d.param3, d.param4];
@@ -750,15 +758,29 @@ impl GoalServer {
         true
     }
 
-    fn deny(&mut self, e: &MissionError) {
+    fn deny(&mut self, e: &MissionError, asker: Option<SocketAddr>) {
         self.stats.goals_denied += 1;
-        if self.may_report_denial() {
-            tracing::warn!("goal denied: {e}");
-            self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("denied: {}", e.short()));
+        self.announce_denial(asker, &format!("goal denied: {e}"), &format!("denied: {}", e.short()));
+    }
+
+    /// A denial's reason: always to the client that asked (sent to it directly when it would
+    /// miss the broadcast), to the log and everyone else at most [`DENIALS_PER_SECOND`].
+    fn announce_denial(&mut self, asker: Option<SocketAddr>, log: &str, text: &str) {
+        let everyone = self.may_report_denial();
+        if everyone {
+            tracing::warn!("{log}");
+            self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, text);
+        }
+        if let Some(a) = asker
+            && !(everyone && self.transport.is_client(a))
+        {
+            for m in statustext_messages(apm::MavSeverity::MAV_SEVERITY_WARNING, text, &mut self.text_id) {
+                self.send(a, m);
+            }
         }
     }
 
-    fn on_position_target(&mut self, d: &apm::SET_POSITION_TARGET_LOCAL_NED_DATA) {
+    fn on_position_target(&mut self, from: SocketAddr, d: &apm::SET_POSITION_TARGET_LOCAL_NED_DATA) {
         let ignore_pos = apm::PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE
             | apm::PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Y_IGNORE;
         if d.type_mask.intersects(ignore_pos) {
@@ -778,7 +800,7 @@ impl GoalServer {
         let goal = geo::from_local_ned(d.x as f64, d.y as f64);
         let text = format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y);
         if let Err(e) = self.drive(vec![goal], 0, 0, Some(text), FleetMode::Guided, Answer::Nobody) {
-            self.deny(&e);
+            self.deny(&e, Some(from));
         }
     }
 
@@ -827,10 +849,11 @@ impl GoalServer {
             MAV_CMD_DO_REPOSITION | MAV_CMD_NAV_WAYPOINT => match self.command_position(frame, x, y) {
                 Err(reason) => {
                     self.stats.goals_denied += 1;
-                    if self.may_report_denial() {
-                        tracing::warn!("goal denied: {reason}");
-                        self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("denied: {reason}"));
-                    }
+                    self.announce_denial(
+                        Some(asker.addr),
+                        &format!("goal denied: {reason}"),
+                        &format!("denied: {reason}"),
+                    );
                     Some(MAV_RESULT_DENIED)
                 }
                 Ok(goal) => {
@@ -838,7 +861,7 @@ impl GoalServer {
                     match self.drive(vec![goal], 0, 0, Some(text), FleetMode::Guided, later) {
                         Ok(_) => None,
                         Err(e) => {
-                            self.deny(&e);
+                            self.deny(&e, Some(asker.addr));
                             Some(MAV_RESULT_DENIED)
                         }
                     }
@@ -891,10 +914,11 @@ impl GoalServer {
             return Some(MAV_RESULT_DENIED);
         }
         let first = first.clamp(driven, self.mission.items.len() - 1);
+        let later_addr = answer_addr(&later);
         match self.drive(self.mission.items.clone(), first, 0, None, FleetMode::Auto, later) {
             Ok(_) => None,
             Err(e) => {
-                self.deny(&e);
+                self.deny(&e, later_addr);
                 Some(MAV_RESULT_DENIED)
             }
         }
@@ -911,10 +935,11 @@ impl GoalServer {
             return Some(MAV_RESULT_DENIED);
         }
         let text = format!("RTL: returning to ({:.1}, {:.1})", home.x, home.y);
+        let later_addr = answer_addr(&later);
         match self.drive(vec![home], 0, 0, Some(text), FleetMode::Rtl, later) {
             Ok(_) => None,
             Err(e) => {
-                self.deny(&e);
+                self.deny(&e, later_addr);
                 Some(MAV_RESULT_DENIED)
             }
         }
@@ -1091,10 +1116,11 @@ impl GoalServer {
         let fail = |s: &mut Self, result: apm::MavMissionResult, why: String| {
             s.send(from, mission_ack(result, sys, comp));
             s.stats.goals_denied += 1;
-            if s.may_report_denial() {
-                tracing::warn!("mission item {seq} denied: {why}");
-                s.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("item {seq} denied: {why}"));
-            }
+            s.announce_denial(
+                Some(from),
+                &format!("mission item {seq} denied: {why}"),
+                &format!("item {seq} denied: {why}"),
+            );
         };
         if command != apm::MavCmd::MAV_CMD_NAV_WAYPOINT {
             return fail(
@@ -1116,6 +1142,21 @@ impl GoalServer {
         up.requested_at = Instant::now();
         up.retries = 0;
         if up.complete() {
+            // Planned now, from where the leader is: an unreachable item is refused at upload
+            // (MISSION_START plans again from where the leader then is).
+            let driven = usize::from(up.home_item);
+            if let Ok(start) = self.leader_position() {
+                let robot = &self.cfg.robots[self.leader];
+                let planned =
+                    plan_legs(&self.cfg, &self.geometry, robot, self.planner.as_ref(), start, &up.items[driven..]);
+                if let Err(e) = planned {
+                    let item = match &e {
+                        MissionError::Unreachable { leg, .. } => format!("item {}: ", leg + driven),
+                        _ => String::new(),
+                    };
+                    return fail(self, apm::MavMissionResult::MAV_MISSION_INVALID, format!("{item}{}", e.short()));
+                }
+            }
             let n = up.items.len();
             self.mission = ActiveMission { items: up.items, home_item: up.home_item, ..ActiveMission::default() };
             self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
@@ -1133,7 +1174,7 @@ impl GoalServer {
         let first = first.max(usize::from(self.mission.home_item));
         let items = self.mission.items.clone();
         if let Err(e) = self.drive(items, first, 0, None, FleetMode::Auto, Answer::Current(asker, first as u16)) {
-            self.deny(&e);
+            self.deny(&e, Some(asker.addr));
         }
     }
 
@@ -1432,6 +1473,14 @@ impl GoalServer {
                 self.send(client, request_item(seq, sys, comp));
             }
         }
+    }
+}
+
+/// The address of whoever an answer goes to.
+fn answer_addr(a: &Answer) -> Option<SocketAddr> {
+    match a {
+        Answer::Nobody => None,
+        Answer::Command(a, _) | Answer::Mission(a) | Answer::Current(a, _) | Answer::Param(a, _) => Some(a.addr),
     }
 }
 

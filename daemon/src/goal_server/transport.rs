@@ -162,6 +162,11 @@ impl Transport {
         self.socket.local_addr().ok()
     }
 
+    /// True when `addr` is in the broadcast table.
+    pub fn is_client(&self, addr: SocketAddr) -> bool {
+        self.clients.iter().any(|c| c.addr == addr)
+    }
+
     /// Number of clients currently served.
     pub fn clients(&self) -> usize {
         self.clients.len()
