@@ -927,3 +927,53 @@ fn denials_say_the_real_reason_to_the_client_that_asked() {
     let n = got.iter().filter(|t| t.contains("(20.0, 8.4) inside obstacle 2")).count();
     assert_eq!(n, 25, "{acks} acks {got:?}");
 }
+
+#[test]
+fn a_stream_of_set_points_is_tracked_as_one_target() {
+    use formationd::rt::goal_port::{LoopRequest, Outcome, Reply};
+    let (mut server, mut loop_side, sock) = in_process_server();
+    let send = |m: &MavMessage| sock.send(&frame(MavlinkVersion::V2, 255, m)).unwrap();
+    send(&heartbeat());
+    // The loop's side: applies every request at once; returns the leader's last planned goal
+    // of each SetGoals.
+    let mut serve_loop = |server: &mut formationd::goal_server::GoalServer, d: Duration| {
+        let mut plans = Vec::new();
+        let t0 = Instant::now();
+        while t0.elapsed() < d {
+            server.step();
+            while let Ok(t) = loop_side.requests.pop() {
+                if let LoopRequest::SetGoals { goals, .. } = t.request {
+                    plans.push(*goals.as_slice().last().unwrap());
+                }
+                let _ = loop_side.replies.push(Reply { ticket: t.ticket, outcome: Outcome::Applied });
+            }
+            let _ = collect(&sock, Duration::from_millis(1));
+        }
+        plans
+    };
+    // 40 set-points at 20 Hz to one point: planned once.
+    let mut plans = Vec::new();
+    for _ in 0..40 {
+        send(&goal(8.0, 12.0));
+        plans.extend(serve_loop(&mut server, Duration::from_millis(50)));
+    }
+    assert_eq!(plans.len(), 1, "{plans:?}");
+    // A target moving east at 2 m/s for 2 s: planned every 0.5 s at most, ending at its last
+    // point.
+    let mut plans = Vec::new();
+    let t0 = Instant::now();
+    for k in 1..=40 {
+        send(&goal(8.0, 12.0 + 0.1 * k as f32));
+        plans.extend(serve_loop(&mut server, Duration::from_millis(50)));
+    }
+    let streamed = t0.elapsed().as_secs_f64();
+    plans.extend(serve_loop(&mut server, Duration::from_millis(700)));
+    // One plan per 0.5 s of the stream, and the newest point after it.
+    let most = (streamed / 0.5).floor() as usize + 2;
+    assert!((3..=most).contains(&plans.len()), "{} plans for a {streamed:.2} s stream: {plans:?}", plans.len());
+    let last = plans.last().unwrap();
+    assert!(
+        (last.x - 16.0).abs() < 1e-3 && (last.y - 8.0).abs() < 1e-3,
+        "the last plan ends at the last set-point: {last:?}"
+    );
+}

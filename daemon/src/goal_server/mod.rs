@@ -143,10 +143,19 @@ pub struct GoalServer {
     home: Option<Vec2>,
     /// The fleet's systems: the leader's (the fleet's own id) first.
     systems: Vec<RobotSystem>,
+    /// The position target being driven and when it was planned.
+    target_planned: Option<(Vec2, Instant)>,
+    /// The newest position target not yet planned (REPLAN_INTERVAL had not passed).
+    target_next: Option<(Vec2, SocketAddr)>,
 }
 
 /// A request that finds the loop's queue full waits this long for room before it is refused.
 const QUEUE_WAIT: Duration = Duration::from_millis(250);
+
+/// Position targets nearer than this to the one being driven are the same target, m.
+const SAME_TARGET: f64 = 0.05;
+/// A moving position target is planned again at most this often.
+const REPLAN_INTERVAL: Duration = Duration::from_millis(500);
 
 /// Most replans of one mission after stalls before the leader is BLOCKED.
 const MAX_REPLANS: usize = 5;
@@ -267,6 +276,8 @@ impl GoalServer {
             armed,
             home,
             systems,
+            target_planned: None,
+            target_next: None,
         })
     }
 
@@ -710,6 +721,9 @@ impl GoalServer {
         mode: FleetMode,
         answer: Answer,
     ) -> Result<bool, MissionError> {
+        // Anything driven replaces a stream of position targets.
+        self.target_planned = None;
+        self.target_next = None;
         let robot = &self.cfg.robots[self.leader];
         let start = self.leader_position()?;
         let (subgoals, ends) =
@@ -798,9 +812,28 @@ impl GoalServer {
             return;
         }
         let goal = geo::from_local_ned(d.x as f64, d.y as f64);
+        // A stream of set-points is one target that moves: the same point is not planned
+        // again, a moved one at most every REPLAN_INTERVAL (the newest wins).
+        if let Some((last, at)) = self.target_planned.filter(|_| self.mode == FleetMode::Guided) {
+            if (goal - last).norm() < SAME_TARGET {
+                self.target_next = None;
+                return;
+            }
+            if at.elapsed() < REPLAN_INTERVAL {
+                self.target_next = Some((goal, from));
+                return;
+            }
+        }
+        self.drive_target(goal, from);
+    }
+
+    /// Plans and drives position target `goal` (from a SET_POSITION_TARGET_LOCAL_NED of `from`).
+    fn drive_target(&mut self, goal: Vec2, from: SocketAddr) {
         let text = format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y);
-        if let Err(e) = self.drive(vec![goal], 0, 0, Some(text), FleetMode::Guided, Answer::Nobody) {
-            self.deny(&e, Some(from));
+        match self.drive(vec![goal], 0, 0, Some(text), FleetMode::Guided, Answer::Nobody) {
+            Ok(true) => self.target_planned = Some((goal, Instant::now())),
+            Ok(false) => {}
+            Err(e) => self.deny(&e, Some(from)),
         }
     }
 
@@ -1407,6 +1440,12 @@ impl GoalServer {
 
     fn periodic(&mut self) {
         let now = Instant::now();
+        if let Some((goal, from)) = self.target_next
+            && self.target_planned.is_none_or(|(_, at)| now.duration_since(at) >= REPLAN_INTERVAL)
+        {
+            self.target_next = None;
+            self.drive_target(goal, from);
+        }
         if self.home.is_none() {
             self.home = self.fresh_report(self.leader).map(|r| r.pose.origin());
         }
