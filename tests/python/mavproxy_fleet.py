@@ -38,13 +38,11 @@ import tempfile
 import threading
 import time
 
-EXIT_FAIL = 1
-EXIT_TIMEOUT = 2
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from checks import (OUT_LOCK, add_cleanup, add_fail_report, add_timing_args, budget,  # noqa: E402
+                    elapsed, fail, ok, run_main, start_watchdog)
 
-_T0 = time.monotonic()
-_OUT_LOCK = threading.Lock()
-_FAIL_LOCK = threading.Lock()  # taken by the first failure and never given back
-_STATE = {"mp": None, "deadline": None, "workdir": None}
+_STATE = {"mp": None, "workdir": None}
 
 # MAVProxy writes its prompt ("MAV> ", "HOLD> ", ...) without a newline in front of
 # the next output; strip any number of them from the start of a line.
@@ -55,56 +53,23 @@ TRAIL_PROMPT_RE = re.compile(r"((?:(?:[A-Z][A-Z0-9_]*|Mode\(\w+\))> )+)$")
 NUM = r"(-?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?|nan|inf|-inf)"
 
 
-def _stamp():
-    return "[%6.1fs]" % (time.monotonic() - _T0)
-
-
-def ok(step, text):
-    with _OUT_LOCK:
-        sys.stdout.write("%s ok %s: %s\n" % (_stamp(), step, text))
-        sys.stdout.flush()
-
-
-def info(step, text):
-    with _OUT_LOCK:
-        sys.stdout.write("%s .. %s: %s\n" % (_stamp(), step, text))
-        sys.stdout.flush()
-
-
-def fail(step, text, code=EXIT_FAIL):
-    deadline = _STATE["deadline"]
-    if code == EXIT_FAIL and deadline is not None and deadline - time.monotonic() < 1.5:
-        # The step's own timeout was cut short by the overall --timeout.
-        text += " (the overall --timeout is used up)"
-        code = EXIT_TIMEOUT
-    _fail(step, text, code)
-
-
-def _fail(step, text, code):
-    _FAIL_LOCK.acquire()  # a second failure (e.g. the watchdog) waits here until _exit
+def _mavproxy_tail():
+    """On failure: MAVProxy's last 30 output lines, printed before the error line."""
     mp = _STATE["mp"]
-    with _OUT_LOCK:
-        sys.stdout.flush()
-        if mp is not None:
-            for line in mp.tail(30):
-                sys.stderr.write("mavproxy| %s\n" % line)
-        sys.stderr.write("error: %s: %s\n" % (step, text))
-        sys.stderr.flush()
+    return ["mavproxy| %s" % line for line in mp.tail(30)] if mp is not None else []
+
+
+def _stop_mavproxy():
+    """On failure, after the error line: kill MAVProxy and remove its work directory."""
+    mp = _STATE["mp"]
     if mp is not None:
         mp.kill()
     if _STATE["workdir"]:
         shutil.rmtree(_STATE["workdir"], ignore_errors=True)
-    os._exit(code)
 
 
-def _watchdog(total_s):
-    time.sleep(total_s)
-    fail("timeout", "the whole run did not finish within --timeout %.0f s" % total_s, EXIT_TIMEOUT)
-
-
-def budget(step_timeout):
-    left = _STATE["deadline"] - time.monotonic()
-    return max(0.5, min(step_timeout, left - 1.0))
+add_fail_report(_mavproxy_tail)
+add_cleanup(_stop_mavproxy)
 
 
 class MavProxy:
@@ -144,7 +109,7 @@ class MavProxy:
                 self.lines.append(line)
                 self.cond.notify_all()
             if self.echo:
-                with _OUT_LOCK:
+                with OUT_LOCK:
                     sys.stderr.write("mavproxy> %s\n" % raw)
                     sys.stderr.flush()
         with self.cond:
@@ -281,10 +246,7 @@ def parse_args():
                    help="MAVProxy --master in pymavlink form; the server listens, so "
                    "udpout:HOST:PORT (MAVProxy sends first)")
     p.add_argument("--wpl", required=True, help="QGC WPL 110 mission file (item 0 = home)")
-    p.add_argument("--timeout", type=float, default=150.0,
-                   help="the whole run must end within this many seconds (default 150)")
-    p.add_argument("--step-timeout", type=float, default=20.0,
-                   help="timeout of each ordinary step in seconds (default 20)")
+    add_timing_args(p)
     p.add_argument("--mission-timeout", type=float, default=100.0,
                    help="timeout for the mission to complete (default 100, cut to what is left)")
     p.add_argument("--sysid", type=int, default=1,
@@ -302,8 +264,7 @@ def parse_args():
 
 def main():
     args = parse_args()
-    _STATE["deadline"] = _T0 + args.timeout
-    threading.Thread(target=_watchdog, args=(args.timeout,), name="watchdog", daemon=True).start()
+    start_watchdog(args.timeout)
     st = args.step_timeout
     leader = args.sysid
 
@@ -566,17 +527,10 @@ def main():
     ok(step, "MAVProxy exited after EOF on stdin (rc %d, %d modules unloaded)" % (rc, unloaded))
     _STATE["mp"] = None
     shutil.rmtree(workdir, ignore_errors=True)
-    ok("done", "all checks passed in %.1f s" % (time.monotonic() - _T0))
+    ok("done", "all checks passed in %.1f s" % elapsed())
     sys.stdout.flush()
     os._exit(0)
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except SystemExit:
-        raise
-    except BaseException as e:  # noqa: BLE001 - a bug here must still end in one error line
-        import traceback
-        traceback.print_exc()
-        fail("internal", "%s: %s" % (type(e).__name__, e))
+    run_main(main)

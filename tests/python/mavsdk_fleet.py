@@ -26,72 +26,12 @@ import sys
 import threading
 import time
 
-R_EARTH = 6378137.0
-
-# Exit codes.
-EXIT_FAIL = 1
-EXIT_TIMEOUT = 2
-
-_T0 = time.monotonic()
-_DEADLINE = [None]  # monotonic deadline of the whole run, set in main()
-_OUT_LOCK = threading.Lock()
-_FAIL_LOCK = threading.Lock()  # taken by the first failure and never given back
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from checks import (OUT_LOCK, Frame, add_timing_args, budget, elapsed, fail,  # noqa: E402
+                    info, ok, remaining, run_main, start_watchdog)
 
 
-# --------------------------------------------------------------------------- output
-
-
-def _stamp():
-    return "[%6.1fs]" % (time.monotonic() - _T0)
-
-
-def ok(step, text):
-    with _OUT_LOCK:
-        sys.stdout.write("%s ok %s: %s\n" % (_stamp(), step, text))
-        sys.stdout.flush()
-
-
-def info(step, text):
-    with _OUT_LOCK:
-        sys.stdout.write("%s .. %s: %s\n" % (_stamp(), step, text))
-        sys.stdout.flush()
-
-
-def fail(step, text, code=EXIT_FAIL):
-    deadline = _DEADLINE[0]
-    if code == EXIT_FAIL and deadline is not None and deadline - time.monotonic() < 1.5:
-        # The step's own timeout was cut short by the overall --timeout.
-        text += " (the overall --timeout is used up)"
-        code = EXIT_TIMEOUT
-    _fail(step, text, code)
-
-
-def _fail(step, text, code):
-    """Report the first failed check and leave at once.
-
-    os._exit and not sys.exit: MAVSDK's threads (and a helper thread stuck in a C
-    call) must not keep the process alive, and Mavsdk.destroy() at exit could block.
-    """
-    _FAIL_LOCK.acquire()  # a second failure (e.g. the watchdog) waits here until _exit
-    with _OUT_LOCK:
-        sys.stdout.flush()
-        sys.stderr.write("error: %s: %s\n" % (step, text))
-        sys.stderr.flush()
-    os._exit(code)
-
-
-def _watchdog(total_s):
-    time.sleep(total_s)
-    fail("timeout", "the whole run did not finish within --timeout %.0f s" % total_s, EXIT_TIMEOUT)
-
-
-def remaining():
-    return max(0.0, _DEADLINE[0] - time.monotonic())
-
-
-def budget(step_timeout):
-    """A step's timeout, cut to what is left of the overall --timeout (minus a margin)."""
-    return max(0.5, min(step_timeout, remaining() - 1.0))
+# --------------------------------------------------------------------------- calls
 
 
 def call(step, what, fn, *args, timeout=15.0):
@@ -146,26 +86,7 @@ def wait_until(step, what, probe, timeout, period=0.1):
         time.sleep(period)
 
 
-# --------------------------------------------------------------------------- geometry
-
-
-class Frame:
-    """Map frame: x east, y north (metres), flat earth around the origin."""
-
-    def __init__(self, lat0, lon0):
-        self.lat0 = lat0
-        self.lon0 = lon0
-        self.coslat = math.cos(math.radians(lat0))
-
-    def to_global(self, x, y):
-        lat = self.lat0 + math.degrees(y / R_EARTH)
-        lon = self.lon0 + math.degrees(x / (R_EARTH * self.coslat))
-        return lat, lon
-
-    def to_map(self, lat, lon):
-        y = math.radians(lat - self.lat0) * R_EARTH
-        x = math.radians(lon - self.lon0) * R_EARTH * self.coslat
-        return x, y
+# --------------------------------------------------------------------------- helpers
 
 
 def mode_name(telemetry):
@@ -255,10 +176,7 @@ def parse_args(argv=None):
                    metavar="X,Y", help="mission waypoints in map metres (home is added as item 0)")
     p.add_argument("--robots", type=int, default=4, help="robots in the fleet (default 4)")
     p.add_argument("--sysid", type=int, default=1, help="the leader's MAVLink system id (default 1)")
-    p.add_argument("--timeout", type=float, default=150.0,
-                   help="the whole run must end within this many seconds (default 150)")
-    p.add_argument("--step-timeout", type=float, default=20.0,
-                   help="timeout of each ordinary step in seconds (default 20)")
+    add_timing_args(p)
     p.add_argument("--mission-timeout", type=float, default=90.0,
                    help="timeout for driving the mission (default 90, cut to what is left)")
     p.add_argument("--goto-timeout", type=float, default=60.0,
@@ -280,8 +198,7 @@ def parse_args(argv=None):
 
 def main():
     args = parse_args()
-    _DEADLINE[0] = _T0 + args.timeout
-    threading.Thread(target=_watchdog, args=(args.timeout,), name="watchdog", daemon=True).start()
+    start_watchdog(args.timeout)
 
     # Imported after argument parsing so that --help works without loading the C library.
     import mavsdk
@@ -297,7 +214,7 @@ def main():
     # returning True suppresses MAVSDK's own printing.
     def on_log(level, message, _file, _line):
         if args.verbose or level >= LogLevel.WARN:
-            with _OUT_LOCK:
+            with OUT_LOCK:
                 sys.stderr.write("mavsdk[%s] %s\n" % (level.name, message))
                 sys.stderr.flush()
         return True
@@ -645,18 +562,11 @@ def main():
        "at (%.2f, %.2f)" % (follower_id, fsys.has_autopilot(), mode_name(ftel),
                             fx, fy, d, lx, ly))
 
-    ok("done", "all checks passed in %.1f s" % (time.monotonic() - _T0))
+    ok("done", "all checks passed in %.1f s" % elapsed())
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except SystemExit:
-        raise
-    except BaseException as e:  # noqa: BLE001 - a bug here must still end in one error line
-        import traceback
-        traceback.print_exc()
-        fail("internal", "%s: %s" % (type(e).__name__, e))
+    run_main(main)
