@@ -384,11 +384,9 @@ fn a_burst_of_requests_is_answered_only_with_what_the_loop_does() {
     let status = observer.status_subscriber().unwrap();
     let (leader, tail) = (observer.state_subscriber("leader").unwrap(), observer.state_subscriber("tail").unwrap());
     let sock = connect(port);
-    // The demo drives its mission; then, in one burst, 40 gain sets, a slot change and a pause
-    // (what `param load` of a tuned file and a pause do).
-    let mut burst: Vec<Vec<u8>> =
-        (0..40).map(|k| frame(MavlinkVersion::V2, 200, &param_set("FORM_K_L", 1.0 + 0.01 * k as f32))).collect();
-    burst.push(frame(MavlinkVersion::V2, 200, &param_set("F3_L_D", 2.4)));
+    // The demo drives its mission; then, in one burst, 100 parameter sets (99 gains and a
+    // slot) with a pause in the middle (what `param load` of a tuned file and a pause do).
+    let gain = |k: usize| frame(MavlinkVersion::V2, 200, &param_set("FORM_K_L", 1.0 + 0.01 * k as f32));
     let pause = MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
         command: apm::MavCmd::MAV_CMD_DO_PAUSE_CONTINUE,
         param1: 0.0,
@@ -396,7 +394,10 @@ fn a_burst_of_requests_is_answered_only_with_what_the_loop_does() {
         target_component: 191,
         ..Default::default()
     });
+    let mut burst: Vec<Vec<u8>> = (0..49).map(gain).collect();
     burst.push(frame(MavlinkVersion::V2, 200, &pause));
+    burst.extend((49..99).map(gain));
+    burst.push(frame(MavlinkVersion::V2, 200, &param_set("F3_L_D", 2.4)));
     for b in &burst {
         let _ = sock.send(b);
     }
@@ -409,16 +410,36 @@ fn a_burst_of_requests_is_answered_only_with_what_the_loop_does() {
             _ => None,
         })
         .collect();
-    assert_eq!(echoes.len(), 41, "{echoes:?}");
+    assert_eq!(echoes.len(), 100, "{echoes:?}");
     let ack = got.iter().find_map(|m| match m {
         MavMessage::COMMAND_ACK(a) if a.command == apm::MavCmd::MAV_CMD_DO_PAUSE_CONTINUE => Some(a.result),
         _ => None,
     });
     let slot = echoes.iter().find(|(n, _)| n == "F3_L_D").map(|e| e.1).expect("the slot's echo");
     let applied = echoes.iter().filter(|(n, v)| n == "FORM_K_L" && *v != 1.0).count();
-    eprintln!("burst: {applied} of 40 gain sets applied, slot echo {slot}, pause {ack:?}");
-    // What was echoed is what the loop does: a refused request says so.
+    eprintln!("burst: {applied} of 99 gain sets applied, slot echo {slot}, pause {ack:?}");
+    // What was echoed is what the loop does: a refused request says so, and the value in
+    // force afterwards is the last one echoed.
     let texts: Vec<String> = got.iter().filter_map(text_of).collect();
+    let gains: Vec<f32> = echoes.iter().filter(|(n, _)| n == "FORM_K_L").map(|e| e.1).collect();
+    let refused = texts.iter().filter(|t| t.contains("FORM_K_L not set")).count();
+    let asked: Vec<f32> = (0..99).map(|k| 1.0 + 0.01 * k as f32).collect();
+    let mismatched = gains.iter().zip(&asked).filter(|(g, a)| g != a).count();
+    assert!(mismatched <= refused, "{mismatched} echoes differ from the set, {refused} refusals said");
+    let read = apm::PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: "FORM_K_L".into(),
+    };
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &MavMessage::PARAM_REQUEST_READ(read)));
+    let now = wait_for(
+        &sock,
+        Duration::from_secs(2),
+        |m| matches!(m, MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok("FORM_K_L")),
+    );
+    let Some(MavMessage::PARAM_VALUE(now)) = now else { panic!("no FORM_K_L") };
+    assert_eq!(Some(&now.param_value), gains.last(), "the value in force is the last echoed");
     if slot != 2.4 {
         assert!(texts.iter().any(|t| t.contains("F3_L_D not set: the control loop is busy")), "{texts:?}");
     }
