@@ -998,3 +998,48 @@ fn a_stream_of_set_points_is_tracked_as_one_target() {
         "the last plan ends at the last set-point: {last:?}"
     );
 }
+
+/// MAVProxy's `wp load` writes local MISSION_ITEM_INT x, y scaled by 1e7, not 1e4: where only
+/// that reading lies on the map, it is the one taken (and downloaded in the specification's
+/// 1e4).
+#[test]
+fn local_items_scaled_by_1e7_as_mavproxy_writes_them_are_read_as_meant() {
+    let (mut server, _loop_side, sock) = in_process_server();
+    let mut exchange = |m: MavMessage| {
+        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &m));
+        for _ in 0..3 {
+            server.step();
+        }
+        collect(&sock, Duration::from_millis(100))
+    };
+    let count = apm::MISSION_COUNT_DATA { count: 2, target_system: 1, ..Default::default() };
+    exchange(MavMessage::MISSION_COUNT(count));
+    // North 8.5 m, east 7 m (1e7), then north 9.5, east 12 (1e4): both on the 30 x 16 m map.
+    for (seq, (x, y)) in [(85_000_000, 70_000_000), (95_000, 120_000)].into_iter().enumerate() {
+        let item = apm::MISSION_ITEM_INT_DATA {
+            x,
+            y,
+            seq: seq as u16,
+            command: apm::MavCmd::MAV_CMD_NAV_WAYPOINT,
+            target_system: 1,
+            frame: apm::MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        };
+        let got = exchange(MavMessage::MISSION_ITEM_INT(item));
+        if seq == 1 {
+            assert!(
+                got.iter().any(|m| matches!(m, MavMessage::MISSION_ACK(a) if a.mavtype == apm::MavMissionResult::MAV_MISSION_ACCEPTED)),
+                "{got:?}"
+            );
+        }
+    }
+    for (seq, want) in [(0u16, (85_000, 70_000)), (1, (95_000, 120_000))] {
+        let req = apm::MISSION_REQUEST_INT_DATA { seq, target_system: 1, ..Default::default() };
+        let got = exchange(MavMessage::MISSION_REQUEST_INT(req));
+        let item = got.iter().find_map(|m| match m {
+            MavMessage::MISSION_ITEM_INT(i) => Some((i.x, i.y)),
+            _ => None,
+        });
+        assert_eq!(item, Some(want), "item {seq}");
+    }
+}

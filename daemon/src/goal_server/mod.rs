@@ -1088,7 +1088,14 @@ impl GoalServer {
     fn item_position(&self, frame: apm::MavFrame, x: f64, y: f64, int: bool) -> Result<Vec2, String> {
         use apm::MavFrame::*;
         match (frame, int) {
-            (MAV_FRAME_LOCAL_NED, true) => Ok(geo::from_local_ned(x / 1e4, y / 1e4)),
+            (MAV_FRAME_LOCAL_NED, true) => {
+                // The specification scales local x, y by 1e4; MAVProxy's `wp load` by 1e7.
+                // Where only the 1e7 reading lies on the map, it is the one meant.
+                let spec = geo::from_local_ned(x / 1e4, y / 1e4);
+                let mavproxy = geo::from_local_ned(x / 1e7, y / 1e7);
+                let bounds = &self.cfg.map.bounds;
+                Ok(if !bounds.contains(spec) && bounds.contains(mavproxy) { mavproxy } else { spec })
+            }
             (MAV_FRAME_LOCAL_NED, false) => Ok(geo::from_local_ned(x, y)),
             (
                 MAV_FRAME_GLOBAL_INT
