@@ -473,10 +473,18 @@ fn a_burst_of_requests_is_answered_only_with_what_the_loop_does() {
     let p_tail = (t.x + 0.1 * t.theta.cos(), t.y + 0.1 * t.theta.sin());
     let d = (p_tail.0 - l.x).hypot(p_tail.1 - l.y);
     assert!((d - 2.4).abs() < 0.1, "the loop keeps the tail at {d:.2} m after the echo said 2.4");
-    // A slot whose point would lie off the map at the leader's pose is refused, old value kept.
-    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &param_set("F1_L_D", 10.0)));
+    // A slot whose point would lie off the map at the leader's pose is refused, old value kept:
+    // the shortest whole-metre F1 distance (its bearing is +120 deg) whose point is 2 m off the
+    // 30 x 16 m map where the leader was last seen (the server's view of it may be older).
+    let bearing = l.theta + 2.0 * std::f64::consts::PI / 3.0;
+    let off = |d: f64| {
+        let (x, y) = (l.x + d * bearing.cos(), l.y + d * bearing.sin());
+        !(-2.0..=32.0).contains(&x) || !(-2.0..=18.0).contains(&y)
+    };
+    let far = (5..=34).map(f64::from).find(|&d| off(d)).expect("some distance leaves the map");
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &param_set("F1_L_D", far as f32)));
     let got = collect(&sock, Duration::from_secs(1));
-    assert_eq!(values_of(&got, "F1_L_D"), vec![1.0], "{got:?}");
+    assert_eq!(values_of(&got, "F1_L_D"), vec![1.0], "F1_L_D = {far}: {got:?}");
     let texts: Vec<String> = got.iter().filter_map(text_of).collect();
     // (Longer than 50 bytes: two STATUSTEXT chunks.)
     let joined = texts.concat();
@@ -679,6 +687,14 @@ fn a_mission_uploaded_is_downloaded_as_it_was() {
     };
     let got = exchange(MavMessage::MISSION_REQUEST_LIST(fence));
     assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_COUNT(c) if c.count == 0 && c.mission_type == apm::MavMissionType::MAV_MISSION_TYPE_FENCE)));
+    // A goal driven in GUIDED leaves the stored mission alone, as ArduPilot's does.
+    exchange(goal(8.0, 12.0));
+    let list = apm::MISSION_REQUEST_LIST_DATA { target_system: 1, ..Default::default() };
+    let got = exchange(MavMessage::MISSION_REQUEST_LIST(list));
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_COUNT(c) if c.count == 2)), "{got:?}");
+    let req = apm::MISSION_REQUEST_INT_DATA { seq: 1, target_system: 1, ..Default::default() };
+    let got = exchange(MavMessage::MISSION_REQUEST_INT(req));
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_ITEM_INT(i) if (i.x, i.y) == points[1])), "{got:?}");
 }
 
 #[test]

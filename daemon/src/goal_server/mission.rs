@@ -61,7 +61,17 @@ impl Upload {
     }
 }
 
-/// A mission the leader runs (or will run on MISSION_START).
+/// The mission as uploaded (what a download returns and AUTO runs); goals driven in GUIDED
+/// leave it alone, as ArduPilot's do.
+#[derive(Debug, Clone, Default)]
+pub struct StoredMission {
+    /// The items (waypoints), map frame.
+    pub items: Vec<Vec2>,
+    /// Item 0 is the mission's home: downloaded, never driven.
+    pub home_item: bool,
+}
+
+/// What the leader runs: the stored mission (AUTO), a goal (GUIDED) or its home (RTL).
 #[derive(Debug, Clone, Default)]
 pub struct ActiveMission {
     /// The mission items (waypoints), map frame.

@@ -62,7 +62,7 @@ use formation_control::vec2::Vec2;
 use formation_hal::mavlink::messages;
 use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
 use mavlink::types::CharArray;
-use mission::{ActiveMission, MAX_ITEMS, MAX_RETRIES, RETRY_AFTER, Upload};
+use mission::{ActiveMission, MAX_ITEMS, MAX_RETRIES, RETRY_AFTER, StoredMission, Upload};
 use params::ParamTable;
 use pending::{Answer, Asker, Followup, Pending};
 use std::collections::VecDeque;
@@ -133,6 +133,8 @@ pub struct GoalServer {
     denials_suppressed: u32,
     /// Replans of the running mission after stalls.
     replans: usize,
+    /// The mission as uploaded (downloads, AUTO).
+    stored: StoredMission,
     /// The fleet's mode.
     mode: FleetMode,
     /// The mode the running mission was started in (GUIDED, AUTO or RTL).
@@ -273,6 +275,7 @@ impl GoalServer {
             // The configured mission runs from the start, as an AUTO mission.
             mode,
             running: FleetMode::Auto,
+            stored: StoredMission::default(),
             armed,
             home,
             systems,
@@ -441,7 +444,7 @@ impl GoalServer {
             MavMessage::MISSION_REQUEST_LIST(d) if self.for_us(d.target_system) => {
                 // Download: the mission's items; no fence or rally points.
                 let mission = d.mission_type == apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
-                let count = if mission { self.mission.items.len() as u16 } else { 0 };
+                let count = if mission { self.stored.items.len() as u16 } else { 0 };
                 let m = apm::MISSION_COUNT_DATA {
                     count,
                     target_system: sys,
@@ -461,7 +464,7 @@ impl GoalServer {
                 self.clear_mission(asker(AUTOPILOT_COMPONENT), d.mission_type)
             }
             MavMessage::MISSION_SET_CURRENT(d) if self.for_us(d.target_system) => {
-                if (d.seq as usize) < self.mission.items.len() {
+                if (d.seq as usize) < self.stored.items.len() {
                     self.start_mission(d.seq as usize, asker(AUTOPILOT_COMPONENT));
                 } else {
                     self.statustext(
@@ -471,8 +474,9 @@ impl GoalServer {
                 }
             }
             MavMessage::PARAM_REQUEST_LIST(d) if self.for_us(d.target_system) => {
+                let ours = asker(d.target_component).ours;
                 for i in 0..self.params.len() {
-                    self.send_param(from, i);
+                    self.send_param(from, ours, i);
                 }
             }
             MavMessage::PARAM_REQUEST_READ(d) if self.for_us(d.target_system) => {
@@ -482,7 +486,7 @@ impl GoalServer {
                     self.params.index_of(&id_str(&d.param_id))
                 };
                 match index.filter(|&i| i < self.params.len()) {
-                    Some(i) => self.send_param(from, i),
+                    Some(i) => self.send_param(from, asker(d.target_component).ours, i),
                     None => self.statustext(
                         apm::MavSeverity::MAV_SEVERITY_WARNING,
                         &format!("unknown parameter {}", id_str(&d.param_id)),
@@ -490,7 +494,7 @@ impl GoalServer {
                 }
             }
             MavMessage::PARAM_SET(d) if self.for_us(d.target_system) => {
-                self.on_param_set(asker(AUTOPILOT_COMPONENT), &id_str(&d.param_id), d.param_value)
+                self.on_param_set(asker(d.target_component), &id_str(&d.param_id), d.param_value)
             }
             _ => {}
         }
@@ -581,6 +585,7 @@ impl GoalServer {
             }
             Followup::Cleared => {
                 self.mission = ActiveMission::default();
+                self.stored = StoredMission::default();
                 self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, "mission cleared: leader holds");
             }
             Followup::Param(table) => {
@@ -599,11 +604,11 @@ impl GoalServer {
                 self.send(a.addr, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, a.system_id, a.component_id))
             }
             Answer::Current(a, seq) => {
-                let total = self.mission.items.len() as u16;
+                let total = self.stored.items.len() as u16;
                 let current = apm::MISSION_CURRENT_DATA { seq, total, ..Default::default() };
                 self.send(a.addr, MavMessage::MISSION_CURRENT(current));
             }
-            Answer::Param(a, index) => self.send_param(a.addr, index),
+            Answer::Param(a, index) => self.send_param(a.addr, a.ours, index),
         }
     }
 
@@ -629,7 +634,7 @@ impl GoalServer {
                 let name = self.params.name(index).unwrap_or("?").to_string();
                 self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{name} not set: {why}"));
                 // The value in force, as after a denial.
-                self.send_param(a.addr, index);
+                self.send_param(a.addr, a.ours, index);
             }
         }
     }
@@ -648,7 +653,7 @@ impl GoalServer {
     /// origin, else MAV_FRAME_LOCAL_NED (north, east in metres x 1e4).
     fn send_item(&mut self, to: SocketAddr, sys: u8, comp: u8, seq: u16, t: apm::MavMissionType) {
         let mission = t == apm::MavMissionType::MAV_MISSION_TYPE_MISSION;
-        let Some(&p) = self.mission.items.get(seq as usize).filter(|_| mission) else {
+        let Some(&p) = self.stored.items.get(seq as usize).filter(|_| mission) else {
             self.send(to, typed_mission_ack(apm::MavMissionResult::MAV_MISSION_INVALID_SEQUENCE, t, sys, comp));
             return;
         };
@@ -656,7 +661,7 @@ impl GoalServer {
             Some(o) => {
                 let (lat, lon) = geo::to_global(p, o);
                 // A home item is absolute (MAV_FRAME_GLOBAL), as ArduPilot sends its home.
-                let home = seq == 0 && self.mission.home_item;
+                let home = seq == 0 && self.stored.home_item;
                 (
                     if home {
                         apm::MavFrame::MAV_FRAME_GLOBAL
@@ -673,7 +678,9 @@ impl GoalServer {
             }
         };
         let subgoal = self.reports[self.leader].map_or(0, |r| r.subgoal);
-        let current = self.mission.started && self.mission.current_item(subgoal) == seq as usize;
+        let current = self.running == FleetMode::Auto
+            && self.mission.started
+            && self.mission.current_item(subgoal) == seq as usize;
         let item = apm::MISSION_ITEM_INT_DATA {
             x,
             y,
@@ -745,7 +752,7 @@ impl GoalServer {
             paused: false,
             complete: false,
             // Item 0 of a global mission is its home (kept for download, not driven).
-            home_item: mode == FleetMode::Auto && self.mission.home_item,
+            home_item: mode == FleetMode::Auto && self.stored.home_item,
         };
         let set = LoopRequest::SetGoals { robot: self.leader, goals: list };
         Ok(self.request(&[set], Followup::Mission { mission, replans, text, mode }, answer))
@@ -938,17 +945,17 @@ impl GoalServer {
     /// Runs the uploaded mission from item `first` (after a home item 0) in AUTO.
     fn run_mission(&mut self, first: usize, later: Answer) -> Option<apm::MavResult> {
         use apm::MavResult::*;
-        let driven = usize::from(self.mission.home_item);
-        if self.mission.items.len() <= driven {
+        let driven = usize::from(self.stored.home_item);
+        if self.stored.items.len() <= driven {
             self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "AUTO: no mission uploaded");
             return Some(MAV_RESULT_DENIED);
         }
         if self.deny_disarmed() {
             return Some(MAV_RESULT_DENIED);
         }
-        let first = first.clamp(driven, self.mission.items.len() - 1);
+        let first = first.clamp(driven, self.stored.items.len() - 1);
         let later_addr = answer_addr(&later);
-        match self.drive(self.mission.items.clone(), first, 0, None, FleetMode::Auto, later) {
+        match self.drive(self.stored.items.clone(), first, 0, None, FleetMode::Auto, later) {
             Ok(_) => None,
             Err(e) => {
                 self.deny(&e, later_addr);
@@ -1198,7 +1205,8 @@ impl GoalServer {
                 }
             }
             let n = up.items.len();
-            self.mission = ActiveMission { items: up.items, home_item: up.home_item, ..ActiveMission::default() };
+            // Stored for AUTO and downloads; whatever runs now keeps running.
+            self.stored = StoredMission { items: up.items, home_item: up.home_item };
             self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
             self.statustext(
                 apm::MavSeverity::MAV_SEVERITY_INFO,
@@ -1211,14 +1219,15 @@ impl GoalServer {
     }
 
     fn start_mission(&mut self, first: usize, asker: Asker) {
-        let first = first.max(usize::from(self.mission.home_item));
-        let items = self.mission.items.clone();
+        let first = first.max(usize::from(self.stored.home_item));
+        let items = self.stored.items.clone();
         if let Err(e) = self.drive(items, first, 0, None, FleetMode::Auto, Answer::Current(asker, first as u16)) {
             self.deny(&e, Some(asker.addr));
         }
     }
 
-    fn send_param(&mut self, to: SocketAddr, index: usize) {
+    /// PARAM_VALUE of parameter `index` to `to`, from our component `ours`.
+    fn send_param(&mut self, to: SocketAddr, ours: u8, index: usize) {
         let (Some(name), Some(value)) = (self.params.name(index).map(str::to_string), self.params.value(index)) else {
             return;
         };
@@ -1229,7 +1238,7 @@ impl GoalServer {
             param_id: param_id(&name),
             param_type: apm::MavParamType::MAV_PARAM_TYPE_REAL32,
         };
-        self.send(to, MavMessage::PARAM_VALUE(msg));
+        self.send_from(to, self.system_id, ours, MavMessage::PARAM_VALUE(msg));
     }
 
     /// Every changed l-psi slot's point, at its leader's current pose, lies inside the map by
@@ -1278,7 +1287,7 @@ impl GoalServer {
             Err(why) => {
                 tracing::warn!("PARAM_SET {name} = {value} denied: {why}");
                 self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("{name} denied: {why}"));
-                self.send_param(asker.addr, index);
+                self.send_param(asker.addr, asker.ours, index);
             }
         }
     }
@@ -1482,11 +1491,14 @@ impl GoalServer {
                 }
             }
         }
-        if now.duration_since(self.last_current) >= Duration::from_secs(1) && !self.mission.items.is_empty() {
+        if now.duration_since(self.last_current) >= Duration::from_secs(1) && !self.stored.items.is_empty() {
             self.last_current = now;
             let subgoal = self.reports[self.leader].map_or(0, |r| r.subgoal);
-            let seq = if self.mission.started { self.mission.current_item(subgoal) } else { 0 };
-            let state = if self.mission.complete {
+            let auto = self.running == FleetMode::Auto && self.mission.started;
+            let seq = if auto { self.mission.current_item(subgoal) } else { 0 };
+            let state = if !auto {
+                apm::MissionState::MISSION_STATE_NOT_STARTED
+            } else if self.mission.complete {
                 apm::MissionState::MISSION_STATE_COMPLETE
             } else if self.mission.paused {
                 apm::MissionState::MISSION_STATE_PAUSED
@@ -1497,7 +1509,7 @@ impl GoalServer {
             };
             let cur = apm::MISSION_CURRENT_DATA {
                 seq: seq as u16,
-                total: self.mission.items.len() as u16,
+                total: self.stored.items.len() as u16,
                 mission_state: state,
                 ..Default::default()
             };
