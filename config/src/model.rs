@@ -5,6 +5,7 @@ use formation_control::automaton::FormationSpec;
 use formation_control::kinematics::Pose;
 use formation_control::params::{AutomatonKind, Params};
 use formation_control::vec2::Vec2;
+pub use formation_control::vehicle::VehicleModel;
 use std::path::PathBuf;
 
 /// A robot's role in the fleet.
@@ -144,6 +145,8 @@ pub struct RobotConfig {
     pub formation: Option<FormationConfig>,
     /// Its backend.
     pub hal: HalConfig,
+    /// How the vehicle answers its set-points (the simulator's model of it).
+    pub vehicle: VehicleModel,
 }
 
 /// A point on the WGS84 ellipsoid.

@@ -10,6 +10,7 @@ use serde::Deserialize;
 pub struct RawConfig {
     pub fleet: Option<RawFleet>,
     pub body: Option<RawBody>,
+    pub vehicle: Option<RawVehicle>,
     #[serde(default)]
     pub robots: Vec<RawRobot>,
     pub control: Option<RawControl>,
@@ -56,7 +57,20 @@ pub struct RawRobot {
     pub leaders: Vec<String>,
     pub slot: Option<RawSlot>,
     pub body: Option<RawBody>,
+    pub vehicle: Option<RawVehicle>,
     pub hal: Option<RawHal>,
+}
+
+#[derive(Debug, Deserialize, Default, Clone, Copy)]
+#[serde(deny_unknown_fields)]
+pub struct RawVehicle {
+    pub delay: Option<f64>,
+    pub speed_time_constant: Option<f64>,
+    pub turn_time_constant: Option<f64>,
+    pub turn_damping: Option<f64>,
+    pub max_turn_rate: Option<f64>,
+    pub max_accel: Option<f64>,
+    pub max_turn_accel: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -211,6 +211,21 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "robots[3].hal",
         ),
         (
+            "vehicle delay beyond a second",
+            patched("[control]\nrate_hz", "[vehicle]\ndelay = 5.0\n\n[control]\nrate_hz"),
+            "must be 0 to 1 s, got 5",
+            "vehicle.delay",
+        ),
+        (
+            "a robot's vehicle without damping",
+            patched(
+                "id = \"tail\"\nrole = \"follower\"",
+                "id = \"tail\"\nrole = \"follower\"\nvehicle = { turn_damping = 0.0 }",
+            ),
+            "must be positive",
+            "robots[3].vehicle.turn_damping",
+        ),
+        (
             "simulated robot without a start",
             patched("start = [1.3, 8.0, 0.0]\n", ""),
             "needs `start = [x, y, heading]`",

@@ -92,6 +92,48 @@ fn opt_pos(src: &Source<'_>, path: &[Seg], v: Option<f64>, default: f64) -> Resu
     }
 }
 
+/// Longest transport delay of a vehicle model, s.
+const MAX_VEHICLE_DELAY: f64 = 1.0;
+/// Longest time constant of a vehicle model, s.
+const MAX_VEHICLE_TIME_CONSTANT: f64 = 10.0;
+
+/// A vehicle model: `raw` over `base`; delays and time constants from 0, damping above 0,
+/// limits positive (absent: none).
+fn vehicle_model(
+    src: &Source<'_>,
+    path: &[Seg],
+    raw: &RawVehicle,
+    base: VehicleModel,
+) -> Result<VehicleModel, ConfigError> {
+    let p = |k: &'static str| with(path, &[Seg::Key(k)]);
+    let within = |k: &'static str, v: Option<f64>, default: f64, max: f64| -> Result<f64, ConfigError> {
+        match v {
+            None => Ok(default),
+            Some(v) if v.is_finite() && (0.0..=max).contains(&v) => Ok(v),
+            Some(v) => Err(src.invalid(&p(k), format!("must be 0 to {max} s, got {v}"))),
+        }
+    };
+    Ok(VehicleModel {
+        delay: within("delay", raw.delay, base.delay, MAX_VEHICLE_DELAY)?,
+        speed_time_constant: within(
+            "speed_time_constant",
+            raw.speed_time_constant,
+            base.speed_time_constant,
+            MAX_VEHICLE_TIME_CONSTANT,
+        )?,
+        turn_time_constant: within(
+            "turn_time_constant",
+            raw.turn_time_constant,
+            base.turn_time_constant,
+            MAX_VEHICLE_TIME_CONSTANT,
+        )?,
+        turn_damping: opt_pos(src, &p("turn_damping"), raw.turn_damping, base.turn_damping)?,
+        max_turn_rate: opt_pos(src, &p("max_turn_rate"), raw.max_turn_rate, base.max_turn_rate)?,
+        max_accel: opt_pos(src, &p("max_accel"), raw.max_accel, base.max_accel)?,
+        max_turn_accel: opt_pos(src, &p("max_turn_accel"), raw.max_turn_accel, base.max_turn_accel)?,
+    })
+}
+
 fn body_params(src: &Source<'_>, path: &[Seg], body: &RawBody, base: RobotParams) -> Result<RobotParams, ConfigError> {
     let p = |k: &'static str| with(path, &[Seg::Key(k)]);
     Ok(RobotParams {
@@ -586,6 +628,12 @@ pub(crate) fn config(
         raw.body.as_ref().unwrap_or(&RawBody::default()),
         RobotParams::default(),
     )?;
+    let base_vehicle = vehicle_model(
+        src,
+        &[Seg::Key("vehicle")],
+        raw.vehicle.as_ref().unwrap_or(&RawVehicle::default()),
+        VehicleModel::IDEAL,
+    )?;
     if raw.robots.is_empty() {
         return Err(src.invalid(&[], "the fleet has no robots: add `[[robots]]` tables"));
     }
@@ -726,7 +774,13 @@ pub(crate) fn config(
                 ),
             ));
         }
-        robots.push(RobotConfig { id: r.id.clone(), role: r.role.into(), start, params, formation, hal });
+        let vehicle = vehicle_model(
+            src,
+            &with(&path, &[Seg::Key("vehicle")]),
+            r.vehicle.as_ref().unwrap_or(&RawVehicle::default()),
+            base_vehicle,
+        )?;
+        robots.push(RobotConfig { id: r.id.clone(), role: r.role.into(), start, params, formation, hal, vehicle });
     }
     check_cycles(src, &robots)?;
     if let Some(p) = crate::slots::slot_problem(&robots, |i| robots[i].formation.map(|f| f.spec)) {

@@ -36,6 +36,7 @@ pub mod params;
 pub mod safety;
 pub mod solve;
 pub mod vec2;
+pub mod vehicle;
 
 #[cfg(test)]
 mod test_support;

@@ -585,14 +585,8 @@ fn stalled_leader_is_reported_and_blocks() {
     }
 }
 
-/// A halted fleet (a disarmed ground station's fleet) brakes every robot to a stop at its
-/// wheel-acceleration limit, stays stopped with a goal still set, and drives again when
-/// released.
-#[test]
-fn halted_fleet_brakes_at_its_limit_and_resumes() {
-    let lp = leader_params();
-    let fp = follower_params();
-    let slot = LPsiSlot { l_d: 1.2, psi_d: PI };
+/// A leader (robot 0) and one l-psi follower at `slot` behind it.
+fn leader_and_tail(lp: Params, fp: Params, slot: LPsiSlot) -> (FleetController, [RobotSetup; 2]) {
     let setups = [
         RobotSetup { params: lp, role: RobotRole::Leader },
         RobotSetup {
@@ -600,7 +594,16 @@ fn halted_fleet_brakes_at_its_limit_and_resumes() {
             role: RobotRole::Follower { spec: FormationSpec::LPsi(slot), leaders: [Some(0), None] },
         },
     ];
-    let mut fleet = FleetController::new(&setups, &[0, 1]);
+    (FleetController::new(&setups, &[0, 1]), setups)
+}
+
+/// A halted fleet (a disarmed ground station's fleet) brakes every robot to a stop at its
+/// wheel-acceleration limit, stays stopped with a goal still set, and drives again when
+/// released.
+#[test]
+fn halted_fleet_brakes_at_its_limit_and_resumes() {
+    let (lp, fp, slot) = (leader_params(), follower_params(), LPsiSlot { l_d: 1.2, psi_d: PI });
+    let (mut fleet, setups) = leader_and_tail(lp, fp, slot);
     let mut poses = [Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 0.0, 0.0)];
     poses[1] = slot_start(&poses[0], &slot, fp.robot.a, Vec2::zeros(), 0.0);
     let goals = [Vec2::new(40.0, 0.0)];
@@ -675,4 +678,60 @@ fn halted_fleet_brakes_at_its_limit_and_resumes() {
         resumed = resumed.max(run(&mut fleet, t, &mut poses)[0]);
     }
     assert!(resumed > 0.1, "released, the leader drives on: {resumed}");
+}
+
+/// [Issue 18] Beside a leader that stands still, a follower that reached its slot stops (the
+/// paper's law keeps turning the body around P on the smallest error), also with 5 mm of
+/// pose noise; and it drives again when the leader does.
+#[test]
+fn a_follower_in_its_slot_rests_beside_a_still_leader() {
+    let (lp, fp, slot) = (leader_params(), follower_params(), LPsiSlot { l_d: 1.2, psi_d: PI });
+    let (mut fleet, _) = leader_and_tail(lp, fp, slot);
+    let mut poses = [Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 0.0, 0.0)];
+    // 0.3 m off its slot, turned 1 rad.
+    poses[1] = slot_start(&poses[0], &slot, fp.robot.a, Vec2::new(-0.2, 0.22), 1.0);
+    let mut rng = rng(18);
+    let mut obs = [Observation::default(); 2];
+    let mut cmds = [RobotCommand::default(); 2];
+    let (mut zero_ticks, mut moved_late) = (0usize, 0.0_f64);
+    let empty: [Vec2; 0] = [];
+    let goals = [Vec2::new(20.0, 0.0)];
+    let n = (25.0 / DT) as usize;
+    for k in 0..n {
+        let t = k as f64 * DT;
+        // The leader stands for 20 s, then drives.
+        let goal_refs: [&[Vec2]; 2] = [if t < 20.0 { &empty } else { &goals }, &empty];
+        for i in 0..2 {
+            let noisy = Pose::new(
+                poses[i].x + 0.005 * uniform(&mut rng, -1.0, 1.0),
+                poses[i].y + 0.005 * uniform(&mut rng, -1.0, 1.0),
+                poses[i].theta,
+            );
+            obs[i] = Observation {
+                valid: true,
+                stamp: t,
+                pose: noisy,
+                twist: obs[i].twist,
+                boundaries: crate::safety::BoundarySet::empty(5.0),
+                is_new: true,
+                ..Observation::default()
+            };
+        }
+        fleet.tick(t, DT, &obs, &goal_refs, &mut cmds);
+        let before = poses[1];
+        for i in 0..2 {
+            poses[i] = integrate(&poses[i], cmds[i].drive.twist, DT);
+            obs[i].twist = cmds[i].drive.twist;
+        }
+        if (15.0..20.0).contains(&t) {
+            zero_ticks += usize::from(cmds[1].drive.twist == Twist::default());
+            moved_late += (poses[1].origin() - before.origin()).norm() + (poses[1].theta - before.theta).abs() * 0.2;
+        }
+    }
+    let last_5s = (5.0 / DT) as usize;
+    assert!(zero_ticks >= last_5s - 2, "the follower stopped: {zero_ticks} of {last_5s} ticks at rest");
+    assert!(moved_late < 0.01, "it moved {moved_late:.4} m (body points) in the last 5 s at rest");
+    let g = LPsiGeometry::new(&poses[1], &poses[0], 0.1);
+    assert!(poses[0].x > 1.0, "the leader drove off at 20 s");
+    assert!((g.l - slot.l_d).abs() < 0.3, "and the follower came along: l = {:.2}", g.l);
 }

@@ -6,10 +6,11 @@ use crate::nearest::{NearestRobots, Neighbour};
 use formation_config::geometry::MapGeometry;
 use formation_config::map::Bounds;
 use formation_config::{Config, SimConfig};
-use formation_control::drive::{WheelSpeeds, limit_wheel_accel, saturate_wheels, twist_from_wheels};
+use formation_control::drive::{WheelSpeeds, limit_wheel_accel, saturate_wheels, twist_from_wheels, wheels_from_twist};
 use formation_control::kinematics::{Pose, Twist, integrate};
 use formation_control::params::RobotParams;
 use formation_control::vec2::{Vec2, e};
+use formation_control::vehicle::{VehicleModel, VehicleState};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -51,6 +52,14 @@ struct Rover {
     pose: Pose,
     wheels: WheelSpeeds,
     command: WheelSpeeds,
+    /// How the vehicle answers its set-points (ideal: the wheels take the command at once).
+    vehicle: VehicleModel,
+    /// The vehicle controller's state.
+    response: VehicleState,
+    /// Set-points on their way (time, twist), for the transport delay.
+    in_transit: VecDeque<(f64, Twist)>,
+    /// The set-point the vehicle has now (after the delay).
+    delayed: Twist,
     history: VecDeque<Sample>,
     contact: Option<CollisionKind>,
     collisions: usize,
@@ -58,6 +67,23 @@ struct Rover {
     min_robot_clearance: f64,
     min_bounds_clearance: f64,
     path_length: f64,
+}
+
+impl Rover {
+    /// The wheel speeds the vehicle's own controllers make of the wheel command `target` at
+    /// `now` over a step `h`: the set-point after the transport delay, through the model.
+    fn respond(&mut self, target: WheelSpeeds, now: f64, h: f64) -> WheelSpeeds {
+        self.in_transit.push_back((now, twist_from_wheels(target, &self.params)));
+        while let Some(&(sent, twist)) = self.in_transit.front() {
+            if sent > now - self.vehicle.delay + 1e-12 {
+                break;
+            }
+            self.delayed = twist;
+            self.in_transit.pop_front();
+        }
+        let twist = self.response.step(&self.vehicle, self.delayed, h);
+        saturate_wheels(wheels_from_twist(twist, &self.params), self.params.max_wheel_speed)
+    }
 }
 
 /// Side of the neighbour-search cells, in robot radii.
@@ -112,6 +138,10 @@ impl SimWorld {
                     pose,
                     wheels: WheelSpeeds::default(),
                     command: WheelSpeeds::default(),
+                    vehicle: r.vehicle,
+                    response: VehicleState::default(),
+                    in_transit: VecDeque::with_capacity((r.vehicle.delay / cfg.sim.step).ceil() as usize + 2),
+                    delayed: Twist::default(),
                     history: VecDeque::with_capacity(history_len + 1),
                     contact: None,
                     collisions: 0,
@@ -208,10 +238,15 @@ impl SimWorld {
         let n = (dt / self.step - 1e-9).ceil().max(1.0) as usize;
         let h = dt / n as f64;
         for _ in 0..n {
+            let now = self.time;
             for r in &mut self.rovers {
                 let target = saturate_wheels(r.command, r.params.max_wheel_speed);
+                let target = if r.vehicle.is_ideal() { target } else { r.respond(target, now, h) };
                 r.wheels = limit_wheel_accel(target, r.wheels, r.params.max_wheel_accel, h);
                 let u = twist_from_wheels(r.wheels, &r.params);
+                // The vehicle's controller sees what the wheels did (no wind-up past them).
+                r.response.v = u.v;
+                r.response.omega = u.omega;
                 let next = integrate(&r.pose, u, h);
                 r.path_length += (next.origin() - r.pose.origin()).norm();
                 r.pose = next;
@@ -362,6 +397,27 @@ mod tests {
 
     fn demo() -> Config {
         formation_config::embedded_default().unwrap()
+    }
+
+    #[test]
+    fn a_vehicle_model_delays_lags_and_caps_the_response() {
+        let mut cfg = demo();
+        cfg.robots[0].vehicle =
+            VehicleModel { delay: 0.2, speed_time_constant: 0.5, max_turn_rate: 0.5, ..VehicleModel::IDEAL };
+        let mut w = SimWorld::new(&cfg).unwrap();
+        let p = cfg.robots[0].params.robot;
+        w.command(0, wheels_from_twist(Twist::new(0.4, 2.0), &p));
+        w.advance(0.19);
+        assert_eq!(w.true_twist(0), Twist::default(), "nothing arrives before the 0.2 s delay");
+        w.advance(0.51);
+        // 0.5 s of a 0.5 s lag after the delay: 63 % of the speed (the wheel limit is far).
+        let v = w.true_twist(0).v;
+        assert!((v - 0.4 * (1.0 - (-1.0f64).exp())).abs() < 0.01, "v {v}");
+        w.advance(3.0);
+        let u = w.true_twist(0);
+        assert!((u.v - 0.4).abs() < 0.01 && (u.omega - 0.5).abs() < 1e-9, "turns at the vehicle's cap: {u:?}");
+        // The other robots keep the ideal response.
+        assert_eq!(cfg.robots[1].vehicle, VehicleModel::IDEAL);
     }
 
     #[test]

@@ -3,13 +3,14 @@
 use super::guard_table::{AvoidMemory, ObstacleView, Phase, next_phase};
 use super::{Mode, StepOutput, fresh, transition};
 use crate::error::ControlError;
-use crate::kinematics::{Frame, integrate};
+use crate::kinematics::{Frame, Twist, integrate};
 use crate::laws::ll::{LlSlot, ll_control_frames};
 use crate::laws::lpsi::{LPsiMemory, LPsiSlot, LPsiTarget, lpsi_point_velocity_frames};
 use crate::laws::obstacle::{AvoidReference, ObstacleObs, avoid};
 use crate::laws::slide::{follower_slide_speed, slide};
 use crate::laws::{LawOutput, LeaderFrame, LeaderState};
 use crate::params::Params;
+use crate::vec2::Vec2;
 
 /// The geometric formation a follower keeps.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -89,7 +90,19 @@ pub struct FollowerAutomaton {
     fresh_ticks: u32,
     memory: AvoidMemory,
     lpsi: LPsiMemory,
+    /// Stopped in its slot beside a still leader (see [`FollowerAutomaton::settles`]).
+    resting: bool,
 }
+
+/// A leader slower than this (m/s) and turning slower than [`REST_LEADER_TURN`] stands still.
+pub const REST_LEADER_SPEED: f64 = 0.01;
+/// See [`REST_LEADER_SPEED`], rad/s.
+pub const REST_LEADER_TURN: f64 = 0.01;
+/// Beside a still leader, a follower whose law asks P for less than this (m/s: its slot error
+/// times the gain) stops...
+pub const REST_ENTER: f64 = 0.01;
+/// ... and moves again when the law asks more than this, m/s (or when a leader moves).
+pub const REST_LEAVE: f64 = 0.03;
 
 impl FollowerAutomaton {
     /// A follower that starts in FAILSAFE until its leaders' messages are fresh.
@@ -101,6 +114,7 @@ impl FollowerAutomaton {
             fresh_ticks: 0,
             memory: AvoidMemory::default(),
             lpsi: LPsiMemory::default(),
+            resting: false,
         }
     }
 
@@ -208,7 +222,34 @@ impl FollowerAutomaton {
             }
             _ => nominal,
         };
+        // At rest: beside a still leader, a follower in its slot stops instead of turning its
+        // body around P on the smallest error (the law controls P, not the heading).
+        let out = match out {
+            Ok(o) if self.mode == Mode::Formation && self.settles(&leaders[..need], o.q) => {
+                Ok(LawOutput { twist: Twist::default(), q: Vec2::zeros(), guarded: o.guarded })
+            }
+            other => {
+                self.resting &= self.mode == Mode::Formation;
+                other
+            }
+        };
         self.finish(from, out)
+    }
+
+    /// True while the follower rests: every leader stands still and the law asks P for less
+    /// than [`REST_ENTER`] (to start resting) or [`REST_LEAVE`] (to keep resting).
+    fn settles(&mut self, leaders: &[Option<&LeaderFrame>], q: Vec2) -> bool {
+        let still = leaders
+            .iter()
+            .all(|l| l.is_some_and(|l| l.twist.v.abs() < REST_LEADER_SPEED && l.twist.omega.abs() < REST_LEADER_TURN));
+        let asked = q.norm();
+        self.resting = still && (asked < REST_ENTER || (self.resting && asked < REST_LEAVE));
+        self.resting
+    }
+
+    /// True while the follower rests in its slot beside a still leader.
+    pub fn resting(&self) -> bool {
+        self.resting
     }
 
     fn nominal(
