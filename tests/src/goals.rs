@@ -627,16 +627,23 @@ fn fence_and_rally_uploads_leave_the_mission_alone() {
     );
 }
 
+/// Sends `m` to an in-process `server`, steps it three times and returns what came back.
+fn exchange_with(
+    server: &mut formationd::goal_server::GoalServer,
+    sock: &UdpSocket,
+    m: &MavMessage,
+) -> Vec<MavMessage> {
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, m));
+    for _ in 0..3 {
+        server.step();
+    }
+    collect(sock, Duration::from_millis(100))
+}
+
 #[test]
 fn a_mission_uploaded_is_downloaded_as_it_was() {
     let (mut server, _loop_side, sock) = in_process_server();
-    let mut exchange = |m: MavMessage| {
-        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &m));
-        for _ in 0..3 {
-            server.step();
-        }
-        collect(&sock, Duration::from_millis(100))
-    };
+    let mut exchange = |m: MavMessage| exchange_with(&mut server, &sock, &m);
     // Upload two local waypoints: (north, east) x 1e4.
     let points = [(85_000, 70_000), (95_000, 120_000)];
     let count = apm::MISSION_COUNT_DATA { count: 2, target_system: 1, ..Default::default() };
@@ -1021,13 +1028,7 @@ fn a_stream_of_set_points_is_tracked_as_one_target() {
 #[test]
 fn local_items_scaled_by_1e7_as_mavproxy_writes_them_are_read_as_meant() {
     let (mut server, _loop_side, sock) = in_process_server();
-    let mut exchange = |m: MavMessage| {
-        let _ = sock.send(&frame(MavlinkVersion::V2, 200, &m));
-        for _ in 0..3 {
-            server.step();
-        }
-        collect(&sock, Duration::from_millis(100))
-    };
+    let mut exchange = |m: MavMessage| exchange_with(&mut server, &sock, &m);
     let count = apm::MISSION_COUNT_DATA { count: 2, target_system: 1, ..Default::default() };
     exchange(MavMessage::MISSION_COUNT(count));
     // North 8.5 m, east 7 m (1e7), then north 9.5, east 12 (1e4): both on the 30 x 16 m map.
