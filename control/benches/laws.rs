@@ -158,6 +158,7 @@ fn safety_filter(c: &mut Criterion) {
         me: usize::MAX,
         frame: &frame,
         reach: 0.35,
+        drift: 2.5e-4,
         velocity: Vec2::zeros(),
         boundaries: &boundaries,
         fleet_reach: 0.35,

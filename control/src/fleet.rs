@@ -290,7 +290,7 @@ impl FleetController {
             self.reaches[i] = frame.filter(|_| self.any_filter).map(|frame| {
                 let w = slot.limiter.wheels();
                 let age = if ob.unhealthy { f64::INFINITY } else { now - ob.stamp };
-                let reach = slot.reach.reach(w.left.abs().max(w.right.abs()), age, dt).total();
+                let reach = slot.reach.reach(w, age, dt).total();
                 self.fleet_reach = self.fleet_reach.max(reach);
                 let a = slot.params.robot.a;
                 let velocity = frame.offset_point_velocity(a, ob.twist);
@@ -407,6 +407,7 @@ impl Slot {
                     me: world.index,
                     frame,
                     reach: me.reach,
+                    drift: self.reach.drift(self.limiter.wheels(), dt),
                     velocity: me.velocity,
                     boundaries: &ob.boundaries,
                     fleet_reach: world.fleet_reach,

@@ -142,6 +142,7 @@ fn filter_and_crowded_fleet_tick_allocate_nothing() {
         me: 9,
         frame: &frame,
         reach: 0.34,
+        drift: 0.0,
         velocity: Vec2::zeros(),
         boundaries: &wall,
         fleet_reach: 0.35,

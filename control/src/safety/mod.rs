@@ -12,9 +12,11 @@
 //! in this period, and the data's age times that speed.
 //!
 //! For each constraint with barrier `D >= 0` (distance minus reach) and unit normal `n` toward
-//! the danger, the filter asks `n . q dt <= gamma_d D` with `gamma_d = min(1, gain dt)`: the
-//! discrete exponential barrier condition of Ames et al., in the form the Robotarium's barrier
-//! certificates use (Wang, Ames and Egerstedt 2017). An obstacle piece is convex (a circle, a
+//! the danger, the filter asks `n . q dt <= gamma_d D - drift` with `gamma_d = min(1, gain dt)`:
+//! the discrete exponential barrier condition of Ames et al., in the form the Robotarium's
+//! barrier certificates use (Wang, Ames and Egerstedt 2017), less the drift ([`Reach::drift`]),
+//! the most P can stray from `q dt` within the period, so that `D` stays non-negative at the
+//! next tick whatever the wheels do while they ramp. An obstacle piece is convex (a circle, a
 //! polygon edge, a side of the map), so its tangent half-plane at the nearest point bounds it,
 //! and the condition keeps the true distance. A pair of robots splits the condition, each taking
 //! half (`n . q_i dt <= gamma_d D / 2`), so every robot's problem needs only its neighbours'
@@ -33,7 +35,7 @@
 pub mod neighbours;
 pub mod qp;
 
-use crate::drive::{DriveCommand, DriveLimiter};
+use crate::drive::{DriveCommand, DriveLimiter, WheelSpeeds};
 use crate::kinematics::{Frame, Twist};
 use crate::params::{RobotParams, SafetyParams};
 use crate::vec2::Vec2;
@@ -160,17 +162,20 @@ pub struct Reach {
     pub speed: f64,
     /// Distance P covers while braking at the wheel-acceleration limit from that speed, m.
     pub braking: f64,
-    /// `R + a + margin` plus the one-period deviation from straight-line motion, m.
+    /// `R + a + margin` plus the one-period drift, m.
     pub body: f64,
+    /// How far P may stray in one period from the straight line `q dt` of its commanded
+    /// velocity (the arc of its turn and the ramp of its wheels from their last speeds), m.
+    pub drift: f64,
     /// The data's age times `speed`, m.
     pub age: f64,
 }
 
 impl Reach {
-    /// The reach of a robot whose wheels last turned at `wheels_max` (the larger of the two,
-    /// rad/s), with data `age` s old, for a period `dt`.
-    pub fn new(robot: &RobotParams, safety: &SafetyParams, wheels_max: f64, age: f64, dt: f64) -> Self {
-        ReachModel::new(robot, safety).reach(wheels_max, age, dt)
+    /// The reach of a robot whose wheels last turned at `wheels`, with data `age` s old, for a
+    /// period `dt`.
+    pub fn new(robot: &RobotParams, safety: &SafetyParams, wheels: WheelSpeeds, age: f64, dt: f64) -> Self {
+        ReachModel::new(robot, safety).reach(wheels, age, dt)
     }
 
     /// The whole reach, m.
@@ -191,6 +196,8 @@ pub struct ReachModel {
     max_point_speed: f64,
     /// Fastest turn at full wheel speed, rad/s.
     max_turn: f64,
+    /// `r / b`: turn rate per unit of wheel-speed difference (rad/s per rad/s).
+    turn_per_wheel: f64,
     /// Largest P acceleration, m/s^2.
     max_accel: f64,
     /// `R + a + margin`, m.
@@ -211,24 +218,46 @@ impl ReachModel {
             inv_2_wheel_accel: 1.0 / (2.0 * robot.max_wheel_accel),
             max_point_speed: robot.max_point_speed,
             max_turn: 2.0 * r * robot.max_wheel_speed / robot.track_width,
+            turn_per_wheel: r / robot.track_width,
             max_accel: speed_per_wheel * robot.max_wheel_accel,
             rest: robot.radius + robot.a + safety.margin,
             max_age: safety.max_age,
         }
     }
 
-    /// The reach of a robot whose wheels last turned at `wheels_max` (the larger of the two,
-    /// rad/s), with data `age` s old, for a period `dt`.
+    /// The reach of a robot whose wheels last turned at `wheels`, with data `age` s old, for a
+    /// period `dt`.
     #[inline]
-    pub fn reach(&self, wheels_max: f64, age: f64, dt: f64) -> Reach {
-        let wheel = (wheels_max.abs() + self.max_wheel_accel * dt).min(self.max_wheel_speed);
-        let speed = (self.speed_per_wheel * wheel).min(self.max_point_speed);
+    pub fn reach(&self, wheels: WheelSpeeds, age: f64, dt: f64) -> Reach {
+        let (wheel, speed) = self.reachable(wheels, dt);
         // Braking scales both wheels down linearly: P's speed falls linearly to zero.
         let braking = speed * wheel * self.inv_2_wheel_accel;
-        // In one period P deviates from `q dt` by the arc of the turn and the wheels' ramp.
-        let step = 0.5 * dt * dt * (speed * self.max_turn + self.max_accel);
+        let drift = self.drift_at(wheels, speed, dt);
         let age = speed * age.clamp(0.0, self.max_age);
-        Reach { speed, braking, body: self.rest + step, age }
+        Reach { speed, braking, body: self.rest + drift, age, drift }
+    }
+
+    /// The [`Reach::drift`] of a robot whose wheels last turned at `wheels`, for a period `dt`.
+    #[inline]
+    pub fn drift(&self, wheels: WheelSpeeds, dt: f64) -> f64 {
+        self.drift_at(wheels, self.reachable(wheels, dt).1, dt)
+    }
+
+    /// The fastest wheel speed (rad/s) and P speed (m/s) reachable in one period.
+    #[inline]
+    fn reachable(&self, wheels: WheelSpeeds, dt: f64) -> (f64, f64) {
+        let wheel = (wheels.left.abs().max(wheels.right.abs()) + self.max_wheel_accel * dt).min(self.max_wheel_speed);
+        (wheel, (self.speed_per_wheel * wheel).min(self.max_point_speed))
+    }
+
+    /// How far P strays from `q dt` in one period: the turn rotates q (`|q| |omega| dt^2 / 2`
+    /// at most, with the fastest turn the wheels reach in the period) and the wheels ramp from
+    /// their last speeds (`|q'| dt^2 / 2` at most).
+    #[inline]
+    fn drift_at(&self, wheels: WheelSpeeds, speed: f64, dt: f64) -> f64 {
+        let spread = (wheels.right - wheels.left).abs() + 2.0 * self.max_wheel_accel * dt;
+        let turn = (self.turn_per_wheel * spread).min(self.max_turn);
+        0.5 * dt * dt * (speed * turn + self.max_accel)
     }
 }
 
@@ -263,6 +292,8 @@ pub struct SafetyInput<'a> {
     pub frame: &'a Frame,
     /// Its reach.
     pub reach: f64,
+    /// Its [`Reach::drift`] in this period, m.
+    pub drift: f64,
     /// The velocity of its P as last measured (what the others see of it), m/s.
     pub velocity: Vec2,
     /// The obstacle pieces its sensor reported, normals in the robot frame.
@@ -295,9 +326,15 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     let rate = (safety.gain * dt).min(1.0) / dt;
     let inv_rate = 1.0 / rate;
     let (c, s) = (frame.heading.x, frame.heading.y);
+    // P strays up to `drift` from `q dt` within the period; asking `n . q dt <= gamma_d D -
+    // drift` keeps the barrier itself, not only the body inside it. That is the barrier of a
+    // reach larger by `drift / gamma_d` (a pair: each robot adds its own twice, to its half).
+    let guard = input.drift * inv_rate / dt;
+    let reach = input.reach + guard;
+    let pair_reach = input.reach + 2.0 * guard;
     let obstacle_plane = |b: &Boundary| {
         let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
-        HalfPlane::new(n, rate * (b.distance - input.reach))
+        HalfPlane::new(n, rate * (b.distance - reach))
     };
     // Each robot of a pair takes half of the change that the pair's barrier asks of their
     // measured velocities (reciprocal, as ORCA splits it): `n . q_i <= rate D / 2 + n . (v_i +
@@ -307,31 +344,31 @@ pub fn filter<S: NeighbourSource + ?Sized>(
         // Coincident points: any direction is as good; this one is deterministic.
         let n = if dist > 1e-9 { (nb.point - p) / dist } else { Vec2::new(1.0, 0.0) };
         let shared = 0.5 * n.dot(&(input.velocity + nb.velocity));
-        HalfPlane::new(n, 0.5 * rate * (dist - input.reach - nb.reach) + shared)
+        HalfPlane::new(n, 0.5 * rate * (dist - pair_reach - nb.reach) + shared)
     };
     // Farther than this, a robot's barrier allows every command of at most vP_max.
     let speeds = input.velocity.norm() + input.fleet_speed;
-    let relevance = input.reach + input.fleet_reach + (2.0 * robot.max_point_speed + speeds) * inv_rate;
+    let relevance = pair_reach + input.fleet_reach + (2.0 * robot.max_point_speed + speeds) * inv_rate;
     // Pieces the sensor may have left out lie beyond its horizon (NaN counts as nothing known).
-    let cap_obstacles = rate * (input.boundaries.horizon().max(0.0) - input.reach);
+    let cap_obstacles = rate * (input.boundaries.horizon().max(0.0) - reach);
     // The fast path: is the nominal command inside every barrier? (The normals are unit
     // vectors: the half-planes need no normalising for this test.)
     let mut safe = cap_obstacles >= 0.0
         && q_nom.norm_squared() <= cap_obstacles * cap_obstacles
         && input.boundaries.as_slice().iter().all(|b| {
             let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
-            n.dot(&q_nom) <= rate * (b.distance - input.reach)
+            n.dot(&q_nom) <= rate * (b.distance - reach)
         });
     if safe {
         // Only robots nearer than this can be in the way of the nominal command itself:
         // `|2 q - v_i - v_j| <= |2 q - v_i| + fleet_speed`.
         let near =
-            input.reach + input.fleet_reach + ((2.0 * q_nom - input.velocity).norm() + input.fleet_speed) * inv_rate;
+            pair_reach + input.fleet_reach + ((2.0 * q_nom - input.velocity).norm() + input.fleet_speed) * inv_rate;
         others.for_each_within(input.me, p, near.min(relevance), |nb, d2| {
             let w = nb.point - p;
             // n . q <= rate D / 2 + n . (v_i + v_j) / 2 times 2 |w|: `g <= rate (|w|^2 - rr |w|)`.
             let g = w.dot(&(2.0 * q_nom - input.velocity - nb.velocity));
-            let rr = input.reach + nb.reach;
+            let rr = pair_reach + nb.reach;
             // rr |w| <= (rr^2 + |w|^2) / 2: a sufficient test without the root, then the exact one.
             safe &= d2 > 1e-18 && (g <= 0.5 * rate * (d2 - rr * rr) || g <= rate * (d2 - rr * d2.sqrt()));
         });
@@ -352,7 +389,7 @@ pub fn filter<S: NeighbourSource + ?Sized>(
         }
     }
     // Robots beyond the horizon (left out of a full list) bound the speed.
-    let cap_robots = 0.5 * (rate * (horizon - input.reach - input.fleet_reach) - speeds);
+    let cap_robots = 0.5 * (rate * (horizon - pair_reach - input.fleet_reach) - speeds);
     push_drive_limits(&mut planes, frame, robot, limiter, dt);
     let radius = cap_obstacles.min(cap_robots).clamp(0.0, robot.max_point_speed);
     match nearest_feasible(planes.as_slice(), radius, q_nom) {

@@ -58,12 +58,81 @@ fn drive(pose: Pose, from: WheelSpeeds, to: WheelSpeeds, robot: &RobotParams, dt
     (pose, w)
 }
 
-fn reach_of(robot: &RobotParams, wheels: WheelSpeeds, dt: f64) -> f64 {
-    Reach::new(robot, &SafetyParams::default(), wheels.left.abs().max(wheels.right.abs()), 0.0, dt).total()
+fn reach_of(robot: &RobotParams, wheels: WheelSpeeds, dt: f64) -> Reach {
+    Reach::new(robot, &SafetyParams::default(), wheels, 0.0, dt)
 }
 
-fn input<'a>(frame: &'a Frame, reach: f64, b: &'a BoundarySet) -> SafetyInput<'a> {
-    SafetyInput { me: 0, frame, reach, velocity: Vec2::zeros(), boundaries: b, fleet_reach: reach, fleet_speed: 0.0 }
+fn input<'a>(frame: &'a Frame, reach: &Reach, b: &'a BoundarySet) -> SafetyInput<'a> {
+    SafetyInput {
+        me: 0,
+        frame,
+        reach: reach.total(),
+        drift: reach.drift,
+        velocity: Vec2::zeros(),
+        boundaries: b,
+        fleet_reach: reach.total(),
+        fleet_speed: 0.0,
+    }
+}
+
+/// One case of `filtered_command_keeps_every_obstacle_barrier`: up to 11 random pieces from
+/// `seed` around a robot at heading `theta` whose wheels turn at `prev`, the law asking `raw`.
+fn obstacle_case(seed: u64, theta: f64, prev: WheelSpeeds, raw: Twist, dt: f64) -> Result<(), TestCaseError> {
+    let robot = robot();
+    let safety = SafetyParams::default();
+    let mut g = rng(seed);
+    let pose = Pose::new(0.0, 0.0, theta);
+    let frame = Frame::new(pose);
+    let p = frame.offset_point(robot.a);
+    let reached = reach_of(&robot, prev, dt);
+    let reach = reached.total();
+    let mut pieces = Vec::new();
+    let mut set = BoundarySet::empty(3.0);
+    for _ in 0..(seed % 12) {
+        let c = Vec2::new(uniform(&mut g, -2.5, 2.5), uniform(&mut g, -2.5, 2.5));
+        let piece = if uniform(&mut g, 0.0, 1.0) < 0.5 {
+            Piece::Circle { c, r: uniform(&mut g, 0.05, 1.0) }
+        } else {
+            let d = Vec2::new(uniform(&mut g, -1.5, 1.5), uniform(&mut g, -1.5, 1.5));
+            Piece::Segment { a: c, b: c + d }
+        };
+        // Only situations whose barriers hold now.
+        if piece.distance(p) < reach {
+            continue;
+        }
+        pieces.push(piece);
+        set.offer(piece.boundary(p));
+    }
+    let set = set.rotated(crate::vec2::e(-theta));
+    let limiter = DriveLimiter::with_wheels(prev);
+    let nominal = limiter.limit(raw, &robot, dt);
+    let (out, outcome) = filter(nominal, &limiter, &input(&frame, &reached, &set), &NOBODY[..], &robot, &safety, dt);
+    prop_assert!(out.twist.is_finite());
+    match outcome {
+        SafetyOutcome::Nominal => prop_assert_eq!(out, nominal),
+        SafetyOutcome::Braked => prop_assert_eq!(out, limiter.limit(Twist::ZERO, &robot, dt)),
+        SafetyOutcome::Modified => {
+            // The limiter passes the filtered command unchanged.
+            let again = limiter.limit(out.twist, &robot, dt);
+            prop_assert!((again.wheels.left - out.wheels.left).abs() < 1e-9);
+            prop_assert!((again.wheels.right - out.wheels.right).abs() < 1e-9);
+        }
+        SafetyOutcome::Off => prop_assert!(false, "filter reported Off"),
+    }
+    if outcome != SafetyOutcome::Braked {
+        let (next, _) = drive(pose, prev, out.wheels, &robot, dt);
+        let p1 = next.offset_point(robot.a);
+        for piece in pieces.iter().filter(|pc| pc.distance(p) <= set.horizon()) {
+            let d1 = piece.distance(p1);
+            prop_assert!(
+                d1 - reach >= -1e-9,
+                "{piece:?}: barrier {} -> {} ({outcome:?})",
+                piece.distance(p) - reach,
+                d1 - reach
+            );
+        }
+    }
+    Ok(())
 }
 
 const NOBODY: [Neighbour; 0] = [];
@@ -84,55 +153,7 @@ proptest! {
         seed in 0u64..1_000_000, theta in -3.2f64..3.2, prev in wheels_strategy(),
         v in -1.0f64..1.0, w in -6.0f64..6.0, dt_i in 0usize..3,
     ) {
-        let dt = [0.001, 0.01, 0.05][dt_i];
-        let robot = robot();
-        let safety = SafetyParams::default();
-        let mut g = rng(seed);
-        let pose = Pose::new(0.0, 0.0, theta);
-        let frame = Frame::new(pose);
-        let p = frame.offset_point(robot.a);
-        let reach = reach_of(&robot, prev, dt);
-        let mut pieces = Vec::new();
-        let mut set = BoundarySet::empty(3.0);
-        for _ in 0..(seed % 12) {
-            let c = Vec2::new(uniform(&mut g, -2.5, 2.5), uniform(&mut g, -2.5, 2.5));
-            let piece = if uniform(&mut g, 0.0, 1.0) < 0.5 {
-                Piece::Circle { c, r: uniform(&mut g, 0.05, 1.0) }
-            } else {
-                let d = Vec2::new(uniform(&mut g, -1.5, 1.5), uniform(&mut g, -1.5, 1.5));
-                Piece::Segment { a: c, b: c + d }
-            };
-            // Only situations whose barriers hold now.
-            if piece.distance(p) < reach {
-                continue;
-            }
-            pieces.push(piece);
-            set.offer(piece.boundary(p));
-        }
-        let set = set.rotated(crate::vec2::e(-theta));
-        let limiter = DriveLimiter::with_wheels(prev);
-        let nominal = limiter.limit(Twist::new(v, w), &robot, dt);
-        let (out, outcome) = filter(nominal, &limiter, &input(&frame, reach, &set), &NOBODY[..], &robot, &safety, dt);
-        prop_assert!(out.twist.is_finite());
-        match outcome {
-            SafetyOutcome::Nominal => prop_assert_eq!(out, nominal),
-            SafetyOutcome::Braked => prop_assert_eq!(out, limiter.limit(Twist::ZERO, &robot, dt)),
-            SafetyOutcome::Modified => {
-                // The limiter passes the filtered command unchanged.
-                let again = limiter.limit(out.twist, &robot, dt);
-                prop_assert!((again.wheels.left - out.wheels.left).abs() < 1e-9);
-                prop_assert!((again.wheels.right - out.wheels.right).abs() < 1e-9);
-            }
-            SafetyOutcome::Off => prop_assert!(false, "filter reported Off"),
-        }
-        if outcome != SafetyOutcome::Braked {
-            let (next, _) = drive(pose, prev, out.wheels, &robot, dt);
-            let p1 = next.offset_point(robot.a);
-            for piece in pieces.iter().filter(|pc| pc.distance(p) <= set.horizon()) {
-                let d1 = piece.distance(p1);
-                prop_assert!(d1 - reach >= -1e-9, "{piece:?}: barrier {} -> {} ({outcome:?})", piece.distance(p) - reach, d1 - reach);
-            }
-        }
+        obstacle_case(seed, theta, prev, Twist::new(v, w), [0.001, 0.01, 0.05][dt_i])?;
     }
 
     /// Two robots that both run the filter, each taking half of their pair's barrier, keep it.
@@ -149,7 +170,8 @@ proptest! {
         let wheels = [w1, w2];
         let frames = poses.map(Frame::new);
         let pts = frames.map(|f| f.offset_point(robot.a));
-        let reach = [reach_of(&robot, w1, dt), reach_of(&robot, w2, dt)];
+        let reached = [reach_of(&robot, w1, dt), reach_of(&robot, w2, dt)];
+        let reach = reached.map(|r| r.total());
         let gap = (pts[1] - pts[0]).norm() - reach[0] - reach[1];
         prop_assume!(gap >= 0.0);
         let empty = BoundarySet::empty(3.0);
@@ -167,7 +189,7 @@ proptest! {
                 fleet_reach: reach[0].max(reach[1]),
                 velocity: vel[k],
                 fleet_speed: vel[0].norm().max(vel[1].norm()),
-                ..input(&frames[k], reach[k], &empty)
+                ..input(&frames[k], &reached[k], &empty)
             };
             let (out, outcome) = filter(nominal, &limiter, &fleet, &other[..], &robot, &safety, dt);
             braked |= outcome == SafetyOutcome::Braked;
@@ -202,7 +224,7 @@ fn full_speed_into_a_wall_stops_short() {
             set.offer(wall.boundary(p));
             let set = set.rotated(crate::vec2::e(-pose.theta));
             let nominal = limiter.limit(Twist::new(2.0, 0.0), &robot, dt);
-            let (out, _) = filter(nominal, &limiter, &input(&frame, reach, &set), &NOBODY[..], &robot, &safety, dt);
+            let (out, _) = filter(nominal, &limiter, &input(&frame, &reach, &set), &NOBODY[..], &robot, &safety, dt);
             limiter.commit(&out);
             pose = drive(pose, prev, out.wheels, &robot, dt).0;
             // Body clearance: the axle's distance to the wall minus R.
@@ -210,11 +232,13 @@ fn full_speed_into_a_wall_stops_short() {
             gap = gap.min(2.0 - pose.offset_point(robot.a).x);
         }
         assert!(min_gap > 0.0, "dt {dt}: body reached the wall ({min_gap})");
-        // It got close, not stuck far away: within the reach of a robot at rest plus 5 cm.
-        // It came close (P within the reach of a robot at full speed plus 5 cm), it was not held
-        // back far from the wall; oblique, it slid along.
-        let fast = Reach::new(&robot, &safety, robot.max_wheel_speed, 0.0, dt).total();
-        assert!(gap < fast + 0.05, "dt {dt}: P stayed {gap} from the wall (reach at full speed {fast})");
+        // It came close, it was not held back far from the wall: P within 5 cm of what the
+        // filter keeps at full speed (the reach, and the drift over gamma_d that keeps the
+        // barrier itself); oblique, it slid along.
+        let full = WheelSpeeds { left: robot.max_wheel_speed, right: robot.max_wheel_speed };
+        let fast = Reach::new(&robot, &safety, full, 0.0, dt);
+        let kept = fast.total() + fast.drift / (safety.gain * dt).min(1.0);
+        assert!(gap < kept + 0.05, "dt {dt}: P stayed {gap} from the wall (kept at full speed {kept})");
         if heading != 0.0 {
             assert!(pose.y > 3.0, "dt {dt}: did not slide along the wall: {pose:?}");
         }
@@ -234,8 +258,15 @@ fn nothing_near_leaves_the_command_alone() {
         let frame = Frame::new(pose);
         let empty = BoundarySet::empty(3.0);
         let far = [Neighbour { point: Vec2::new(2.9, 0.0), reach: 0.4, velocity: Vec2::zeros() }];
-        let (out, outcome) =
-            filter(nominal, &limiter, &input(&frame, 0.4, &empty), &far[..], &robot, &SafetyParams::default(), 0.05);
+        let (out, outcome) = filter(
+            nominal,
+            &limiter,
+            &input(&frame, &reach_of(&robot, prev, 0.05), &empty),
+            &far[..],
+            &robot,
+            &SafetyParams::default(),
+            0.05,
+        );
         assert_eq!((out, outcome), (nominal, SafetyOutcome::Nominal));
     }
 }
@@ -249,4 +280,13 @@ fn boundary_set_keeps_the_nearest_sorted() {
     let got: Vec<f64> = s.as_slice().iter().map(|b| b.distance).collect();
     assert_eq!(got, vec![0.5, 0.7, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5]);
     assert!(s.is_full() && s.horizon() == 3.5);
+}
+
+/// The case a random run found: a robot exactly on its barrier (1.7 um inside it) with its
+/// wheels still turning toward a segment crossed it by 38 um while they ramped down, before the
+/// filter asked for the drift.
+#[test]
+fn a_robot_on_its_barrier_does_not_cross_it_while_its_wheels_ramp() {
+    let prev = WheelSpeeds { left: -2.92766138811402, right: 2.0022235534594324 };
+    obstacle_case(809660, 2.6996399029579154, prev, Twist::ZERO, 0.01).unwrap();
 }
