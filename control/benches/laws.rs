@@ -158,7 +158,8 @@ fn safety_filter(c: &mut Criterion) {
         me: usize::MAX,
         frame: &frame,
         reach: 0.35,
-        drift: 2.5e-4,
+        // The drift only moves the half-planes' offsets; none keeps the QP's geometry here.
+        drift: 0.0,
         velocity: Vec2::zeros(),
         boundaries: &boundaries,
         fleet_reach: 0.35,
