@@ -145,8 +145,6 @@ pub struct RobotConfig {
     pub formation: Option<FormationConfig>,
     /// Its backend.
     pub hal: HalConfig,
-    /// How the vehicle answers its set-points (the simulator's model of it).
-    pub vehicle: VehicleModel,
 }
 
 /// A point on the WGS84 ellipsoid.

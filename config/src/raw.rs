@@ -131,6 +131,9 @@ pub struct RawNav {
     pub stall_time: Option<f64>,
     pub progress_step: Option<f64>,
     pub follower_max_point_speed: Option<f64>,
+    pub pace_near: Option<f64>,
+    pub pace_far: Option<f64>,
+    pub pace_floor: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -229,6 +229,24 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
         params.nav.progress_step = opt_pos(src, &c("nav", "progress_step"), n.progress_step, params.nav.progress_step)?;
         follower_speed =
             opt_pos(src, &c("nav", "follower_max_point_speed"), n.follower_max_point_speed, follower_speed)?;
+        params.nav.pace_near = opt_pos(src, &c("nav", "pace_near"), n.pace_near, params.nav.pace_near)?;
+        params.nav.pace_far = opt_pos(src, &c("nav", "pace_far"), n.pace_far, params.nav.pace_far)?;
+        params.nav.pace_floor = opt_pos(src, &c("nav", "pace_floor"), n.pace_floor, params.nav.pace_floor)?;
+        if params.nav.pace_far <= params.nav.pace_near {
+            return Err(src.invalid(
+                &c("nav", "pace_far"),
+                format!("pace_far ({}) must be beyond pace_near ({})", params.nav.pace_far, params.nav.pace_near),
+            ));
+        }
+        if params.nav.pace_floor > 1.0 {
+            return Err(src.invalid(
+                &c("nav", "pace_floor"),
+                format!(
+                    "pace_floor is a fraction of the leader's speed (0 to 1, 1: no pace law), got {}",
+                    params.nav.pace_floor
+                ),
+            ));
+        }
     }
     if let Some(f) = &raw.formation {
         let g = &mut params.formation;
@@ -774,13 +792,13 @@ pub(crate) fn config(
                 ),
             ));
         }
-        let vehicle = vehicle_model(
+        params.vehicle = vehicle_model(
             src,
             &with(&path, &[Seg::Key("vehicle")]),
             r.vehicle.as_ref().unwrap_or(&RawVehicle::default()),
             base_vehicle,
         )?;
-        robots.push(RobotConfig { id: r.id.clone(), role: r.role.into(), start, params, formation, hal, vehicle });
+        robots.push(RobotConfig { id: r.id.clone(), role: r.role.into(), start, params, formation, hal });
     }
     check_cycles(src, &robots)?;
     if let Some(p) = crate::slots::slot_problem(&robots, |i| robots[i].formation.map(|f| f.spec)) {

@@ -6,10 +6,11 @@
 use crate::automaton::{
     FollowerAutomaton, FollowerInput, FormationSpec, LeaderAutomaton, LeaderInput, LeaderView, Mode, StepOutput,
 };
-use crate::drive::{DriveCommand, DriveLimiter};
+use crate::drive::{DriveCommand, DriveLimiter, limit_point_speed};
 use crate::kinematics::{Frame, Pose, Twist};
 use crate::laws::LeaderState;
 use crate::laws::obstacle::ObstacleObs;
+use crate::pace::pace;
 use crate::params::Params;
 use crate::safety::neighbours::NeighbourGrid;
 use crate::safety::{BoundarySet, Neighbour, ReachModel, SafetyInput, SafetyOutcome, filter};
@@ -97,6 +98,8 @@ struct Slot {
     reach: ReachModel,
     automaton: Automaton,
     limiter: DriveLimiter,
+    /// What the safety filter did to its last command.
+    last_safety: SafetyOutcome,
 }
 
 /// The fleet's automata and limiters, stepped in leader-before-follower order.
@@ -112,6 +115,9 @@ pub struct FleetController {
     reaches: Vec<Option<Neighbour>>,
     /// Per robot: its measured pose with its heading this tick (None: no usable pose).
     frames: Vec<Option<Frame>>,
+    /// Per robot: the pace it keeps this tick ([`crate::pace`]; 1 but for leaders whose
+    /// followers are far from their slots).
+    paces: Vec<f64>,
     /// Some robot runs the safety filter (else the reaches and the grid are not computed).
     any_filter: bool,
     /// The largest reach of the fleet this tick, m.
@@ -141,6 +147,7 @@ impl FleetController {
                     }
                 },
                 limiter: DriveLimiter::new(),
+                last_safety: SafetyOutcome::Off,
             })
             .collect::<Vec<_>>();
         let mut leaders: Vec<usize> = setups
@@ -158,6 +165,7 @@ impl FleetController {
         let grid = NeighbourGrid::new(slots.len(), GRID_CELL);
         let reaches = vec![None; slots.len()];
         let frames = vec![None; slots.len()];
+        let paces = vec![1.0; slots.len()];
         let any_filter = slots.iter().any(|s| s.params.safety.enabled);
         Self {
             slots,
@@ -166,6 +174,7 @@ impl FleetController {
             views,
             reaches,
             frames,
+            paces,
             any_filter,
             fleet_reach: 0.0,
             fleet_speed: 0.0,
@@ -300,6 +309,7 @@ impl FleetController {
         }
         // The squares' maximum, then one root.
         self.fleet_speed = self.fleet_speed.sqrt();
+        self.update_paces();
         if self.any_filter {
             self.grid.rebuild(&self.reaches);
         }
@@ -312,20 +322,51 @@ impl FleetController {
         }
     }
 
+    /// Each leader's pace from its followers' slot errors in this tick's frames.
+    fn update_paces(&mut self) {
+        self.paces.fill(1.0);
+        for (i, slot) in self.slots.iter().enumerate() {
+            let (Automaton::Follower { automaton, leaders }, Some(me)) = (&slot.automaton, &self.frames[i]) else {
+                continue;
+            };
+            // A follower going round an obstacle (AVOID, SLIDE), stopped by its failsafe, or held
+            // back by its safety filter (another robot or an obstacle in its way) is not helped
+            // by a slower leader.
+            if automaton.mode() != Mode::Formation || slot.last_safety.intervened() {
+                continue;
+            }
+            let frame = |j: Option<usize>| j.and_then(|j| self.frames[j].as_ref());
+            let p = me.offset_point(slot.params.robot.a);
+            let Some(error) = automaton.slot_error(p, [frame(leaders[0]), frame(leaders[1])]) else { continue };
+            for &j in leaders.iter().flatten() {
+                if matches!(self.slots[j].automaton, Automaton::Leader(_)) {
+                    self.paces[j] = self.paces[j].min(pace(error, &self.slots[j].params.nav));
+                }
+            }
+        }
+    }
+
     /// Robot `i`'s automaton, law and drive limits for the tick begun by
     /// [`FleetController::begin_tick`] at `now`; `obs` is its own observation, `goals` its
     /// sub-goals.
     #[inline]
     pub fn step_robot(&mut self, i: usize, now: f64, dt: f64, obs: &Observation, goals: &[Vec2]) -> RobotCommand {
         // Field by field: the slot is borrowed mutably beside the others.
-        let world = Surroundings::of(&self.grid, &self.frames, &self.reaches, (self.fleet_reach, self.fleet_speed), i);
+        let world = Surroundings::of(
+            &self.grid,
+            &self.frames,
+            &self.reaches,
+            &self.paces,
+            (self.fleet_reach, self.fleet_speed),
+            i,
+        );
         self.slots[i].step(&self.views, &world, self.halted, now, dt, obs, goals)
     }
 
     /// Where the others are, as robot `i`'s safety filter needs it.
     #[inline]
     fn world(&self, i: usize) -> Surroundings<'_> {
-        Surroundings::of(&self.grid, &self.frames, &self.reaches, (self.fleet_reach, self.fleet_speed), i)
+        Surroundings::of(&self.grid, &self.frames, &self.reaches, &self.paces, (self.fleet_reach, self.fleet_speed), i)
     }
 
     /// What [`FleetController::step_robot`] would return now (with the leader views of the
@@ -348,6 +389,8 @@ struct Surroundings<'a> {
     index: usize,
     fleet_reach: f64,
     fleet_speed: f64,
+    /// The pace it keeps ([`crate::pace`]).
+    pace: f64,
 }
 
 impl<'a> Surroundings<'a> {
@@ -358,10 +401,12 @@ impl<'a> Surroundings<'a> {
         grid: &'a NeighbourGrid,
         frames: &[Option<Frame>],
         reaches: &[Option<Neighbour>],
+        paces: &[f64],
         fleet: (f64, f64),
         i: usize,
     ) -> Self {
-        Self { grid, frame: frames[i], me: reaches[i], index: i, fleet_reach: fleet.0, fleet_speed: fleet.1 }
+        let (me, frame, pace) = (reaches[i], frames[i], paces[i]);
+        Self { grid, frame, me, index: i, fleet_reach: fleet.0, fleet_speed: fleet.1, pace }
     }
 }
 
@@ -399,7 +444,12 @@ impl Slot {
                 automaton.step(&input, &self.params)
             }
         };
-        let wanted = if halted { Twist::default() } else { step.twist };
+        // Within the point-speed limit (direction kept), a leader keeps its followers' pace, and
+        // every robot keeps to what its vehicle can follow.
+        let robot = &self.params.robot;
+        let wanted = if halted { Twist::default() } else { limit_point_speed(step.twist, robot) };
+        let paced = Twist::new(wanted.v * world.pace, wanted.omega * world.pace);
+        let wanted = self.params.vehicle.followable(paced, robot.a, robot.max_point_speed);
         let nominal = self.limiter.limit(wanted, &self.params.robot, dt);
         let (drive, safety) = match (world.me, &world.frame) {
             (Some(me), Some(frame)) if self.params.safety.enabled && step.mode != Mode::Failsafe => {
@@ -418,6 +468,7 @@ impl Slot {
             _ => (nominal, SafetyOutcome::Off),
         };
         self.limiter.commit(&drive);
+        self.last_safety = safety;
         RobotCommand { drive, step: Some(step), safety }
     }
 }

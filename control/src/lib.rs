@@ -32,6 +32,7 @@ pub mod error;
 pub mod fleet;
 pub mod kinematics;
 pub mod laws;
+pub mod pace;
 pub mod params;
 pub mod safety;
 pub mod solve;

@@ -50,12 +50,29 @@ pub struct NavParams {
     pub progress_step: f64,
     /// ... within this many ticks has stalled (0: never).
     pub stall_ticks: u32,
+    /// The leader's pace ([`crate::pace`]): it drives at full pace while every follower is
+    /// within this distance of its slot, m ...
+    pub pace_near: f64,
+    /// ... and at `pace_floor` once one is this far, m ...
+    pub pace_far: f64,
+    /// ... the fraction of its commanded twist it then keeps (1: the pace law is off).
+    pub pace_floor: f64,
 }
 
 impl Default for NavParams {
     fn default() -> Self {
         // 20 s at the spec's 20 Hz; the configuration sets it from its rate.
-        Self { c1: 1.0, c2: 1.0, subgoal_distance: 0.20, arrive_tolerance: 0.05, progress_step: 0.1, stall_ticks: 400 }
+        Self {
+            c1: 1.0,
+            c2: 1.0,
+            subgoal_distance: 0.20,
+            arrive_tolerance: 0.05,
+            progress_step: 0.1,
+            stall_ticks: 400,
+            pace_near: 0.2,
+            pace_far: 1.0,
+            pace_floor: 0.25,
+        }
     }
 }
 
@@ -212,6 +229,9 @@ pub struct Params {
     pub obstacle: ObstacleParams,
     /// Sliding mode.
     pub slide: SlideParams,
+    /// How the vehicle answers its set-points: the simulator runs it, the controller keeps to
+    /// what it can follow ([`crate::vehicle::VehicleModel::heading_bandwidth`]).
+    pub vehicle: crate::vehicle::VehicleModel,
     /// Failsafe timing.
     pub failsafe: FailsafeParams,
     /// The safety filter.

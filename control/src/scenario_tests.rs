@@ -364,6 +364,9 @@ fn fleet_run(center: Vec2, radius: f64, kind: AutomatonKind, duration: f64) -> F
     let mut lp = leader_params();
     lp.robot.max_point_speed = 0.3;
     lp.automaton = kind;
+    // The paper's leader, which does not wait for its followers: these runs compare the
+    // automata of a follower passing an obstacle at the leader's full speed.
+    lp.nav.pace_floor = 1.0;
     let mut fp = follower_params();
     fp.automaton = kind;
     let slots = [

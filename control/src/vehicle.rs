@@ -45,6 +45,36 @@ impl VehicleModel {
     pub fn is_ideal(&self) -> bool {
         *self == Self::IDEAL
     }
+
+    /// The fastest heading loop this vehicle follows, rad/s: half the inverse of its yaw lag
+    /// (the transport delay plus the turn time constant); infinite for a vehicle without lag.
+    pub fn heading_bandwidth(&self) -> f64 {
+        let lag = self.delay + self.turn_time_constant;
+        if lag > 0.0 { 0.5 / lag } else { f64::INFINITY }
+    }
+
+    /// The command a law's `twist` becomes so that this vehicle can follow it, for a robot whose
+    /// offset point is `a` ahead of its axle and may move at most `max_point_speed`.
+    ///
+    /// Through the offset point the heading turns toward P's commanded velocity `q` at the rate
+    /// `|q| / a`: 4 rad/s at 0.4 m/s with `a = 0.1 m`, faster than a vehicle with a 0.1 s delay
+    /// and a 0.1 s yaw lag follows (its heading overshoots and oscillates: issue 18). The lateral
+    /// part of `q` (`a omega`) is therefore scaled so that this rate stays within
+    /// [`VehicleModel::heading_bandwidth`]: `omega' = omega min(1, a w_c / min(|q|,
+    /// vP_max))`, and `omega'` is held within the vehicle's turn-rate cap. The forward speed is
+    /// unchanged; the ideal vehicle's command is unchanged.
+    #[inline]
+    pub fn followable(&self, twist: Twist, a: f64, max_point_speed: f64) -> Twist {
+        let mut omega = twist.omega;
+        let bandwidth = self.heading_bandwidth();
+        if bandwidth.is_finite() {
+            let speed = twist.v.hypot(a * omega).min(max_point_speed);
+            if speed > a * bandwidth {
+                omega *= a * bandwidth / speed;
+            }
+        }
+        Twist::new(twist.v, omega.clamp(-self.max_turn_rate, self.max_turn_rate))
+    }
 }
 
 impl Default for VehicleModel {
@@ -99,6 +129,22 @@ impl VehicleState {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn commands_keep_to_the_heading_bandwidth_and_the_turn_cap() {
+        let ideal = VehicleModel::IDEAL;
+        let t = Twist::new(0.4, 4.0);
+        assert_eq!(ideal.followable(t, 0.1, 0.4), t, "the ideal vehicle's command is the law's");
+        let rover = VehicleModel { delay: 0.1, turn_time_constant: 0.1, max_turn_rate: 2.06, ..VehicleModel::IDEAL };
+        assert!((rover.heading_bandwidth() - 2.5).abs() < 1e-12);
+        // At full point speed the heading may turn at 2.5 rad/s: a omega at most 0.25 m/s.
+        let u = rover.followable(Twist::new(0.3, 2.0), 0.1, 0.4);
+        assert!((u.v - 0.3).abs() < 1e-15 && (u.omega - 2.0 * 0.25 / 0.3606).abs() < 1e-3, "{u:?}");
+        // Slow commands are the law's; a fast turn is held at the vehicle's cap.
+        assert_eq!(rover.followable(Twist::new(0.1, 1.0), 0.1, 0.4), Twist::new(0.1, 1.0));
+        assert_eq!(rover.followable(Twist::new(0.0, 3.0), 0.1, 0.4).omega, 2.06);
+        assert_eq!(rover.followable(Twist::new(0.0, -3.0), 0.1, 0.4).omega, -2.06);
+    }
 
     const H: f64 = 0.001;
 

@@ -138,9 +138,9 @@ impl SimWorld {
                     pose,
                     wheels: WheelSpeeds::default(),
                     command: WheelSpeeds::default(),
-                    vehicle: r.vehicle,
+                    vehicle: r.params.vehicle,
                     response: VehicleState::default(),
-                    in_transit: VecDeque::with_capacity((r.vehicle.delay / cfg.sim.step).ceil() as usize + 2),
+                    in_transit: VecDeque::with_capacity((r.params.vehicle.delay / cfg.sim.step).ceil() as usize + 2),
                     delayed: Twist::default(),
                     history: VecDeque::with_capacity(history_len + 1),
                     contact: None,
@@ -402,7 +402,7 @@ mod tests {
     #[test]
     fn a_vehicle_model_delays_lags_and_caps_the_response() {
         let mut cfg = demo();
-        cfg.robots[0].vehicle =
+        cfg.robots[0].params.vehicle =
             VehicleModel { delay: 0.2, speed_time_constant: 0.5, max_turn_rate: 0.5, ..VehicleModel::IDEAL };
         let mut w = SimWorld::new(&cfg).unwrap();
         let p = cfg.robots[0].params.robot;
@@ -417,7 +417,7 @@ mod tests {
         let u = w.true_twist(0);
         assert!((u.v - 0.4).abs() < 0.01 && (u.omega - 0.5).abs() < 1e-9, "turns at the vehicle's cap: {u:?}");
         // The other robots keep the ideal response.
-        assert_eq!(cfg.robots[1].vehicle, VehicleModel::IDEAL);
+        assert_eq!(cfg.robots[1].params.vehicle, VehicleModel::IDEAL);
     }
 
     #[test]

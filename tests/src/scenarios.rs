@@ -138,3 +138,54 @@ fn same_seed_gives_identical_metrics() {
     assert_eq!(a, go(5));
     assert_ne!(a, go(6), "a different seed should change the noisy run");
 }
+
+/// What a corner did to one follower: from the trace of `rover-corner` (the corner is the
+/// first time the leader is 0.5 m short of the north leg's end).
+struct Corner {
+    /// Largest slot error on the straight leg before it (from 15 s to 2 s before), m.
+    straight_max: f64,
+    /// Largest slot error after it, m.
+    peak: f64,
+    /// From the corner to the last time the error was 0.2 m or more, s.
+    settle: f64,
+    /// Sign changes of the follower's yaw rate (beyond 0.1 rad/s) within 30 s after it.
+    reversals: usize,
+}
+
+fn corner_of(r: &RunResult) -> Corner {
+    let at = r.trace.iter().find(|t| t.robot == 0 && t.y >= 22.5).expect("the leader reached the corner").time;
+    let tail: Vec<_> = r.trace.iter().filter(|t| t.robot == 1).collect();
+    let straight_max =
+        tail.iter().filter(|t| t.time > at - 15.0 && t.time < at - 2.0).map(|t| t.formation_error).fold(0.0, f64::max);
+    let after: Vec<_> = tail.iter().filter(|t| t.time >= at).collect();
+    let peak = after.iter().map(|t| t.formation_error).fold(0.0, f64::max);
+    let settle = after.iter().filter(|t| t.formation_error >= 0.2).map(|t| t.time - at).fold(0.0, f64::max);
+    let signs: Vec<f64> =
+        after.iter().filter(|t| t.time < at + 30.0 && t.omega.abs() > 0.1).map(|t| t.omega.signum()).collect();
+    let reversals = signs.windows(2).filter(|w| w[0] != w[1]).count();
+    Corner { straight_max, peak, settle, reversals }
+}
+
+/// Issue 18: a leader and an l-psi follower on ArduPilot-Rover-like vehicles (delay, lags, the
+/// vehicle's turn-rate cap) take a 90 degree corner and re-form within 8 s with at most one yaw
+/// reversal, slot straight behind and at 120 degrees; straight legs stay within 1 cm.
+#[test]
+fn rover_corner_re_forms_within_8_s_without_yaw_oscillation() {
+    let base = formation_config::load_file(&scenario("rover-corner")).unwrap_or_else(|e| panic!("{e}"));
+    for psi_d in [std::f64::consts::PI, 2.0 * std::f64::consts::PI / 3.0] {
+        let mut cfg = base.clone();
+        let f = cfg.robots[1].formation.as_mut().unwrap();
+        f.spec = formation_control::automaton::FormationSpec::LPsi(formation_control::laws::lpsi::LPsiSlot {
+            l_d: 2.0,
+            psi_d,
+        });
+        let r = run_scenario(&cfg, &RunOptions::default(), |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+        assert!(r.metrics.goal_reached, "psi_d {psi_d}: did not arrive");
+        assert_no_collision("rover-corner", &r);
+        let c = corner_of(&r);
+        assert!(c.straight_max < 0.01, "psi_d {psi_d}: straight-leg error {} m", c.straight_max);
+        assert!(c.settle <= 8.0, "psi_d {psi_d}: settled after {} s (peak {} m)", c.settle, c.peak);
+        assert!(c.reversals <= 1, "psi_d {psi_d}: {} yaw reversals", c.reversals);
+        assert!(c.peak < 2.5, "psi_d {psi_d}: peak error {} m", c.peak);
+    }
+}

@@ -3,7 +3,7 @@
 use super::guard_table::{AvoidMemory, ObstacleView, Phase, next_phase};
 use super::{Mode, StepOutput, fresh, transition};
 use crate::error::ControlError;
-use crate::kinematics::{Frame, Twist, integrate};
+use crate::kinematics::{Frame, Pose, Twist, integrate};
 use crate::laws::ll::{LlSlot, ll_control_frames};
 use crate::laws::lpsi::{LPsiMemory, LPsiSlot, LPsiTarget, lpsi_point_velocity_frames};
 use crate::laws::obstacle::{AvoidReference, ObstacleObs, avoid};
@@ -36,6 +36,15 @@ impl FormationSpec {
             FormationSpec::LPsi(s) => s.l_d,
             FormationSpec::Ll(s) => s.l13_d,
         }
+    }
+
+    /// How far a follower whose offset point is at `p` is from its slot, given its leaders'
+    /// poses, m: for l-psi the distance from P to the slot point `p_L + l_d e(theta_L + psi_d)`,
+    /// for l-l the norm of the two distance errors. None without the leaders it needs.
+    pub fn slot_error(&self, p: Vec2, leaders: [Option<&Pose>; 2]) -> Option<f64> {
+        let frames = leaders.map(|l| l.map(|l| Frame::new(*l)));
+        let target = lpsi_target(self);
+        slot_error(self, target.as_ref(), p, [frames[0].as_ref(), frames[1].as_ref()])
     }
 }
 
@@ -131,6 +140,12 @@ impl FollowerAutomaton {
     /// The formation this follower keeps.
     pub fn spec(&self) -> FormationSpec {
         self.spec
+    }
+
+    /// [`FormationSpec::slot_error`] from the leaders' frames (no trigonometry).
+    #[inline]
+    pub fn slot_error(&self, p: Vec2, leaders: [Option<&Frame>; 2]) -> Option<f64> {
+        slot_error(&self.spec, self.lpsi_target.as_ref(), p, leaders)
     }
 
     /// Changes the slot at run time (the automaton's mode is kept).
@@ -292,6 +307,24 @@ impl FollowerAutomaton {
     }
 }
 
+/// [`FormationSpec::slot_error`] from the leaders' frames, with the l-psi slot's unit vector.
+fn slot_error(spec: &FormationSpec, target: Option<&LPsiTarget>, p: Vec2, leaders: [Option<&Frame>; 2]) -> Option<f64> {
+    match (spec, target, leaders) {
+        (FormationSpec::LPsi(_), Some(t), [Some(l), _]) => {
+            // e(theta_L + psi_d) = e(theta_L) rotated by e(psi_d).
+            let (h, u) = (l.heading, t.psi_d_unit);
+            let slot = l.origin() + t.l_d * Vec2::new(h.x * u.x - h.y * u.y, h.y * u.x + h.x * u.y);
+            Some((slot - p).norm())
+        }
+        (FormationSpec::Ll(s), _, [Some(l1), Some(l2)]) => {
+            let e1 = (p - l1.origin()).norm() - s.l13_d;
+            let e2 = (p - l2.origin()).norm() - s.l23_d;
+            Some(e1.hypot(e2))
+        }
+        _ => None,
+    }
+}
+
 fn lpsi_target(spec: &FormationSpec) -> Option<LPsiTarget> {
     match spec {
         FormationSpec::LPsi(slot) => Some(LPsiTarget::new(slot)),
@@ -312,4 +345,28 @@ fn validate(input: &FollowerInput, need: usize) -> Option<ControlError> {
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn slot_error_is_the_distance_to_the_slot_point_from_poses_and_frames_alike() {
+        let leader = Pose::new(1.0, 2.0, 0.7);
+        let spec = FormationSpec::LPsi(LPsiSlot { l_d: 2.0, psi_d: 2.5 });
+        let slot = leader.origin() + 2.0 * crate::vec2::e(0.7 + 2.5);
+        let f = FollowerAutomaton::in_formation(spec);
+        let lf = Frame::new(leader);
+        for off in [Vec2::zeros(), Vec2::new(0.3, -0.4)] {
+            let by_pose = spec.slot_error(slot + off, [Some(&leader), None]).unwrap();
+            let by_frame = f.slot_error(slot + off, [Some(&lf), None]).unwrap();
+            assert!((by_pose - off.norm()).abs() < 1e-12 && (by_frame - by_pose).abs() < 1e-12);
+        }
+        let ll = FormationSpec::Ll(LlSlot { l13_d: 1.0, l23_d: 2.0 });
+        let (l1, l2) = (Pose::new(0.0, 0.0, 0.0), Pose::new(3.0, 0.0, 0.0));
+        let e = ll.slot_error(Vec2::new(0.0, 4.0), [Some(&l1), Some(&l2)]).unwrap();
+        assert!((e - 3.0f64.hypot(3.0)).abs() < 1e-12, "{e}");
+        assert_eq!(ll.slot_error(Vec2::zeros(), [Some(&l1), None]), None, "l-l needs both leaders");
+    }
 }

@@ -1,8 +1,6 @@
 //! `metrics.json`: what a scenario run measured, in SI units.
 
 use formation_config::Config;
-use formation_control::automaton::FormationSpec;
-use formation_control::vec2::e;
 use formation_sim::SimWorld;
 use serde::Serialize;
 
@@ -81,18 +79,7 @@ pub struct Metrics {
 /// and its slot point `p_L + l_d e(theta_L + psi_d)`; for l-l the norm of the two distance errors.
 pub fn formation_error(cfg: &Config, world: &SimWorld, i: usize) -> f64 {
     let Some(f) = cfg.robots[i].formation else { return 0.0 };
-    let a = cfg.robots[i].params.robot.a;
-    let p = world.true_pose(i).offset_point(a);
-    match (f.spec, f.leaders) {
-        (FormationSpec::LPsi(s), [Some(l), _]) => {
-            let lp = world.true_pose(l);
-            (lp.origin() + s.l_d * e(lp.theta + s.psi_d) - p).norm()
-        }
-        (FormationSpec::Ll(s), [Some(l1), Some(l2)]) => {
-            let e1 = (p - world.true_pose(l1).origin()).norm() - s.l13_d;
-            let e2 = (p - world.true_pose(l2).origin()).norm() - s.l23_d;
-            (e1 * e1 + e2 * e2).sqrt()
-        }
-        _ => 0.0,
-    }
+    let p = world.true_pose(i).offset_point(cfg.robots[i].params.robot.a);
+    let poses = f.leaders.map(|l| l.map(|l| world.true_pose(l)));
+    f.spec.slot_error(p, [poses[0].as_ref(), poses[1].as_ref()]).unwrap_or(0.0)
 }
