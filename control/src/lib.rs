@@ -30,6 +30,7 @@ pub mod chatter;
 pub mod drive;
 pub mod error;
 pub mod fleet;
+pub mod identify;
 pub mod kinematics;
 pub mod laws;
 pub mod pace;

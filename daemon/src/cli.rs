@@ -106,6 +106,20 @@ pub enum Command {
         /// Do not serve MAVLink goals.
         #[arg(long)]
         no_goal_server: bool,
+        /// Record every set-point the HAL sends and every (v, omega) the robots report to this
+        /// CSV file, for `formationd identify`.
+        #[arg(long)]
+        record_response: Option<PathBuf>,
+    },
+    /// Fit each robot's vehicle model to a set-point / response log (`run --record-response`)
+    /// and print it as the robot's `[robots.vehicle]` table.
+    Identify {
+        /// The log (CSV: time_s,robot,kind,v_mps,w_radps).
+        #[arg(long)]
+        log: PathBuf,
+        /// Only this robot.
+        #[arg(long)]
+        robot: Option<String>,
     },
     /// Plan a path on a map file with the Voronoi roadmap and A*; print it as JSON.
     Plan {
@@ -259,6 +273,13 @@ pub enum Command {
         /// come) and write its percentiles here as JSON at exit (for timing runs).
         #[arg(long)]
         round_trip_json: Option<PathBuf>,
+        /// Record every set-point sent and every (v, omega) reported to this CSV file, for
+        /// `formationd identify`.
+        #[arg(long)]
+        record_response: Option<PathBuf>,
+        /// Append to the recording instead of replacing it (a restarted HAL process).
+        #[arg(long, hide = true, requires = "record_response")]
+        record_append: bool,
     },
 }
 
@@ -355,7 +376,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 crate::sweep::report::SweepOptions { count, seed, base, jobs, followers, noise, save_failures };
             crate::sweep::cmd::run(&options, &out)
         }
-        Command::Run { config, no_hal, duration, no_goal_server } => {
+        Command::Run { config, no_hal, duration, no_goal_server, record_response } => {
             let cfg = match load_config(config.as_deref()) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
@@ -370,9 +391,14 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 exit_after_arrival: demo.then_some(3.0),
                 duration,
                 goal_server: !no_goal_server,
+                record_response,
             };
             let outcome = crate::run_cmd::run(&cfg, args)?;
             println!("{}", outcome.summary);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Identify { log, robot } => {
+            crate::identify_cmd::run(&log, robot.as_deref())?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Plan { map, from, to, clearance, svg } => {
@@ -487,12 +513,13 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             crate::ping_cmd::echo(&tag, seconds)?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Hal { config, robots, duration, round_trip_json } => {
+        Command::Hal { config, robots, duration, round_trip_json, record_response, record_append } => {
             let cfg = match load_config(config.as_deref()) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
             };
-            crate::run_cmd::hal(&cfg, &robots, duration, round_trip_json.as_deref())?;
+            let record = record_response.as_deref().map(|p| (p, record_append));
+            crate::run_cmd::hal(&cfg, &robots, duration, round_trip_json.as_deref(), record)?;
             Ok(ExitCode::SUCCESS)
         }
     }

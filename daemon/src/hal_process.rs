@@ -27,6 +27,8 @@ const STOP_GRACE: Duration = Duration::from_secs(5);
 #[derive(Debug)]
 pub struct HalProcess {
     config: PathBuf,
+    /// The set-point / response log the HAL records (`formationd hal --record-response`).
+    record: Option<PathBuf>,
     child: Option<Child>,
     /// When a HAL that exited is started again (monotonic ns).
     restart_at: Option<u64>,
@@ -35,8 +37,9 @@ pub struct HalProcess {
 
 impl HalProcess {
     /// Starts `formationd hal --config config` as a child of this process.
-    pub fn spawn(config: &Path) -> Result<Self> {
-        let mut p = Self { config: config.to_path_buf(), child: None, restart_at: None, restarts: 0 };
+    pub fn spawn(config: &Path, record: Option<&Path>) -> Result<Self> {
+        let record = record.map(Path::to_path_buf);
+        let mut p = Self { config: config.to_path_buf(), record, child: None, restart_at: None, restarts: 0 };
         p.start()?;
         Ok(p)
     }
@@ -55,10 +58,15 @@ impl HalProcess {
         let exe = std::env::current_exe().context("locating the formationd binary for the HAL process")?;
         let parent = std::process::id();
         let mut cmd = Command::new(exe);
-        cmd.arg("hal")
-            .arg("--config")
-            .arg(&self.config)
-            .stdin(Stdio::null())
+        cmd.arg("hal").arg("--config").arg(&self.config);
+        if let Some(r) = &self.record {
+            // A restarted HAL goes on with the same log.
+            cmd.arg("--record-response").arg(r);
+            if self.restarts > 0 {
+                cmd.arg("--record-append");
+            }
+        }
+        cmd.stdin(Stdio::null())
             // systemd's notifications and watchdog belong to the loop (NotifyAccess=main).
             .env_remove("NOTIFY_SOCKET")
             .env_remove("WATCHDOG_USEC")

@@ -275,6 +275,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
             exit_after_arrival: None,
             duration: Some(duration),
             goal_server: false,
+            record_response: None,
         },
     );
     stop_child(&mut child);

@@ -9,6 +9,7 @@ pub mod check_config;
 pub mod cli;
 pub mod goal_server;
 pub mod hal_process;
+pub mod identify_cmd;
 pub mod jitter_cmd;
 pub mod logging;
 pub mod mavbench_cmd;

@@ -19,6 +19,7 @@ use formation_hal::channels::Channels;
 use formation_hal::clock::{now_ns, secs_to_ns};
 use formation_hal::mavlink::MavlinkBackend;
 use formation_hal::ports::HalPorts;
+use formation_hal::record::{Recorded, ResponseRecorder};
 use formation_sim::SimBackend;
 use std::path::Path;
 use std::sync::Arc;
@@ -38,6 +39,8 @@ pub struct RunArgs {
     pub duration: Option<f64>,
     /// Serve MAVLink goals on `[goal_server] url`.
     pub goal_server: bool,
+    /// Record the HAL's set-points and the robots' responses to this CSV file.
+    pub record_response: Option<std::path::PathBuf>,
 }
 
 /// The flag SIGTERM and SIGINT set.
@@ -53,14 +56,14 @@ pub fn termination_flag() -> Result<Arc<AtomicBool>> {
 /// process's HAL ports (so either channel layout works with mixed backends).
 struct Bridges {
     ports: HalPorts,
-    sim: Option<(Bridge<SimBackend>, Vec<String>)>,
-    mavlink: Option<(Bridge<MavlinkBackend>, Vec<String>)>,
+    sim: Option<(Bridge<Recorded<SimBackend>>, Vec<String>)>,
+    mavlink: Option<(Bridge<Recorded<MavlinkBackend>>, Vec<String>)>,
 }
 
 impl Bridges {
     /// Bridges for `robots` of `cfg`: the simulated ones in one world, the MAVLink ones behind
-    /// their links (our system id is the goal server's).
-    fn open(cfg: &Config, channels: &Channels, robots: &[usize]) -> Result<Self> {
+    /// their links (our system id is the goal server's), recorded into `recorder` if given.
+    fn open(cfg: &Config, channels: &Channels, robots: &[usize], recorder: Option<&ResponseRecorder>) -> Result<Self> {
         let timeout = secs_to_ns(cfg.control.command_timeout);
         let fleet_ids: Vec<&str> = cfg.robots.iter().map(|r| r.id.as_str()).collect();
         let ports = HalPorts::open(channels, cfg.control.channel_layout, &fleet_ids, robots)
@@ -72,6 +75,7 @@ impl Bridges {
             None
         } else {
             let backend = SimBackend::new(cfg, Some(&sim)).context("starting the simulated backend")?;
+            let backend = Recorded::new(backend, sim.clone(), recorder.and_then(ResponseRecorder::handle));
             Some((Bridge::new(backend, &sim, timeout), ids(&sim)))
         };
         let mavlink = if mav.is_empty() {
@@ -79,6 +83,7 @@ impl Bridges {
         } else {
             let backend = MavlinkBackend::from_config(cfg, &mav, cfg.goal_server.hal_system_id)
                 .context("starting the MAVLink backend")?;
+            let backend = Recorded::new(backend, mav.clone(), recorder.and_then(ResponseRecorder::handle));
             Some((Bridge::new(backend, &mav, timeout), ids(&mav)))
         };
         Ok(Self { ports, sim, mavlink })
@@ -166,12 +171,20 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     // With MAVLink robots the HAL is a child process that outlives a crash of this loop.
     let has_mavlink = cfg.robots.iter().any(|r| matches!(r.hal, HalConfig::Mavlink(_)));
     let mut hal_process = match (&args.config_path, args.no_hal, has_mavlink) {
-        (Some(path), false, true) => Some(HalProcess::spawn(path)?),
+        (Some(path), false, true) => Some(HalProcess::spawn(path, args.record_response.as_deref())?),
         (None, false, true) => anyhow::bail!("MAVLink robots need a configuration file (--config) for the HAL process"),
         _ => None,
     };
     let external_hal = args.no_hal || hal_process.is_some();
-    let mut bridge = if external_hal { None } else { Some(Bridges::open(cfg, &channels, &all)?) };
+    if args.no_hal && args.record_response.is_some() {
+        anyhow::bail!("--record-response records in the HAL: with --no-hal, give it to `formationd hal`");
+    }
+    // The log of an in-process HAL (a HAL process keeps its own).
+    let recorder = match (&args.record_response, external_hal) {
+        (Some(path), false) => Some(ResponseRecorder::create(path, robot_names(cfg), false)?),
+        _ => None,
+    };
+    let mut bridge = if external_hal { None } else { Some(Bridges::open(cfg, &channels, &all, recorder.as_ref())?) };
     let (tx, rx) = ring();
     let logger = spawn_logger(rx, cfg.robots.iter().map(|r| r.id.clone()).collect());
     let health = LoopHealth::new(cfg.robots.len());
@@ -286,6 +299,8 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         // After the zero commands: the HAL stops every robot again on its way out.
         h.stop();
     }
+    drop(bridge);
+    finish_recording(recorder, args.record_response.as_deref());
     watchdog.stop();
     server_stop.store(true, Ordering::Relaxed);
     if let Some(s) = server
@@ -368,7 +383,13 @@ fn summary(cfg: &Config, control: &ControlLoop, skipped: u64) -> String {
 /// Runs a HAL bridge for `robots` (all when empty) until a signal. With `round_trip_json`, it
 /// also measures the state-to-command round trip after each step (spinning until the commands
 /// come, at most until the next deadline) and writes the percentiles there at exit.
-pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>, round_trip_json: Option<&Path>) -> Result<()> {
+pub fn hal(
+    cfg: &Config,
+    robot_ids: &[String],
+    duration: Option<f64>,
+    round_trip_json: Option<&Path>,
+    record: Option<(&Path, bool)>,
+) -> Result<()> {
     let robots: Vec<usize> = if robot_ids.is_empty() {
         (0..cfg.robots.len()).collect()
     } else {
@@ -381,7 +402,11 @@ pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>, round_trip
     let channels = Channels::open(&cfg.fleet_name, &format!("formationd-hal-{}", std::process::id()))
         .context("opening the iceoryx2 node")?;
     let ids: Vec<&str> = robots.iter().map(|&i| cfg.robots[i].id.as_str()).collect();
-    let mut bridge = Bridges::open(cfg, &channels, &robots)?;
+    let recorder = match record {
+        Some((path, append)) => Some(ResponseRecorder::create(path, robot_names(cfg), append)?),
+        None => None,
+    };
+    let mut bridge = Bridges::open(cfg, &channels, &robots, recorder.as_ref())?;
     systemd::ready(&format!("HAL bridge for {} robots", ids.len()));
     tracing::info!(robots = ?ids, "HAL bridge running; Ctrl-C stops");
     let period = secs_to_ns(cfg.control.period());
@@ -406,9 +431,29 @@ pub fn hal(cfg: &Config, robot_ids: &[String], duration: Option<f64>, round_trip
     systemd::stopping();
     bridge.stop_all();
     tracing::info!("HAL bridge stopped; robots commanded to zero");
+    drop(bridge);
+    finish_recording(recorder, record.map(|r| r.0));
     if let (Some(path), Some(r)) = (round_trip_json, round_trips) {
         std::fs::write(path, serde_json::to_string_pretty(&r.report())? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
+}
+
+/// The fleet's robot ids, in configuration order (the recording's robot column).
+fn robot_names(cfg: &Config) -> Vec<String> {
+    cfg.robots.iter().map(|r| r.id.clone()).collect()
+}
+
+/// Closes a set-point / response log (after its backends are gone) and says how it went.
+fn finish_recording(recorder: Option<ResponseRecorder>, path: Option<&Path>) {
+    let (Some(r), Some(path)) = (recorder, path) else { return };
+    match r.finish() {
+        Ok(s) if s.dropped > 0 => tracing::warn!(
+            path = %path.display(), rows = s.rows, dropped = s.dropped,
+            "set-point / response log written, but rows were dropped (the writer fell behind)"
+        ),
+        Ok(s) => tracing::info!(path = %path.display(), rows = s.rows, "set-point / response log written"),
+        Err(e) => tracing::error!(error = %e, "the set-point / response log is incomplete"),
+    }
 }

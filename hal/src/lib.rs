@@ -20,5 +20,6 @@ pub mod geo;
 pub mod mavlink;
 pub mod ports;
 pub mod prefetch;
+pub mod record;
 pub mod services;
 pub mod wire;

@@ -217,3 +217,52 @@ fn check_config_makes_every_check_run_makes() {
         }
     }
 }
+
+/// Issue 18: `run --record-response` logs what the HAL sent and what the rovers did, and
+/// `identify` fits the vehicle model back from that log: here the simulated rover-corner
+/// vehicles (delay 0.1 s, speed lag 0.6 s, yaw lag 0.1 s with damping 0.6, cap 2.06 rad/s),
+/// driven in real time through the whole loop and HAL on a short route with two corners.
+#[test]
+fn a_recorded_run_identifies_the_vehicle_it_drove() {
+    let dir = std::env::temp_dir().join(format!("formation-identify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let base = std::fs::read_to_string(scenario("rover-corner")).unwrap();
+    let short = base.replace("goals = [[3.0, 23.0], [23.0, 23.0]]", "goals = [[3.0, 4.5], [4.5, 4.5], [4.5, 6.0]]");
+    assert_ne!(short, base, "the route of rover-corner changed; update this test");
+    let config = dir.join("short-corners.toml");
+    std::fs::write(&config, short).unwrap();
+    let log = dir.join("response.csv");
+    let (code, out, err) = run(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--duration",
+        "8",
+        "--no-goal-server",
+        "--record-response",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}{err}");
+    let (code, fit, err) = run(&["identify", "--log", log.to_str().unwrap(), "--robot", "leader"]);
+    assert_eq!(code, 0, "{fit}{err}");
+    let value = |key: &str| -> f64 {
+        let line = fit.lines().find(|l| l.starts_with(&format!("{key} = "))).unwrap_or_else(|| panic!("{key}: {fit}"));
+        line.split(" = ").nth(1).unwrap().parse().unwrap()
+    };
+    for (key, truth, tolerance) in [
+        ("delay", 0.1, 0.03),
+        ("speed_time_constant", 0.6, 0.1),
+        ("turn_time_constant", 0.1, 0.03),
+        ("turn_damping", 0.6, 0.1),
+    ] {
+        assert!((value(key) - truth).abs() <= tolerance, "{key} = {} (true {truth}):\n{fit}", value(key));
+    }
+    // A cap is what the log showed, never more than the vehicle's.
+    assert!(value("max_turn_rate") <= 2.07, "{fit}");
+    assert!(fit.contains("id = \"leader\"") && !fit.contains("id = \"tail\""), "{fit}");
+    // Bad input is a clear error.
+    std::fs::write(dir.join("bad.csv"), "time_s,robot,kind,v_mps,w_radps\n0.0,leader,sent,0,0\n").unwrap();
+    let (code, _, err) = run(&["identify", "--log", dir.join("bad.csv").to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(err.contains("bad.csv:2") && err.contains("kind `sent`"), "{err}");
+}
