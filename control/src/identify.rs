@@ -4,8 +4,9 @@
 //! The log is what the HAL sent (set-points `(v, omega)`, each held until the next) and what
 //! the vehicle reported (its measured `(v, omega)`), on one clock. The fit:
 //! - the caps (`max_turn_rate`, `max_accel`, `max_turn_accel`) are the largest values the
-//!   response showed (lower bounds of the true caps; a cap the log never reached stays
-//!   infinite);
+//!   response showed, kept only where the log shows a cap at work: the commanded turn rate
+//!   went 10 % beyond the largest one measured, or the fit without the acceleration cap is 10 %
+//!   worse; any other cap stays infinite (unknown);
 //! - the transport delay and the speed time constant minimise the RMS error of the simulated
 //!   forward speed (the model of [`VehicleState::step`] driven by the set-points) against the
 //!   measured one: a grid over the delay (0 to 1 s) and the time constant (0 to 3 s), then a
@@ -14,7 +15,9 @@
 //!   rate in the same way (0 to 1 s, damping 0.2 to 2).
 //!
 //! A response that never moved (no forward-speed change, or no turn) leaves that part
-//! unidentified: it is reported, not guessed.
+//! unidentified: it is reported, not guessed. Over a gap of more than a second in the log the
+//! simulation starts again from the measured response, so the fit's cost follows the logged
+//! time, not the clock's span.
 
 use crate::kinematics::Twist;
 use crate::vehicle::{VehicleModel, VehicleState};
@@ -63,6 +66,9 @@ pub enum IdentifyError {
 const STEP: f64 = 0.005;
 /// A response whose speed (or yaw rate) varies less than this (m/s or rad/s) identifies nothing.
 const MIN_EXCITATION: f64 = 0.05;
+/// Over a gap of the log longer than this the simulation restarts from the measured response
+/// (the vehicle did something the log does not show), s.
+const MAX_GAP: f64 = 1.0;
 
 /// Fits a model to `setpoints` and `responses` (each in time order).
 pub fn identify(setpoints: &[Sample], responses: &[Sample]) -> Result<Fit, IdentifyError> {
@@ -113,6 +119,21 @@ pub fn identify(setpoints: &[Sample], responses: &[Sample]) -> Result<Fit, Ident
         model.turn_time_constant = tau;
         model.turn_damping = zeta;
     }
+    // A cap stays only where the log shows it: the commanded turn rate went beyond it, or the
+    // fit without the acceleration cap is more than 10 % worse.
+    let commanded_turn = setpoints.iter().map(|s| s.twist.omega.abs()).fold(0.0, f64::max);
+    if !turn_identified || commanded_turn < 1.1 * model.max_turn_rate {
+        model.max_turn_rate = f64::INFINITY;
+    }
+    let with_caps = rms(&model, setpoints, responses);
+    let uncapped = rms(&VehicleModel { max_accel: f64::INFINITY, ..model }, setpoints, responses);
+    if !speed_identified || uncapped.0 <= 1.1 * with_caps.0 {
+        model.max_accel = f64::INFINITY;
+    }
+    let uncapped = rms(&VehicleModel { max_turn_accel: f64::INFINITY, ..model }, setpoints, responses);
+    if !turn_identified || uncapped.1 <= 1.1 * with_caps.1 {
+        model.max_turn_accel = f64::INFINITY;
+    }
     let fitted = rms(&model, setpoints, responses);
     Ok(Fit {
         model,
@@ -151,6 +172,12 @@ fn rms(model: &VehicleModel, setpoints: &[Sample], responses: &[Sample]) -> (f64
     let mut now = setpoints[0].t;
     let (mut k, mut sum_v, mut sum_w, mut n) = (0usize, 0.0, 0.0, 0usize);
     for r in responses.iter().filter(|r| r.t >= setpoints[0].t) {
+        if r.t - now > MAX_GAP {
+            // Nothing was logged for a while: start again from what the vehicle reports.
+            state = VehicleState { v: r.twist.v, omega: r.twist.omega, omega_rate: 0.0 };
+            now = r.t;
+            continue;
+        }
         while now + STEP <= r.t {
             // The set-point in force at the vehicle: the last one sent `delay` ago.
             let arrived = now + STEP - model.delay;
@@ -248,6 +275,9 @@ mod tests {
         assert!((m.turn_time_constant - 0.1).abs() <= 0.02, "{m:?}");
         assert!((m.turn_damping - 0.6).abs() <= 0.1, "{m:?}");
         assert!((m.max_turn_rate - 2.06).abs() <= 0.05, "{m:?}");
+        // The acceleration cap acts only for moments in this log: unknown, or found near 1.
+        assert!(m.max_accel.is_infinite() || (0.8..=1.05).contains(&m.max_accel), "{m:?}");
+        assert!(m.max_turn_accel <= 6.0 + 0.3 && m.max_turn_accel > 4.0, "{m:?}");
         // The fit explains the log to its noise; the ideal vehicle does not.
         assert!(fit.speed_rms.0 < 0.02 && fit.speed_rms.1 > 5.0 * fit.speed_rms.0, "{fit:?}");
         assert!(fit.turn_rms.0 < 0.05 && fit.turn_rms.1 > 5.0 * fit.turn_rms.0, "{fit:?}");
@@ -267,6 +297,21 @@ mod tests {
             "{fit:?}"
         );
         assert_eq!((fit.model.turn_time_constant, fit.model.max_turn_rate), (0.0, f64::INFINITY));
+        assert_eq!((fit.model.max_accel, fit.model.max_turn_accel), (f64::INFINITY, f64::INFINITY), "no cap acted");
+    }
+
+    #[test]
+    fn a_gap_in_the_log_costs_nothing_and_changes_little() {
+        let rover = VehicleModel { delay: 0.1, speed_time_constant: 0.5, ..VehicleModel::IDEAL };
+        let (mut s, mut r) = log_of(&rover, 20.0, 0.005, 5);
+        // A stop recorded long before the drive (a HAL started hours earlier).
+        s.insert(0, Sample { t: -20_000.0, twist: Twist::default() });
+        r.insert(0, Sample { t: -20_000.0, twist: Twist::default() });
+        let fit = identify(&s, &r).unwrap();
+        assert!(
+            (fit.model.delay - 0.1).abs() <= 0.02 && (fit.model.speed_time_constant - 0.5).abs() <= 0.05,
+            "{fit:?}"
+        );
     }
 
     #[test]

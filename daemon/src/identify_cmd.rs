@@ -84,7 +84,7 @@ fn describe(id: &str, fit: &Fit, log: &RobotLog) -> String {
     if !fit.turn_identified {
         let _ = writeln!(s, "# the yaw rate never changed by 0.05 rad/s: turn lag and damping not identified");
     }
-    let _ = writeln!(s, "# caps are the largest values the log shows (the vehicle may allow more)");
+    let _ = writeln!(s, "# a cap is the largest value the log shows, given only where the log shows it act");
     let _ = writeln!(s, "[[robots]]\nid = \"{id}\"\n[robots.vehicle]");
     let _ = writeln!(s, "delay = {:.3}", m.delay);
     let _ = writeln!(s, "speed_time_constant = {:.3}", m.speed_time_constant);
@@ -96,7 +96,7 @@ fn describe(id: &str, fit: &Fit, log: &RobotLog) -> String {
         if v.is_finite() {
             let _ = writeln!(s, "{key} = {v:.3}");
         } else {
-            let _ = writeln!(s, "# {key}: not reached in the log");
+            let _ = writeln!(s, "# {key}: not seen acting in the log");
         }
     }
     s.push('\n');

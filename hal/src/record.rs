@@ -186,7 +186,8 @@ impl<B: Backend> Recorded<B> {
     /// `inner`, whose robot `i` is the fleet's robot `fleet_index[i]`, recorded through
     /// `recorder` when given.
     pub fn new(inner: B, fleet_index: Vec<usize>, recorder: Option<RecorderHandle>) -> Self {
-        Self { inner, recorder, fleet_index, now_ns: 0 }
+        // Until the first poll (a stop before it), set-points carry the time of creation.
+        Self { inner, recorder, fleet_index, now_ns: crate::clock::now_ns() }
     }
 
     /// The wrapped backend.

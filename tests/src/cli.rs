@@ -257,8 +257,9 @@ fn a_recorded_run_identifies_the_vehicle_it_drove() {
     ] {
         assert!((value(key) - truth).abs() <= tolerance, "{key} = {} (true {truth}):\n{fit}", value(key));
     }
-    // A cap is what the log showed, never more than the vehicle's.
-    assert!(value("max_turn_rate") <= 2.07, "{fit}");
+    // A cap is what the log showed, never more than the vehicle's; here the controller itself
+    // keeps within the configured cap, so the log need not show it acting.
+    assert!(fit.contains("# max_turn_rate: not seen acting") || value("max_turn_rate") <= 2.07, "{fit}");
     assert!(fit.contains("id = \"leader\"") && !fit.contains("id = \"tail\""), "{fit}");
     // Bad input is a clear error.
     std::fs::write(dir.join("bad.csv"), "time_s,robot,kind,v_mps,w_radps\n0.0,leader,sent,0,0\n").unwrap();

@@ -18,6 +18,7 @@ use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
 use mavlink::{MavHeader, MavlinkVersion};
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 /// The map origin of these tests.
@@ -173,8 +174,10 @@ fn rovers_with_their_own_homes_hold_the_slot_in_the_map_frame() {
     );
     let _leader_rover = sim_rover(&path, "leader", pl, 1, &[]);
     let _tail_rover = sim_rover(&path, "tail", pt, 4, &[]);
-    let mut daemon =
-        Proc::spawn_logged(&["run", "--config", path.to_str().unwrap()], Some(&path.with_extension("log")));
+    // The HAL process also records what it sent the rovers and what they reported.
+    let record = path.with_extension("csv");
+    let args = ["run", "--config", path.to_str().unwrap(), "--record-response", record.to_str().unwrap()];
+    let mut daemon = Proc::spawn_logged(&args, Some(&path.with_extension("log")));
     let observer = Channels::open(&name, "test-observer-h").unwrap();
     let status = observer.status_subscriber().unwrap();
     let tail_state = observer.state_subscriber("tail").unwrap();
@@ -201,6 +204,31 @@ fn rovers_with_their_own_homes_hold_the_slot_in_the_map_frame() {
     let believed = Vec2::new(s.x, s.y);
     assert!((believed - ot).norm() < 0.03, "daemon {believed:?}, truth {ot:?}");
     assert_eq!(daemon.term(), Some(0));
+    // The recording: set-points and responses of both MAVLink rovers, the drive in it, and a
+    // fit that explains it better than the ideal vehicle.
+    let rows = std::fs::read_to_string(&record).expect("the HAL process wrote the recording");
+    for robot in ["leader", "tail"] {
+        for kind in ["setpoint", "response"] {
+            let n = rows.lines().filter(|l| l.contains(&format!(",{robot},{kind},"))).count();
+            assert!(n > 100, "{n} {kind} rows of {robot}");
+        }
+    }
+    let fastest = rows
+        .lines()
+        .filter(|l| l.contains(",leader,response,"))
+        .filter_map(|l| l.split(',').nth(3)?.parse::<f64>().ok())
+        .fold(0.0, f64::max);
+    assert!(fastest > 0.3, "the recorded leader never drove ({fastest} m/s)");
+    let fit = Command::new(crate::formationd())
+        .args(["identify", "--log", record.to_str().unwrap(), "--robot", "leader"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&fit.stdout);
+    assert!(fit.status.success(), "{text}{}", String::from_utf8_lossy(&fit.stderr));
+    let rms = text.lines().find(|l| l.starts_with("# forward speed RMS error")).unwrap_or_else(|| panic!("{text}"));
+    let numbers: Vec<f64> =
+        rms.split(|c: char| !(c.is_ascii_digit() || c == '.')).filter_map(|w| w.parse().ok()).collect();
+    assert!(numbers[0] <= numbers[1], "the fit explains less than the ideal vehicle: {rms}");
 }
 
 #[test]
