@@ -109,6 +109,7 @@ pub struct RawControl {
     pub rate_hz: Option<f64>,
     pub automaton: Option<String>,
     pub channel_layout: Option<String>,
+    pub shape_commands: Option<bool>,
     pub sync: Option<String>,
     pub sync_window: Option<f64>,
     pub nav: Option<RawNav>,
@@ -146,6 +147,8 @@ pub struct RawFormation {
     pub l_hys: Option<f64>,
     pub eps_sing: Option<f64>,
     pub lambda0: Option<f64>,
+    pub align_at_rest: Option<bool>,
+    pub align_tolerance: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]

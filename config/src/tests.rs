@@ -41,6 +41,24 @@ fn every_shipped_config_validates() {
     assert!(n >= 1);
 }
 
+/// Issue 18's switches: the paper's controller unshaped, a follower aligning at rest.
+#[test]
+fn shaping_and_alignment_switches_reach_every_robot() {
+    let cfg = crate::embedded_default().unwrap();
+    assert!(cfg.robots.iter().all(|r| !r.params.unshaped && !r.params.formation.align_at_rest));
+    let text = patched(
+        "[control.failsafe]",
+        "[control.formation]\nalign_at_rest = true\nalign_tolerance = 0.05\n\n[control.failsafe]",
+    )
+    .replacen("sync = \"clock\"", "sync = \"clock\"\nshape_commands = false", 1);
+    let cfg = load_str(&text, "switches.toml", None).unwrap_or_else(|e| panic!("{e}"));
+    for r in &cfg.robots {
+        assert!(r.params.unshaped, "{}", r.id);
+        assert!(r.params.formation.align_at_rest, "{}", r.id);
+        assert_eq!(r.params.formation.align_tolerance, 0.05, "{}", r.id);
+    }
+}
+
 #[test]
 fn embedded_default_is_the_demo_fleet() {
     let cfg = crate::embedded_default().unwrap();
@@ -224,6 +242,15 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             ),
             "must be positive",
             "robots[3].vehicle.turn_damping",
+        ),
+        (
+            "an alignment tolerance in degrees",
+            patched(
+                "[control.failsafe]",
+                "[control.formation]\nalign_at_rest = true\nalign_tolerance = 2.0\n\n[control.failsafe]",
+            ),
+            "heading tolerance in radians (at most 0.5), got 2",
+            "control.formation.align_tolerance",
         ),
         (
             "simulated robot without a start",

@@ -260,6 +260,14 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
         if g.eps_sing >= 1.0 {
             return Err(src.invalid(&c("formation", "eps_sing"), "must be below 1 (|det| of unit rows is at most 1)"));
         }
+        g.align_at_rest = f.align_at_rest.unwrap_or(g.align_at_rest);
+        g.align_tolerance = opt_pos(src, &c("formation", "align_tolerance"), f.align_tolerance, g.align_tolerance)?;
+        if g.align_tolerance > 0.5 {
+            return Err(src.invalid(
+                &c("formation", "align_tolerance"),
+                format!("align_tolerance is a heading tolerance in radians (at most 0.5), got {}", g.align_tolerance),
+            ));
+        }
     }
     if let Some(o) = &raw.obstacle {
         let g = &mut params.obstacle;
@@ -363,6 +371,7 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
     params.obstacle.min_dwell_ticks = dwell_ticks(min_dwell, control.rate_hz);
     params.nav.stall_ticks = dwell_ticks(stall_time, control.rate_hz);
     params.automaton = control.automaton;
+    params.unshaped = raw.shape_commands.is_some_and(|shape| !shape);
     Ok(Gains { params, leader_speed, follower_speed, d_safe_set, control })
 }
 

@@ -449,7 +449,11 @@ impl Slot {
         let robot = &self.params.robot;
         let wanted = if halted { Twist::default() } else { limit_point_speed(step.twist, robot) };
         let paced = Twist::new(wanted.v * world.pace, wanted.omega * world.pace);
-        let wanted = self.params.vehicle.followable(paced, robot.a, robot.max_point_speed);
+        let wanted = if self.params.unshaped {
+            paced
+        } else {
+            self.params.vehicle.followable(paced, robot.a, robot.max_point_speed)
+        };
         let nominal = self.limiter.limit(wanted, &self.params.robot, dt);
         let (drive, safety) = match (world.me, &world.frame) {
             (Some(me), Some(frame)) if self.params.safety.enabled && step.mode != Mode::Failsafe => {

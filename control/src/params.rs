@@ -93,11 +93,26 @@ pub struct FormationParams {
     pub eps_sing: f64,
     /// Damping lambda0 of the least-squares fallback.
     pub lambda0: f64,
+    /// A follower resting in its slot beside a still leader turns to the leader's heading
+    /// ([`crate::laws::park`]); off, it keeps the heading it arrived with.
+    pub align_at_rest: bool,
+    /// The heading counts as aligned within this, rad.
+    pub align_tolerance: f64,
 }
 
 impl Default for FormationParams {
     fn default() -> Self {
-        Self { k_l: 1.0, k_psi: 1.0, k_ll: 1.0, l_min: 0.20, l_hys: 0.05, eps_sing: 0.10, lambda0: 0.10 }
+        Self {
+            k_l: 1.0,
+            k_psi: 1.0,
+            k_ll: 1.0,
+            l_min: 0.20,
+            l_hys: 0.05,
+            eps_sing: 0.10,
+            lambda0: 0.10,
+            align_at_rest: false,
+            align_tolerance: 0.03,
+        }
     }
 }
 
@@ -232,6 +247,10 @@ pub struct Params {
     /// How the vehicle answers its set-points: the simulator runs it, the controller keeps to
     /// what it can follow ([`crate::vehicle::VehicleModel::heading_bandwidth`]).
     pub vehicle: crate::vehicle::VehicleModel,
+    /// The controller leaves its commands as the laws give them, whatever `vehicle` follows
+    /// (`[control] shape_commands = false`: the paper's controller, to compare a model with a
+    /// log of it).
+    pub unshaped: bool,
     /// Failsafe timing.
     pub failsafe: FailsafeParams,
     /// The safety filter.

@@ -7,6 +7,7 @@ use crate::kinematics::{Frame, Pose, Twist, integrate};
 use crate::laws::ll::{LlSlot, ll_control_frames};
 use crate::laws::lpsi::{LPsiMemory, LPsiSlot, LPsiTarget, lpsi_point_velocity_frames};
 use crate::laws::obstacle::{AvoidReference, ObstacleObs, avoid};
+use crate::laws::park::Park;
 use crate::laws::slide::{follower_slide_speed, slide};
 use crate::laws::{LawOutput, LeaderFrame, LeaderState};
 use crate::params::Params;
@@ -101,6 +102,8 @@ pub struct FollowerAutomaton {
     lpsi: LPsiMemory,
     /// Stopped in its slot beside a still leader (see [`FollowerAutomaton::settles`]).
     resting: bool,
+    /// While resting with `align_at_rest`: the heading alignment ([`crate::laws::park`]).
+    park: Option<Park>,
 }
 
 /// A leader slower than this (m/s) and turning slower than [`REST_LEADER_TURN`] stands still.
@@ -124,6 +127,7 @@ impl FollowerAutomaton {
             memory: AvoidMemory::default(),
             lpsi: LPsiMemory::default(),
             resting: false,
+            park: None,
         }
     }
 
@@ -152,6 +156,8 @@ impl FollowerAutomaton {
     pub fn set_spec(&mut self, spec: FormationSpec) {
         self.spec = spec;
         self.lpsi_target = lpsi_target(&spec);
+        // A new slot: a heading alignment under way was for the old one.
+        self.park = None;
     }
 
     fn phase(&self) -> Phase {
@@ -238,13 +244,22 @@ impl FollowerAutomaton {
             _ => nominal,
         };
         // At rest: beside a still leader, a follower in its slot stops instead of turning its
-        // body around P on the smallest error (the law controls P, not the heading).
-        let out = match out {
-            Ok(o) if self.mode == Mode::Formation && self.settles(&leaders[..need], o.q) => {
-                Ok(LawOutput { twist: Twist::default(), q: Vec2::zeros(), guarded: o.guarded })
+        // body around P on the smallest error (the law controls P, not the heading); if so
+        // configured it first turns to its leader's heading, P kept on the slot.
+        let out = match (out, leaders[0]) {
+            (Ok(o), Some(l1)) if self.mode == Mode::Formation && self.settles(&leaders[..need], o.q) => {
+                if params.formation.align_at_rest && self.park.is_none() {
+                    let (a, tolerance) = (params.robot.a, params.formation.align_tolerance);
+                    self.park = Some(Park::new(&frame, p, l1.frame.pose.theta, a, tolerance));
+                }
+                let twist = self.park.as_mut().map_or(Twist::default(), |park| park.command(&frame));
+                Ok(LawOutput { twist, q: frame.offset_point_velocity(params.robot.a, twist), guarded: o.guarded })
             }
-            other => {
+            (other, _) => {
                 self.resting &= self.mode == Mode::Formation;
+                if !self.resting {
+                    self.park = None;
+                }
                 other
             }
         };
@@ -252,13 +267,19 @@ impl FollowerAutomaton {
     }
 
     /// True while the follower rests: every leader stands still and the law asks P for less
-    /// than [`REST_ENTER`] (to start resting) or [`REST_LEAVE`] (to keep resting).
+    /// than [`REST_ENTER`] (to start resting) or [`REST_LEAVE`] (to keep resting; while it
+    /// aligns its heading, P leaves the slot on purpose and only a leader's motion ends the
+    /// rest).
     fn settles(&mut self, leaders: &[Option<&LeaderFrame>], q: Vec2) -> bool {
         let still = leaders
             .iter()
             .all(|l| l.is_some_and(|l| l.twist.v.abs() < REST_LEADER_SPEED && l.twist.omega.abs() < REST_LEADER_TURN));
         let asked = q.norm();
-        self.resting = still && (asked < REST_ENTER || (self.resting && asked < REST_LEAVE));
+        let aligning = self.park.is_some_and(|park| !park.done());
+        self.resting = still && (asked < REST_ENTER || (self.resting && (aligning || asked < REST_LEAVE)));
+        if !self.resting {
+            self.park = None;
+        }
         self.resting
     }
 

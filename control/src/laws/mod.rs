@@ -7,6 +7,7 @@ pub mod ll;
 pub mod lpsi;
 pub mod nav;
 pub mod obstacle;
+pub mod park;
 pub mod slide;
 
 use crate::kinematics::{Frame, Pose, Twist, twist_for_offset_velocity};
