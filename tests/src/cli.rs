@@ -220,7 +220,7 @@ fn check_config_makes_every_check_run_makes() {
 
 /// Issue 18: `run --record-response` logs what the HAL sent and what the rovers did, and
 /// `identify` fits the vehicle model back from that log: here the simulated rover-corner
-/// vehicles (delay 0.1 s, speed lag 0.6 s, yaw lag 0.1 s with damping 0.6, cap 2.06 rad/s),
+/// vehicles (the scenario's `[vehicle]`: delay, speed lag, yaw lag and damping, turn-rate cap),
 /// driven in real time through the whole loop and HAL on a short route with two corners.
 #[test]
 fn a_recorded_run_identifies_the_vehicle_it_drove() {
@@ -249,17 +249,19 @@ fn a_recorded_run_identifies_the_vehicle_it_drove() {
         let line = fit.lines().find(|l| l.starts_with(&format!("{key} = "))).unwrap_or_else(|| panic!("{key}: {fit}"));
         line.split(" = ").nth(1).unwrap().parse().unwrap()
     };
+    let truth = formation_config::load_file(&scenario("rover-corner")).unwrap().robots[0].params.vehicle;
     for (key, truth, tolerance) in [
-        ("delay", 0.1, 0.03),
-        ("speed_time_constant", 0.6, 0.1),
-        ("turn_time_constant", 0.1, 0.03),
-        ("turn_damping", 0.6, 0.1),
+        ("delay", truth.delay, 0.03),
+        ("speed_time_constant", truth.speed_time_constant, 0.1),
+        ("turn_time_constant", truth.turn_time_constant, 0.03),
+        ("turn_damping", truth.turn_damping, 0.1),
     ] {
         assert!((value(key) - truth).abs() <= tolerance, "{key} = {} (true {truth}):\n{fit}", value(key));
     }
     // A cap is what the log showed, never more than the vehicle's; here the controller itself
     // keeps within the configured cap, so the log need not show it acting.
-    assert!(fit.contains("# max_turn_rate: not seen acting") || value("max_turn_rate") <= 2.07, "{fit}");
+    let cap = truth.max_turn_rate;
+    assert!(fit.contains("# max_turn_rate: not seen acting") || value("max_turn_rate") <= cap + 0.01, "{fit}");
     assert!(fit.contains("id = \"leader\"") && !fit.contains("id = \"tail\""), "{fit}");
     // Bad input is a clear error.
     std::fs::write(dir.join("bad.csv"), "time_s,robot,kind,v_mps,w_radps\n0.0,leader,sent,0,0\n").unwrap();

@@ -173,12 +173,7 @@ fn corner_of(r: &RunResult) -> Corner {
 fn rover_corner_re_forms_within_8_s_without_yaw_oscillation() {
     let base = formation_config::load_file(&scenario("rover-corner")).unwrap_or_else(|e| panic!("{e}"));
     for psi_d in [std::f64::consts::PI, 2.0 * std::f64::consts::PI / 3.0] {
-        let mut cfg = base.clone();
-        let f = cfg.robots[1].formation.as_mut().unwrap();
-        f.spec = formation_control::automaton::FormationSpec::LPsi(formation_control::laws::lpsi::LPsiSlot {
-            l_d: 2.0,
-            psi_d,
-        });
+        let cfg = with_tail_at(&base, psi_d);
         let r = run_scenario(&cfg, &RunOptions::default(), |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
         assert!(r.metrics.goal_reached, "psi_d {psi_d}: did not arrive");
         assert_no_collision("rover-corner", &r);
@@ -187,5 +182,89 @@ fn rover_corner_re_forms_within_8_s_without_yaw_oscillation() {
         assert!(c.settle <= 8.0, "psi_d {psi_d}: settled after {} s (peak {} m)", c.settle, c.peak);
         assert!(c.reversals <= 1, "psi_d {psi_d}: {} yaw reversals", c.reversals);
         assert!(c.peak < 2.5, "psi_d {psi_d}: peak error {} m", c.peak);
+    }
+}
+
+/// `base` with its follower (robot 1) in an l-psi slot 2 m from its leader at bearing `psi_d`.
+fn with_tail_at(base: &formation_config::Config, psi_d: f64) -> formation_config::Config {
+    let mut cfg = base.clone();
+    let f = cfg.robots[1].formation.as_mut().unwrap();
+    f.spec =
+        formation_control::automaton::FormationSpec::LPsi(formation_control::laws::lpsi::LPsiSlot { l_d: 2.0, psi_d });
+    cfg
+}
+
+/// How the leader took the corner: its heading's overshoot past east (rad) and the time from
+/// the start of its turn until its heading stays within 5 degrees of east (s).
+fn leader_turn_of(r: &RunResult) -> (f64, f64) {
+    let at = r.trace.iter().find(|t| t.robot == 0 && t.y >= 22.5).expect("the leader reached the corner").time;
+    let turn: Vec<_> = r.trace.iter().filter(|t| t.robot == 0 && t.time >= at - 2.0 && t.time < at + 15.0).collect();
+    let overshoot = -turn.iter().map(|t| t.theta).fold(f64::INFINITY, f64::min);
+    let start = turn.iter().find(|t| t.omega.abs() > 0.2).expect("the leader turned").time;
+    let off = turn.iter().filter(|t| t.theta.abs() > 5f64.to_radians()).map(|t| t.time).fold(start, f64::max);
+    (overshoot, off - start)
+}
+
+/// Issue 18: the rover-corner vehicle model reproduces the ArduPilot Rover SITL corner within
+/// 30 %: driven by the paper's controller, as SITL was (no command shaping, no pace), the
+/// follower's peak slot error and settle time for both slots, and the leader's heading
+/// overshoot (33 deg) and settle (2.5 s), are within 30 % of the issue's measurements.
+#[test]
+fn rover_corner_model_reproduces_the_sitl_corner_within_30_percent() {
+    let mut base = formation_config::load_file(&scenario("rover-corner")).unwrap_or_else(|e| panic!("{e}"));
+    for robot in &mut base.robots {
+        robot.params.unshaped = true;
+        robot.params.nav.pace_floor = 1.0;
+    }
+    let within = |what: &str, got: f64, sitl: f64| {
+        assert!((got / sitl - 1.0).abs() <= 0.3, "{what}: model {got:.2}, SITL {sitl} (more than 30 % apart)");
+    };
+    // (psi_d, SITL's peak slot error m, SITL's settle time s): the issue's table.
+    for (psi_d, peak, settle) in [(std::f64::consts::PI, 2.47, 17.0), (2.0 * std::f64::consts::PI / 3.0, 2.65, 21.7)] {
+        let cfg = with_tail_at(&base, psi_d);
+        let r = run_scenario(&cfg, &RunOptions::default(), |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+        let c = corner_of(&r);
+        within(&format!("psi_d {psi_d:.2}: peak slot error"), c.peak, peak);
+        within(&format!("psi_d {psi_d:.2}: settle time"), c.settle, settle);
+        let (overshoot, turn_settle) = leader_turn_of(&r);
+        within("leader heading overshoot, deg", overshoot.to_degrees(), 33.0);
+        within("leader heading settle, s", turn_settle, 2.5);
+    }
+}
+
+/// Issue 18: on the rover-corner vehicles with pose noise, a follower that reached its slot
+/// beside a still leader stays still (heading drift under 1 deg over 60 s); with
+/// `align_at_rest` it first turns to its leader's heading with P kept on the slot.
+#[test]
+fn a_rover_follower_rests_in_its_slot_and_aligns_when_configured() {
+    let mut base = formation_config::load_file(&scenario("rover-corner")).unwrap_or_else(|e| panic!("{e}"));
+    // A 2 m leg; the follower starts 0.3 m off its slot, turned 0.8 rad.
+    base.mission.goals = vec![formation_control::vec2::Vec2::new(3.0, 5.0)];
+    base.robots[1].start = Some(formation_control::kinematics::Pose::new(3.3, 1.2, 2.4));
+    base.sim.pose_noise = 0.005;
+    base.sim.heading_noise = 0.002;
+    let opts = RunOptions { settle_time: 75.0, ..RunOptions::default() };
+    for align in [false, true] {
+        let mut cfg = base.clone();
+        cfg.robots[1].params.formation.align_at_rest = align;
+        let r = run_scenario(&cfg, &opts, |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+        assert!(r.metrics.goal_reached, "align {align}: the leader did not arrive");
+        assert_no_collision("rover rest", &r);
+        let end = r.trace.last().unwrap().time;
+        let last_minute = |robot: usize| r.trace.iter().filter(move |t| t.robot == robot && t.time >= end - 60.0);
+        let leader_moved = last_minute(0).map(|t| t.v.abs()).fold(0.0, f64::max);
+        assert!(leader_moved < 1e-6, "the leader stands still in the last minute: {leader_moved} m/s");
+        let headings: Vec<f64> = last_minute(1).map(|t| t.theta).collect();
+        let drift = headings.iter().fold(f64::NEG_INFINITY, |m, &h| m.max(h))
+            - headings.iter().fold(f64::INFINITY, |m, &h| m.min(h));
+        assert!(drift.to_degrees() < 1.0, "align {align}: heading drift {:.3} deg over 60 s", drift.to_degrees());
+        let last = |robot: usize| r.trace.iter().rev().find(|t| t.robot == robot).unwrap();
+        let (leader, tail) = (last(0), last(1));
+        assert!(tail.formation_error < 0.05, "align {align}: {} m off the slot at rest", tail.formation_error);
+        let misalignment = formation_control::angle::wrap(tail.theta - leader.theta).abs();
+        eprintln!("align {align}: misalignment {misalignment:.3} rad, slot error {:.3} m", tail.formation_error);
+        if align {
+            assert!(misalignment < 0.05, "aligned: heading {:.3} rad off the leader's", misalignment);
+        }
     }
 }
