@@ -110,6 +110,11 @@ pub enum Command {
         /// CSV file, for `formationd identify`.
         #[arg(long)]
         record_response: Option<PathBuf>,
+        /// Record every tick (poses, commands, modes, formation errors, the safety filter) and
+        /// the scene to this MCAP file, for Foxglove or any MCAP reader. A writer thread
+        /// encodes the records; one that falls behind loses records (counted), never a tick.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
     /// Fit each robot's vehicle model to a set-point / response log (`run --record-response`)
     /// and print it as the robot's `[robots.vehicle]` table.
@@ -179,6 +184,10 @@ pub enum Command {
         /// Write a wake-up latency histogram here as SVG.
         #[arg(long)]
         svg: Option<PathBuf>,
+        /// Record every tick to this MCAP file while measuring (as `run --record`); the report
+        /// then says what it holds, what it lost and its size.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
     /// A simulated ArduPilot Rover speaking MAVLink (HEARTBEAT, modes, arming, EKF status,
     /// message intervals, GUIDED velocity set-points), moved by the simulator's physics.
@@ -376,7 +385,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 crate::sweep::report::SweepOptions { count, seed, base, jobs, followers, noise, save_failures };
             crate::sweep::cmd::run(&options, &out)
         }
-        Command::Run { config, no_hal, duration, no_goal_server, record_response } => {
+        Command::Run { config, no_hal, duration, no_goal_server, record_response, record } => {
             let cfg = match load_config(config.as_deref()) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
@@ -392,6 +401,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 duration,
                 goal_server: !no_goal_server,
                 record_response,
+                record,
             };
             let outcome = crate::run_cmd::run(&cfg, args)?;
             println!("{}", outcome.summary);
@@ -417,6 +427,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             cpu_dma_latency,
             json,
             svg,
+            record,
         } => {
             let args = crate::jitter_cmd::JitterArgs {
                 rate_hz: rate,
@@ -429,6 +440,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 fifo,
                 spin,
                 cpu_dma_latency_us: cpu_dma_latency,
+                record,
             };
             let report = crate::jitter_cmd::jitter(args, json.as_deref(), svg.as_deref())?;
             println!("{}", serde_json::to_string_pretty(&report)?);

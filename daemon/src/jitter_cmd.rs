@@ -63,6 +63,23 @@ pub struct JitterReport {
     /// from the loop's first answer to its last (not the HAL's ticks before the loop started
     /// or after it stopped).
     pub round_trip_unanswered: Option<u64>,
+    /// With `--record`: what the recording holds and its size.
+    pub recording: Option<RecordingReport>,
+}
+
+/// The recording of a `jitter --record` run.
+#[derive(Debug, Serialize)]
+pub struct RecordingReport {
+    /// Robot records written.
+    pub records: u64,
+    /// Records lost because the writer fell behind.
+    pub lost: u64,
+    /// MCAP messages in the file.
+    pub messages: u64,
+    /// Size of the file, bytes.
+    pub file_bytes: u64,
+    /// File size per robot-hour at this rate, MB (10^6 bytes).
+    pub mb_per_robot_hour: f64,
 }
 
 /// The part of the HAL's round-trip report that `jitter` reads.
@@ -169,7 +186,7 @@ fn stop_child(child: &mut Child) {
 }
 
 /// What `formationd jitter` measures.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct JitterArgs {
     /// Control rate, Hz.
     pub rate_hz: f64,
@@ -191,6 +208,8 @@ pub struct JitterArgs {
     pub spin: f64,
     /// The loop holds a CPU latency request of this many microseconds.
     pub cpu_dma_latency_us: Option<u32>,
+    /// Record every tick to this MCAP file (as `run --record`).
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// Watches the first robot's state, to see when the HAL publishes.
@@ -218,8 +237,19 @@ impl Probe {
 
 /// Runs the measurement.
 pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Result<JitterReport> {
-    let JitterArgs { rate_hz, robots, duration, layout, sync, loop_cpu, hal_cpu, fifo, spin, cpu_dma_latency_us } =
-        args;
+    let JitterArgs {
+        rate_hz,
+        robots,
+        duration,
+        layout,
+        sync,
+        loop_cpu,
+        hal_cpu,
+        fifo,
+        spin,
+        cpu_dma_latency_us,
+        record,
+    } = args;
     if !(1.0..=2000.0).contains(&rate_hz) {
         bail!("--rate must be 1 to 2000 Hz, got {rate_hz}");
     }
@@ -276,6 +306,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
             duration: Some(duration),
             goal_server: false,
             record_response: None,
+            record: record.clone(),
         },
     );
     stop_child(&mut child);
@@ -316,6 +347,17 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
         state_to_command_us: Timing::percentiles(&t.state_to_command).into(),
         round_trip_unanswered: round_trip.as_ref().map(|r| r.unanswered),
         state_to_command_round_trip_us: round_trip.map(|r| r.round_trip_us),
+        recording: outcome.recording.zip(record.as_deref()).map(|(r, path)| {
+            let file_bytes = std::fs::metadata(path).map_or(0, |m| m.len());
+            let robot_hours = r.records as f64 / rate_hz / 3600.0;
+            RecordingReport {
+                records: r.records,
+                lost: r.lost,
+                messages: r.messages,
+                file_bytes,
+                mb_per_robot_hour: if robot_hours > 0.0 { file_bytes as f64 / robot_hours / 1e6 } else { 0.0 },
+            }
+        }),
     };
     if let Some(p) = json {
         std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")

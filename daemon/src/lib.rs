@@ -17,6 +17,7 @@ pub mod ping_cmd;
 pub mod plan_cmd;
 pub mod planning;
 pub mod preflight;
+pub mod record;
 pub mod rt;
 pub mod run_cmd;
 pub mod simulate;

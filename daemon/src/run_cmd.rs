@@ -41,6 +41,8 @@ pub struct RunArgs {
     pub goal_server: bool,
     /// Record the HAL's set-points and the robots' responses to this CSV file.
     pub record_response: Option<std::path::PathBuf>,
+    /// Record every tick and the scene to this MCAP file.
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// The flag SIGTERM and SIGINT set.
@@ -157,6 +159,8 @@ pub struct RunOutcome {
     pub modes: Vec<formation_control::automaton::Mode>,
     /// The human-readable summary.
     pub summary: String,
+    /// What the recording holds (`--record`; `None`: none, or it failed).
+    pub recording: Option<crate::record::live::RecordSummary>,
 }
 
 /// Runs the control loop until a signal (or the demo's end).
@@ -195,8 +199,13 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let sync_state = cfg.control.sync == LoopSync::State && external_hal;
     let mut pacer = Pacer::with_phase(period, if sync_state { sync_window / 2 } else { 0 })
         .spinning(secs_to_ns(cfg.control.realtime.spin));
+    let recording = args.record.as_deref().map(|path| start_recording(cfg, &goals, path)).transpose()?;
     let mut control = ControlLoop::new(cfg, &channels, goals, tx, Arc::clone(&health), pacer.start())
         .context("opening the control channels")?;
+    let recording = recording.map(|(tap, writer)| {
+        control.attach_recorder(tap);
+        writer
+    });
     let server_stop = Arc::new(AtomicBool::new(false));
     let server = if args.goal_server {
         let (loop_side, server_side) = goal_port::port(cfg.robots.len());
@@ -308,7 +317,14 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     {
         tracing::info!(?stats, "goal server stopped");
     }
-    let summary = summary(cfg, &control, pacer.skipped());
+    let mut summary = summary(cfg, &control, pacer.skipped());
+    control.detach_recorder();
+    let mut recorded = None;
+    if let (Some(writer), Some(path)) = (recording, args.record.as_deref()) {
+        let (line, outcome) = finish_mcap(writer, path);
+        summary.push_str(&line);
+        recorded = outcome;
+    }
     let timing = std::mem::take(&mut control.timing);
     drop(control);
     let _ = logger.join();
@@ -320,7 +336,60 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         cpu_dma_latency_us: rt.cpu_latency.as_ref().map(|r| r.us),
         modes,
         summary,
+        recording: recorded,
     })
+}
+
+/// The writer thread of a recording.
+type McapWriter = std::thread::JoinHandle<Result<crate::record::live::RecordSummary, crate::record::RecordError>>;
+
+/// Creates the MCAP file at `path` with the scene (the map, the bodies, the planned paths) and
+/// starts its writer thread; returns the loop's end of the ring and the thread.
+fn start_recording(
+    cfg: &Config,
+    goals: &[Vec<formation_control::vec2::Vec2>],
+    path: &Path,
+) -> Result<(crate::record::live::RecordTap, McapWriter)> {
+    use crate::record::{McapRecorder, live, simulation};
+    let ids: Vec<String> = cfg.robots.iter().map(|r| r.id.clone()).collect();
+    let create = || -> Result<McapRecorder, crate::record::RecordError> {
+        let mut rec = McapRecorder::create(path, &ids)?;
+        simulation::write_scene(&mut rec, cfg, goals, 0.0)?;
+        Ok(rec)
+    };
+    let rec = create().with_context(|| format!("creating the recording {}", path.display()))?;
+    let (tap, sink) = live::channel(cfg);
+    let writer = live::spawn_writer(sink, rec, ids).context("spawning the recording's writer thread")?;
+    tracing::info!(file = %path.display(), "recording every tick");
+    Ok((tap, writer))
+}
+
+/// Waits for the writer to drain the ring and finish the file; the summary's line about it and
+/// what the file holds.
+fn finish_mcap(writer: McapWriter, path: &Path) -> (String, Option<crate::record::live::RecordSummary>) {
+    match writer.join() {
+        Ok(Ok(s)) => {
+            if s.lost > 0 {
+                tracing::warn!(lost = s.lost, "the recording's writer fell behind: records lost");
+            }
+            let line = format!(
+                "\n  recording {}: {} robot records ({} messages), {} lost",
+                path.display(),
+                s.records,
+                s.messages,
+                s.lost
+            );
+            (line, Some(s))
+        }
+        Ok(Err(e)) => {
+            tracing::error!(file = %path.display(), "recording failed: {e}");
+            (format!("\n  recording {} FAILED: {e}", path.display()), None)
+        }
+        Err(_) => {
+            tracing::error!(file = %path.display(), "the recording's writer thread panicked");
+            (format!("\n  recording {} FAILED: its writer thread panicked", path.display()), None)
+        }
+    }
 }
 
 /// What a state-synchronous tick waits for.

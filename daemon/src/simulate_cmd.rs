@@ -62,6 +62,6 @@ pub fn run(cfg: &Config, automaton: Option<AutomatonKind>, seed: Option<u64>, ou
             r.zeno_bursts
         );
     }
-    println!("wrote {}/metrics.json, trace.csv, plot.svg", out.display());
+    println!("wrote {}/metrics.json, trace.csv, plot.svg, run.mcap", out.display());
     Ok(ExitCode::SUCCESS)
 }

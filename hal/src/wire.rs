@@ -158,6 +158,8 @@ pub struct StatusMsg {
     pub max_wakeup_ns: u64,
     /// Commands the safety filter changed so far (modified or braking), over all robots.
     pub safety_interventions: u64,
+    /// Robot records a recording (`run --record`) lost so far because its writer fell behind.
+    pub records_lost: u64,
     /// Number of robots described.
     pub robots: u32,
     /// Robots in FAILSAFE.
@@ -187,6 +189,7 @@ impl Default for StatusMsg {
             max_compute_ns: 0,
             max_wakeup_ns: 0,
             safety_interventions: 0,
+            records_lost: 0,
             robots: 0,
             failsafe: 0,
             blocked_robot: NO_ROBOT,
@@ -228,6 +231,6 @@ mod tests {
     fn payloads_have_fixed_sizes_without_implicit_padding() {
         assert_eq!(std::mem::size_of::<StateMsg>(), 8 * 12 + 3 * 8 * MAX_BOUNDARIES + 4 * 4);
         assert_eq!(std::mem::size_of::<CommandMsg>(), 8 * 8 + 8);
-        assert_eq!(std::mem::size_of::<StatusMsg>(), 8 * 6 + 4 * 4 + BLOCKED_REASON_BYTES + MAX_STATUS_ROBOTS);
+        assert_eq!(std::mem::size_of::<StatusMsg>(), 8 * 7 + 4 * 4 + BLOCKED_REASON_BYTES + MAX_STATUS_ROBOTS);
     }
 }

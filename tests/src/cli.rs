@@ -86,6 +86,30 @@ fn simulate_writes_metrics_trace_and_plot() {
     assert!(svg.contains("<svg") && svg.contains("x east [m]") && svg.contains("leader (leader)"));
 }
 
+/// `run.mcap` of `simulate`, read back with an independent reader (the `mcap` package from
+/// PyPI): every channel with its schema, one transform and one state per robot and traced tick,
+/// monotonic times, the poses of trace.csv, the scene, one log line per mode change.
+#[test]
+fn simulate_records_an_mcap_file_that_the_mcap_package_reads_back() {
+    let dir = std::env::temp_dir().join(format!("formation-sim-mcap-{}", std::process::id()));
+    let (code, out, err) = run(&["simulate", "--out", dir.to_str().unwrap()]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("run.mcap"), "{out}");
+    let check = Command::new(crate::goals::python())
+        .arg(workspace().join("tests/python/mcap_check.py"))
+        .args(["--mcap", dir.join("run.mcap").to_str().unwrap()])
+        .args(["--trace", dir.join("trace.csv").to_str().unwrap()])
+        .args(["--metrics", dir.join("metrics.json").to_str().unwrap()])
+        .output()
+        .expect("running mcap_check.py");
+    let report = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+    assert_eq!(check.status.code(), Some(0), "{report}");
+    for step in ["channels", "time", "summary", "counts", "poses", "scene", "log", "metrics"] {
+        assert!(report.contains(&format!("ok {step}:")), "{step} not checked: {report}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn simulate_rejects_a_scenario_that_cannot_start() {
     let dir = std::env::temp_dir().join(format!("formation-bad-{}", std::process::id()));

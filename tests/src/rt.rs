@@ -202,6 +202,43 @@ fn hal_bridge_spins_instead_of_sleeping_when_configured() {
     assert!(spinning <= 10, "a bridge spinning the whole period switched out {spinning} times in 1 s");
 }
 
+/// `run --record`: a real-time run of the demo fleet recorded to MCAP and read back with the
+/// `mcap` package from PyPI: every tick of every robot (none lost at 100 Hz), transforms and
+/// states that agree, no gap longer than a few periods, the scene.
+#[test]
+fn run_records_every_tick_to_an_mcap_file() {
+    let (_fleet, path) = demo_config("rec");
+    let file = path.with_extension("mcap");
+    let out = Command::new(formationd())
+        .args(["run", "--no-goal-server", "--duration", "4", "--config", path.to_str().unwrap()])
+        .args(["--record", file.to_str().unwrap()])
+        .env("NO_COLOR", "1")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let line =
+        stdout.lines().find(|l| l.contains("recording ")).unwrap_or_else(|| panic!("no recording line: {stdout}"));
+    let number_before = |word: &str| -> u64 {
+        let head = &line[..line.find(word).unwrap_or_else(|| panic!("{word}: {line}"))];
+        head.trim_end().rsplit([' ', '(']).next().unwrap().parse().unwrap()
+    };
+    let (records, lost) = (number_before(" robot records"), number_before(" lost"));
+    assert_eq!(lost, 0, "{line}");
+    // 4 s at 100 Hz, 4 robots.
+    assert!((4 * 350..=4 * 420).contains(&records), "{line}");
+    let check = Command::new(crate::goals::python())
+        .arg(workspace().join("tests/python/mcap_check.py"))
+        .args(["--mcap", file.to_str().unwrap(), "--ids", "leader,left,right,tail"])
+        .args(["--records", &records.to_string(), "--max-gap", "0.05"])
+        .output()
+        .unwrap();
+    let report = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+    assert_eq!(check.status.code(), Some(0), "{report}");
+    assert!(report.contains("ok counts:") && report.contains("ok scene:"), "{report}");
+    let _ = std::fs::remove_file(&file);
+}
+
 #[test]
 fn realtime_settings_apply_to_the_loop_thread_only_or_warn() {
     let (_fleet, path) = demo_config("rt");
@@ -442,8 +479,9 @@ fn jitter_report_is_complete_and_consistent() {
 
 /// Runs 3000 ticks of the demo fleet with the simulated HAL in process; returns the allocations
 /// of ingest (with a rehearsal of every robot, as a loop waiting for its states makes) and of
-/// compute + publish over the last 2900 ticks.
-fn tick_allocations(layout: ChannelLayout, tag: &str) -> (u64, u64) {
+/// compute + publish over the last 2900 ticks. With `record`, every tick is recorded into that
+/// MCAP file by the writer thread of `run --record` (whose allocations are its own thread's).
+fn tick_allocations(layout: ChannelLayout, tag: &str, record: Option<&std::path::Path>) -> (u64, u64) {
     let (fleet, path) = demo_config_with(tag, layout);
     let cfg = formation_config::load_file(&path).unwrap();
     let channels = Channels::open(&fleet, &format!("alloc-test-{tag}")).unwrap();
@@ -455,6 +493,13 @@ fn tick_allocations(layout: ChannelLayout, tag: &str) -> (u64, u64) {
     let goals = formationd::simulate::runner_subgoals(&cfg).unwrap();
     let (tx, _rx) = ring();
     let mut control = ControlLoop::new(&cfg, &channels, goals, tx, LoopHealth::new(cfg.robots.len()), 0).unwrap();
+    let writer = record.map(|path| {
+        let ids: Vec<String> = cfg.robots.iter().map(|r| r.id.clone()).collect();
+        let rec = formationd::record::McapRecorder::create(path, &ids).unwrap();
+        let (tap, sink) = formationd::record::live::channel(&cfg);
+        control.attach_recorder(tap);
+        formationd::record::live::spawn_writer(sink, rec, ids).unwrap()
+    });
     let period = secs_to_ns(cfg.control.period());
     let mut now = 1_000_000_000u64;
     let (mut ingest_allocs, mut publish_allocs) = (0, 0);
@@ -477,6 +522,15 @@ fn tick_allocations(layout: ChannelLayout, tag: &str) -> (u64, u64) {
         }
     }
     assert!((0..4).all(|i| control.mode(i) != Mode::Failsafe), "{layout:?}: the fleet should be driving");
+    if let Some(writer) = writer {
+        control.detach_recorder();
+        let summary = writer.join().unwrap().unwrap();
+        // The ticks run back to back here, far faster than real time: the writer may fall
+        // behind, but every tick is either recorded whole or counted as lost.
+        assert_eq!(summary.records + summary.lost, 3000 * 4, "{summary:?}");
+        assert!(summary.records > 0 && summary.records % 4 == 0, "{summary:?}");
+        assert_eq!(summary.messages, 2 * summary.records, "{summary:?}");
+    }
     (ingest_allocs, publish_allocs)
 }
 
@@ -535,12 +589,18 @@ fn control_tick_allocates_nothing() {
     // one per robot and tick with per-robot services, one per tick with the fleet layout. The
     // automata and laws run while the sample is loaned, so any allocation of theirs would
     // exceed these counts.
-    let (ingest, publish) = tick_allocations(ChannelLayout::PerRobot, "a");
+    let (ingest, publish) = tick_allocations(ChannelLayout::PerRobot, "a", None);
     assert_eq!(ingest, 0, "per-robot: ingest allocated");
     assert!(publish <= 2900 * 4, "per-robot: compute + publish allocated {publish} times for {} samples", 2900 * 4);
-    let (ingest, publish) = tick_allocations(ChannelLayout::Fleet, "af");
+    let (ingest, publish) = tick_allocations(ChannelLayout::Fleet, "af", None);
     assert_eq!(ingest, 0, "fleet: ingest allocated");
     assert!(publish <= 2900, "fleet: compute + publish allocated {publish} times for 2900 samples");
+    // Recording every tick (`run --record`) adds no allocation to the tick.
+    let file = std::env::temp_dir().join(format!("formation-alloc-{}.mcap", std::process::id()));
+    let (ingest, publish) = tick_allocations(ChannelLayout::Fleet, "ar", Some(&file));
+    assert_eq!(ingest, 0, "recording: ingest allocated");
+    assert!(publish <= 2900, "recording: compute + publish allocated {publish} times for 2900 samples");
+    let _ = std::fs::remove_file(&file);
 }
 
 #[test]

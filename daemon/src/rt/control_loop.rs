@@ -12,6 +12,7 @@ use super::goal_port::{
 };
 use super::systemd::LoopHealth;
 use super::timing::Timing;
+use crate::record::live::RecordTap;
 use formation_config::Config;
 use formation_control::automaton::{Mode, Transition};
 use formation_control::error::ControlError;
@@ -57,6 +58,8 @@ pub struct ControlLoop {
     no_goals: Vec<Vec<Vec2>>,
     /// The robot [`ControlLoop::rehearse_next`] rehearses next.
     rehearsal: usize,
+    /// The recording of every tick, if one was asked for (`run --record`).
+    record: Option<RecordTap>,
     /// Timing statistics of the ticks run so far.
     pub timing: Timing,
 }
@@ -113,6 +116,7 @@ impl ControlLoop {
             paused: false,
             no_goals: vec![Vec::new(); n],
             rehearsal: 0,
+            record: None,
             timing: Timing::new(),
         })
     }
@@ -339,7 +343,26 @@ impl ControlLoop {
         })?;
         let sent = formation_hal::clock::now_ns();
         self.timing.record_states_to_command(sent, &self.state_publish_ns, &self.fresh_state);
+        // After the commands left: recording adds nothing to the state-to-command latency.
+        if let Some(tap) = self.record.as_mut() {
+            tap.push_tick(now, &self.controller, &self.observations, &self.commands_out);
+        }
         Ok(())
+    }
+
+    /// Records every tick from now on into `tap` (see [`crate::record::live`]).
+    pub fn attach_recorder(&mut self, tap: RecordTap) {
+        self.record = Some(tap);
+    }
+
+    /// Records a recording lost so far (0 without one).
+    pub fn records_lost(&self) -> u64 {
+        self.record.as_ref().map_or(0, RecordTap::lost)
+    }
+
+    /// Ends the recording: the writer thread finishes the file once it drained the ring.
+    pub fn detach_recorder(&mut self) {
+        self.record = None;
     }
 
     /// Connects the goal server.
@@ -456,6 +479,7 @@ impl ControlLoop {
         self.status_msg.deadline_misses = self.timing.deadline_misses;
         self.status_msg.max_compute_ns = max_compute_ns;
         self.status_msg.max_wakeup_ns = max_wakeup_ns;
+        self.status_msg.records_lost = self.records_lost();
         self.status_msg.robots = n as u32;
         self.status_msg.failsafe = failsafe;
         self.status.send(self.status_msg)?;

@@ -1,4 +1,4 @@
-//! Writing a run's files: `metrics.json`, `trace.csv`, `plot.svg`.
+//! Writing a run's files: `metrics.json`, `trace.csv`, `plot.svg`, `run.mcap`.
 
 use super::RunResult;
 use anyhow::{Context, Result};
@@ -34,7 +34,7 @@ pub fn write_trace(result: &RunResult, cfg: &Config, w: &mut impl Write) -> std:
     Ok(())
 }
 
-/// Writes all three files into `dir` (created if missing).
+/// Writes all four files into `dir` (created if missing).
 pub fn write_all(result: &RunResult, cfg: &Config, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating output directory {}", dir.display()))?;
     let m = dir.join("metrics.json");
@@ -48,5 +48,7 @@ pub fn write_all(result: &RunResult, cfg: &Config, dir: &Path) -> Result<()> {
     super::plot::write_svg(result, cfg, &p)
         .map_err(|e| anyhow::anyhow!("{e}"))
         .with_context(|| format!("writing {}", p.display()))?;
+    let r = dir.join("run.mcap");
+    crate::record::simulation::write(result, cfg, &r).with_context(|| format!("writing {}", r.display()))?;
     Ok(())
 }

@@ -6,6 +6,7 @@ use formation_config::geometry::MapGeometry;
 use formation_config::{Config, Role};
 use formation_control::automaton::Mode;
 use formation_control::chatter::chatter_stats;
+use formation_control::drive::DriveCommand;
 use formation_control::fleet::{FleetController, Observation, RobotCommand};
 use formation_control::params::AutomatonKind;
 use formation_control::safety::SafetyOutcome;
@@ -63,6 +64,13 @@ pub struct TraceRow {
     pub mode: Mode,
     /// Formation error (0 for leaders), m.
     pub formation_error: f64,
+    /// The command sent this tick: the wheel speeds and the (v, omega) they give.
+    pub command: DriveCommand,
+    /// What the safety filter did to it.
+    pub safety: SafetyOutcome,
+    /// Distance from P to the nearest sensed obstacle boundary (or side of the map), m
+    /// (infinite: nothing within the sensor's range).
+    pub nearest_obstacle: f64,
 }
 
 /// A mode change of one robot.
@@ -288,6 +296,9 @@ pub fn run_scenario(
                     omega: u.omega,
                     mode: cmds[i].mode(),
                     formation_error: e,
+                    command: cmds[i].drive,
+                    safety: cmds[i].safety,
+                    nearest_obstacle: obs[i].boundaries.as_slice().first().map_or(f64::INFINITY, |b| b.distance),
                 });
             }
         }

@@ -1,0 +1,173 @@
+//! Recording the real-time loop (`formationd run --record FILE.mcap`) without ever delaying a
+//! tick: the loop pushes one fixed-size [`RobotRecord`] per robot per tick into a wait-free
+//! ring ([`RecordTap`]); a writer thread ([`spawn_writer`]) encodes them into the MCAP file.
+//!
+//! A tick's records go in whole or not at all: when the ring has no room for the whole fleet,
+//! the tick is not recorded and its records are counted as lost (reported in the status and
+//! at the end), the loop does not wait.
+
+use super::{LogLevel, McapRecorder, RecordError, RobotRecord};
+use formation_config::Config;
+use formation_control::automaton::Mode;
+use formation_control::fleet::{FleetController, Observation, RobotCommand};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// How long the ring holds the fleet's records while the writer is busy, s.
+const RING_SECONDS: f64 = 0.5;
+/// How often the writer thread looks into the ring when it found it empty.
+const WRITER_POLL: Duration = Duration::from_millis(5);
+
+/// The loop's end of a recording.
+pub struct RecordTap {
+    ring: rtrb::Producer<RobotRecord>,
+    /// Per robot: the offset of P, m.
+    offsets: Vec<f64>,
+    /// Per follower: its leaders (for the formation error).
+    leaders: Vec<[Option<usize>; 2]>,
+    lost: Arc<AtomicU64>,
+}
+
+/// The writer's end: the ring and what the writer counts.
+pub struct RecordSink {
+    ring: rtrb::Consumer<RobotRecord>,
+    lost: Arc<AtomicU64>,
+}
+
+/// Capacity of the ring of a fleet of `robots` ticking at `rate_hz`: [`RING_SECONDS`] of
+/// records (at least four ticks).
+pub fn ring_capacity(robots: usize, rate_hz: f64) -> usize {
+    let ticks = (rate_hz * RING_SECONDS).ceil().max(4.0) as usize;
+    robots.max(1) * ticks
+}
+
+/// The two ends of a recording of the fleet of `cfg`.
+pub fn channel(cfg: &Config) -> (RecordTap, RecordSink) {
+    let (tx, rx) = rtrb::RingBuffer::new(ring_capacity(cfg.robots.len(), cfg.control.rate_hz));
+    let lost = Arc::new(AtomicU64::new(0));
+    let tap = RecordTap {
+        ring: tx,
+        offsets: cfg.robots.iter().map(|r| r.params.robot.a).collect(),
+        leaders: cfg.robots.iter().map(|r| r.formation.map_or([None, None], |f| f.leaders)).collect(),
+        lost: Arc::clone(&lost),
+    };
+    (tap, RecordSink { ring: rx, lost })
+}
+
+impl RecordTap {
+    /// Records one tick at `t` (s): every robot's measured pose and velocity, its command,
+    /// mode, formation error (from the measured poses and the slot the controller keeps now),
+    /// nearest sensed boundary and the safety filter's outcome. Allocation-free, wait-free.
+    #[inline]
+    pub fn push_tick(&mut self, t: f64, controller: &FleetController, obs: &[Observation], cmds: &[RobotCommand]) {
+        let n = obs.len();
+        if self.ring.slots() < n {
+            self.lost.fetch_add(n as u64, Ordering::Relaxed);
+            return;
+        }
+        let Ok(chunk) = self.ring.write_chunk_uninit(n) else {
+            self.lost.fetch_add(n as u64, Ordering::Relaxed);
+            return;
+        };
+        let records = (0..n).map(|i| {
+            let o = &obs[i];
+            let c = &cmds[i];
+            let formation_error = controller.formation(i).map_or(0.0, |spec| {
+                let l = self.leaders[i].map(|l| l.filter(|&l| obs[l].valid).map(|l| &obs[l].pose));
+                spec.slot_error(o.pose.offset_point(self.offsets[i]), l).unwrap_or(f64::NAN)
+            });
+            RobotRecord {
+                time: t,
+                x: o.pose.x,
+                y: o.pose.y,
+                theta: o.pose.theta,
+                v: o.twist.v,
+                omega: o.twist.omega,
+                cmd_v: c.drive.twist.v,
+                cmd_omega: c.drive.twist.omega,
+                wheel_left: c.drive.wheels.left,
+                wheel_right: c.drive.wheels.right,
+                formation_error,
+                nearest_obstacle: o.boundaries.as_slice().first().map_or(f64::INFINITY, |b| b.distance),
+                robot: i as u32,
+                mode: c.mode() as u8,
+                safety: c.safety as u8,
+            }
+        });
+        chunk.fill_from_iter(records);
+    }
+
+    /// Records lost so far (the ring was full).
+    pub fn lost(&self) -> u64 {
+        self.lost.load(Ordering::Relaxed)
+    }
+}
+
+/// What a finished recording holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RecordSummary {
+    /// Robot records written (each is a transform and a state message).
+    pub records: u64,
+    /// Records lost because the ring was full.
+    pub lost: u64,
+    /// MCAP messages in the file.
+    pub messages: u64,
+}
+
+/// Starts the writer thread: it drains `sink` into `recorder` (a mode change of a robot
+/// becomes a `/log` line) until the tap is dropped, then finishes the file.
+pub fn spawn_writer(
+    mut sink: RecordSink,
+    mut recorder: McapRecorder,
+    ids: Vec<String>,
+) -> std::io::Result<JoinHandle<Result<RecordSummary, RecordError>>> {
+    std::thread::Builder::new().name("formationd-record".into()).spawn(move || {
+        let result = drain(&mut sink, &mut recorder, &ids).and_then(|records| {
+            let messages = recorder.finish()?;
+            Ok(RecordSummary { records, lost: sink.lost.load(Ordering::Relaxed), messages })
+        });
+        if let Err(e) = &result {
+            // Said at once; the tap keeps counting what it cannot hand over as lost.
+            tracing::error!("recording stopped: {e}");
+        }
+        result
+    })
+}
+
+/// Writes the records of `sink` until the tap is dropped and the ring is empty; returns the
+/// records written.
+fn drain(sink: &mut RecordSink, recorder: &mut McapRecorder, ids: &[String]) -> Result<u64, RecordError> {
+    let mut modes: Vec<Option<Mode>> = vec![None; ids.len()];
+    let mut records = 0u64;
+    loop {
+        let abandoned = sink.ring.is_abandoned();
+        let ready = sink.ring.slots();
+        if ready == 0 {
+            if abandoned {
+                break;
+            }
+            std::thread::sleep(WRITER_POLL);
+            continue;
+        }
+        let Ok(chunk) = sink.ring.read_chunk(ready) else { continue };
+        let (a, b) = chunk.as_slices();
+        for r in a.iter().chain(b) {
+            let mode = r.mode();
+            if let Some(slot) = modes.get_mut(r.robot as usize) {
+                if let Some(from) = slot.filter(|&m| m != mode) {
+                    let id = &ids[r.robot as usize];
+                    let level = LogLevel::of_change_to(mode);
+                    let text = format!("{id}: {} -> {} at ({:.2}, {:.2})", from.name(), mode.name(), r.x, r.y);
+                    recorder.log(r.time, level, id, &text)?;
+                }
+                *slot = Some(mode);
+            }
+            recorder.robot(r)?;
+        }
+        records += ready as u64;
+        chunk.commit_all();
+    }
+    Ok(records)
+}
