@@ -312,6 +312,13 @@ pub struct MissionConfig {
     pub plan: bool,
 }
 
+/// Observing the fleet from outside (`[observe]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ObserveConfig {
+    /// Serve the live view (the Foxglove WebSocket protocol) on this address (`None`: off).
+    pub foxglove: Option<std::net::SocketAddr>,
+}
+
 /// The MAVLink goal server.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GoalServerConfig {
@@ -382,6 +389,8 @@ pub struct Config {
     pub mission: MissionConfig,
     /// The goal server.
     pub goal_server: GoalServerConfig,
+    /// Observing the fleet from outside.
+    pub observe: ObserveConfig,
     /// The simulated backend.
     pub sim: SimConfig,
     /// The scenario run.

@@ -17,6 +17,7 @@ pub struct RawConfig {
     pub map: Option<RawMapSection>,
     pub mission: Option<RawMission>,
     pub goal_server: Option<RawGoalServer>,
+    pub observe: Option<RawObserve>,
     pub sim: Option<RawSim>,
     pub scenario: Option<RawScenario>,
 }
@@ -272,6 +273,13 @@ pub struct RawGoalServer {
     pub signing_key_file: Option<String>,
     /// Moved to `[map] origin`: kept to say so.
     pub origin: Option<toml::Value>,
+}
+
+/// Observing the fleet from outside (the live Foxglove view).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawObserve {
+    pub foxglove: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]

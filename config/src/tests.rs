@@ -96,6 +96,12 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "control.nav.c1",
         ),
         ("rate too high", patched("rate_hz = 100.0", "rate_hz = 5000.0"), "between 1 and 2000 Hz", "control.rate_hz"),
+        (
+            "live view address without a port",
+            format!("{}\n[observe]\nfoxglove = \"localhost\"\n", EMBEDDED_DEFAULT),
+            "not an address and port",
+            "observe.foxglove",
+        ),
         ("rate too low", patched("rate_hz = 100.0", "rate_hz = 0.5"), "between 1 and 2000 Hz", "control.rate_hz"),
         (
             "unknown leader",
@@ -389,6 +395,14 @@ fn bad_configs_each_fail_with_their_own_message() {
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn the_live_view_is_off_unless_an_address_is_given() {
+    assert_eq!(load_str(EMBEDDED_DEFAULT, "ok.toml", None).unwrap().observe.foxglove, None);
+    let text = format!("{EMBEDDED_DEFAULT}\n[observe]\nfoxglove = \"127.0.0.1:8765\"\n");
+    let cfg = load_str(&text, "ok.toml", None).unwrap();
+    assert_eq!(cfg.observe.foxglove, Some("127.0.0.1:8765".parse().unwrap()));
 }
 
 #[test]

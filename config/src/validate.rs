@@ -899,9 +899,23 @@ pub(crate) fn config(
         frame,
         mission,
         goal_server,
+        observe: observe(src, raw.observe.as_ref())?,
         sim,
         scenario,
     })
+}
+
+/// `[observe]`: the live view's address, an IP address and a port (`127.0.0.1:8765`; a
+/// non-loopback address lets anyone on that network watch the fleet, which `run` warns of).
+fn observe(src: &Source<'_>, raw: Option<&RawObserve>) -> Result<ObserveConfig, ConfigError> {
+    let Some(addr) = raw.and_then(|r| r.foxglove.as_deref()) else { return Ok(ObserveConfig::default()) };
+    let foxglove = addr.parse::<std::net::SocketAddr>().map_err(|_| {
+        src.invalid(
+            &[Seg::Key("observe"), Seg::Key("foxglove")],
+            format!("`{addr}` is not an address and port such as \"127.0.0.1:8765\""),
+        )
+    })?;
+    Ok(ObserveConfig { foxglove: Some(foxglove) })
 }
 
 impl From<RawRole> for Role {

@@ -118,6 +118,9 @@ pub struct FleetController {
     /// Per robot: the pace it keeps this tick ([`crate::pace`]; 1 but for leaders whose
     /// followers are far from their slots).
     paces: Vec<f64>,
+    /// Per robot: its distance from its slot at the start of this tick, m (0 for a leader,
+    /// NaN for a follower whose own or leaders' pose is unknown).
+    slot_errors: Vec<f64>,
     /// Some robot runs the safety filter (else the reaches and the grid are not computed).
     any_filter: bool,
     /// The largest reach of the fleet this tick, m.
@@ -166,6 +169,7 @@ impl FleetController {
         let reaches = vec![None; slots.len()];
         let frames = vec![None; slots.len()];
         let paces = vec![1.0; slots.len()];
+        let slot_errors = vec![0.0; slots.len()];
         let any_filter = slots.iter().any(|s| s.params.safety.enabled);
         Self {
             slots,
@@ -175,6 +179,7 @@ impl FleetController {
             reaches,
             frames,
             paces,
+            slot_errors,
             any_filter,
             fleet_reach: 0.0,
             fleet_speed: 0.0,
@@ -256,6 +261,12 @@ impl FleetController {
         }
     }
 
+    /// Robot `i`'s distance from its slot at the start of the last tick, m: 0 for a leader,
+    /// NaN for a follower whose own or leaders' pose was unknown.
+    pub fn slot_error(&self, i: usize) -> f64 {
+        self.slot_errors[i]
+    }
+
     /// The formation slot of follower `i`.
     pub fn formation(&self, i: usize) -> Option<FormationSpec> {
         match &self.slots[i].automaton {
@@ -322,22 +333,24 @@ impl FleetController {
         }
     }
 
-    /// Each leader's pace from its followers' slot errors in this tick's frames.
+    /// Each follower's slot error and each leader's pace from its followers' slot errors in
+    /// this tick's frames.
     fn update_paces(&mut self) {
         self.paces.fill(1.0);
         for (i, slot) in self.slots.iter().enumerate() {
-            let (Automaton::Follower { automaton, leaders }, Some(me)) = (&slot.automaton, &self.frames[i]) else {
-                continue;
-            };
+            let Automaton::Follower { automaton, leaders } = &slot.automaton else { continue };
+            self.slot_errors[i] = f64::NAN;
+            let Some(me) = &self.frames[i] else { continue };
+            let frame = |j: Option<usize>| j.and_then(|j| self.frames[j].as_ref());
+            let p = me.offset_point(slot.params.robot.a);
+            let Some(error) = automaton.slot_error(p, [frame(leaders[0]), frame(leaders[1])]) else { continue };
+            self.slot_errors[i] = error;
             // A follower going round an obstacle (AVOID, SLIDE), stopped by its failsafe, or held
             // back by its safety filter (another robot or an obstacle in its way) is not helped
             // by a slower leader.
             if automaton.mode() != Mode::Formation || slot.last_safety.intervened() {
                 continue;
             }
-            let frame = |j: Option<usize>| j.and_then(|j| self.frames[j].as_ref());
-            let p = me.offset_point(slot.params.robot.a);
-            let Some(error) = automaton.slot_error(p, [frame(leaders[0]), frame(leaders[1])]) else { continue };
             for &j in leaders.iter().flatten() {
                 if matches!(self.slots[j].automaton, Automaton::Leader(_)) {
                     self.paces[j] = self.paces[j].min(pace(error, &self.slots[j].params.nav));

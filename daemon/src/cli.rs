@@ -115,6 +115,10 @@ pub enum Command {
         /// encodes the records; one that falls behind loses records (counted), never a tick.
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// Serve the live view (the Foxglove WebSocket protocol; open ws://ADDR in Foxglove)
+        /// on this address, e.g. 127.0.0.1:8765 (overrides `[observe] foxglove`).
+        #[arg(long, value_name = "ADDR")]
+        foxglove: Option<std::net::SocketAddr>,
     },
     /// Fit each robot's vehicle model to a set-point / response log (`run --record-response`)
     /// and print it as the robot's `[robots.vehicle]` table.
@@ -385,7 +389,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 crate::sweep::report::SweepOptions { count, seed, base, jobs, followers, noise, save_failures };
             crate::sweep::cmd::run(&options, &out)
         }
-        Command::Run { config, no_hal, duration, no_goal_server, record_response, record } => {
+        Command::Run { config, no_hal, duration, no_goal_server, record_response, record, foxglove } => {
             let cfg = match load_config(config.as_deref()) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
@@ -402,6 +406,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 goal_server: !no_goal_server,
                 record_response,
                 record,
+                foxglove,
             };
             let outcome = crate::run_cmd::run(&cfg, args)?;
             println!("{}", outcome.summary);

@@ -307,6 +307,7 @@ pub fn jitter(args: JitterArgs, json: Option<&Path>, svg: Option<&Path>) -> Resu
             goal_server: false,
             record_response: None,
             record: record.clone(),
+            foxglove: None,
         },
     );
     stop_child(&mut child);

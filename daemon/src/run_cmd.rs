@@ -43,6 +43,8 @@ pub struct RunArgs {
     pub record_response: Option<std::path::PathBuf>,
     /// Record every tick and the scene to this MCAP file.
     pub record: Option<std::path::PathBuf>,
+    /// Serve the live view here (overrides `[observe] foxglove`).
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 /// The flag SIGTERM and SIGINT set.
@@ -199,7 +201,8 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let sync_state = cfg.control.sync == LoopSync::State && external_hal;
     let mut pacer = Pacer::with_phase(period, if sync_state { sync_window / 2 } else { 0 })
         .spinning(secs_to_ns(cfg.control.realtime.spin));
-    let recording = args.record.as_deref().map(|path| start_recording(cfg, &goals, path)).transpose()?;
+    let live = args.foxglove.or(cfg.observe.foxglove);
+    let recording = start_recording(cfg, &goals, args.record.as_deref(), live)?;
     let mut control = ControlLoop::new(cfg, &channels, goals, tx, Arc::clone(&health), pacer.start())
         .context("opening the control channels")?;
     let recording = recording.map(|(tap, writer)| {
@@ -320,8 +323,8 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let mut summary = summary(cfg, &control, pacer.skipped());
     control.detach_recorder();
     let mut recorded = None;
-    if let (Some(writer), Some(path)) = (recording, args.record.as_deref()) {
-        let (line, outcome) = finish_mcap(writer, path);
+    if let Some(writer) = recording {
+        let (line, outcome) = finish_recording_of_ticks(writer, args.record.as_deref());
         summary.push_str(&line);
         recorded = outcome;
     }
@@ -343,51 +346,83 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
 /// The writer thread of a recording.
 type McapWriter = std::thread::JoinHandle<Result<crate::record::live::RecordSummary, crate::record::RecordError>>;
 
-/// Creates the MCAP file at `path` with the scene (the map, the bodies, the planned paths) and
-/// starts its writer thread; returns the loop's end of the ring and the thread.
+/// Starts what records the ticks, if anything does: the MCAP file at `file` (with the scene:
+/// the map, the bodies, the planned paths) and the live view on `live`, fed by one writer
+/// thread; returns the loop's end of the ring and the thread.
 fn start_recording(
     cfg: &Config,
     goals: &[Vec<formation_control::vec2::Vec2>],
-    path: &Path,
-) -> Result<(crate::record::live::RecordTap, McapWriter)> {
-    use crate::record::{McapRecorder, live, simulation};
+    file: Option<&Path>,
+    live: Option<std::net::SocketAddr>,
+) -> Result<Option<(crate::record::live::RecordTap, McapWriter)>> {
+    use crate::record::foxglove::LiveServer;
+    use crate::record::{Channel, Channels, McapRecorder, live, simulation};
+    if file.is_none() && live.is_none() {
+        return Ok(None);
+    }
     let ids: Vec<String> = cfg.robots.iter().map(|r| r.id.clone()).collect();
-    let create = || -> Result<McapRecorder, crate::record::RecordError> {
-        let mut rec = McapRecorder::create(path, &ids)?;
-        simulation::write_scene(&mut rec, cfg, goals, 0.0)?;
-        Ok(rec)
-    };
-    let rec = create().with_context(|| format!("creating the recording {}", path.display()))?;
+    let scene = simulation::scene_updates(cfg, goals, 0.0);
+    let file = file
+        .map(|path| {
+            let create = || -> Result<McapRecorder, crate::record::RecordError> {
+                let mut rec = McapRecorder::create(path, &ids)?;
+                for update in &scene {
+                    rec.scene(0.0, update)?;
+                }
+                Ok(rec)
+            };
+            let rec = create().with_context(|| format!("creating the recording {}", path.display()))?;
+            tracing::info!(file = %path.display(), "recording every tick");
+            anyhow::Ok(rec)
+        })
+        .transpose()?;
+    let live = live
+        .map(|addr| {
+            let server = LiveServer::bind(addr, &Channels::new(&ids)).context("starting the live view")?;
+            let addr = server.local_addr().unwrap_or(addr);
+            if !addr.ip().is_loopback() {
+                tracing::warn!(%addr, "the live view listens beyond this computer: anyone on that network can watch the fleet");
+            }
+            let (feed, _thread) = server.spawn(Arc::new(AtomicBool::new(false))).context("starting the live view")?;
+            for update in &scene {
+                feed.latch(Channel::Scene, 0, update.to_string().as_bytes());
+            }
+            tracing::info!(url = %format!("ws://{addr}"), "live view (Foxglove WebSocket) listening");
+            anyhow::Ok(feed)
+        })
+        .transpose()?;
     let (tap, sink) = live::channel(cfg);
-    let writer = live::spawn_writer(sink, rec, ids).context("spawning the recording's writer thread")?;
-    tracing::info!(file = %path.display(), "recording every tick");
-    Ok((tap, writer))
+    let outputs = live::Outputs { file, live };
+    let writer = live::spawn_writer(sink, outputs, ids).context("spawning the recording's writer thread")?;
+    Ok(Some((tap, writer)))
 }
 
-/// Waits for the writer to drain the ring and finish the file; the summary's line about it and
-/// what the file holds.
-fn finish_mcap(writer: McapWriter, path: &Path) -> (String, Option<crate::record::live::RecordSummary>) {
+/// Waits for the writer to drain the ring, finish the file (`file`) and close the live view;
+/// the summary's line about it and what it wrote.
+fn finish_recording_of_ticks(
+    writer: McapWriter,
+    file: Option<&Path>,
+) -> (String, Option<crate::record::live::RecordSummary>) {
+    let what = file.map_or_else(|| "the live view".to_string(), |p| format!("recording {}", p.display()));
     match writer.join() {
         Ok(Ok(s)) => {
             if s.lost > 0 {
                 tracing::warn!(lost = s.lost, "the recording's writer fell behind: records lost");
             }
-            let line = format!(
-                "\n  recording {}: {} robot records ({} messages), {} lost",
-                path.display(),
-                s.records,
-                s.messages,
-                s.lost
-            );
+            let messages = if file.is_some() { format!(" ({} messages)", s.messages) } else { String::new() };
+            let mut line = format!("\n  {what}: {} robot records{messages}, {} lost", s.records, s.lost);
+            if s.live_dropped > 0 {
+                line.push_str(&format!("; the live view dropped {} messages", s.live_dropped));
+            }
             (line, Some(s))
         }
         Ok(Err(e)) => {
-            tracing::error!(file = %path.display(), "recording failed: {e}");
-            (format!("\n  recording {} FAILED: {e}", path.display()), None)
+            tracing::error!("{what} failed: {e}");
+            (format!("\n  {what} FAILED: {e}"), None)
         }
         Err(_) => {
-            tracing::error!(file = %path.display(), "the recording's writer thread panicked");
-            (format!("\n  recording {} FAILED: its writer thread panicked", path.display()), None)
+            tracing::error!("{what}: the writer thread panicked");
+            (format!("\n  {what} FAILED: its writer thread panicked"), None)
         }
     }
 }

@@ -239,6 +239,38 @@ fn run_records_every_tick_to_an_mcap_file() {
     let _ = std::fs::remove_file(&file);
 }
 
+/// `run --foxglove ADDR`: a Foxglove WebSocket client (Python `websockets`) connects to the
+/// running daemon on loopback, reads the advertised channels, subscribes, gets the scene at
+/// once and every robot's pose at the loop's rate, and unsubscribes; the daemon then stops
+/// cleanly and says what the live view sent.
+#[test]
+fn the_live_view_streams_the_fleet_over_the_foxglove_websocket_protocol() {
+    let (_fleet, path) = demo_config("fox");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let addr = format!("127.0.0.1:{port}");
+    let log = path.with_extension("log");
+    let cfg = path.to_str().unwrap();
+    let mut daemon = Proc::spawn_logged(
+        &["run", "--no-goal-server", "--duration", "30", "--config", cfg, "--foxglove", &addr],
+        Some(&log),
+    );
+    let client = Command::new(crate::goals::python())
+        .arg(workspace().join("tests/python/foxglove_live.py"))
+        .args(["--url", &format!("ws://{addr}"), "--ids", "leader,left,right,tail", "--rate", "100"])
+        .args(["--seconds", "3"])
+        .output()
+        .unwrap();
+    let report = format!("{}{}", String::from_utf8_lossy(&client.stdout), String::from_utf8_lossy(&client.stderr));
+    let code = daemon.term();
+    let log = std::fs::read_to_string(&log).unwrap_or_default();
+    assert_eq!(client.status.code(), Some(0), "{report}\ndaemon log:\n{log}");
+    for step in ["connect", "advertise", "scene", "rate", "status", "unsubscribe"] {
+        assert!(report.contains(&format!("ok {step}:")), "{step} not checked: {report}");
+    }
+    assert_eq!(code, Some(0), "the daemon did not stop cleanly: {log}");
+    assert!(log.contains("live view (Foxglove WebSocket) listening") && log.contains("client connected"), "{log}");
+}
+
 #[test]
 fn realtime_settings_apply_to_the_loop_thread_only_or_warn() {
     let (_fleet, path) = demo_config("rt");
@@ -498,7 +530,8 @@ fn tick_allocations(layout: ChannelLayout, tag: &str, record: Option<&std::path:
         let rec = formationd::record::McapRecorder::create(path, &ids).unwrap();
         let (tap, sink) = formationd::record::live::channel(&cfg);
         control.attach_recorder(tap);
-        formationd::record::live::spawn_writer(sink, rec, ids).unwrap()
+        let outputs = formationd::record::live::Outputs { file: Some(rec), live: None };
+        formationd::record::live::spawn_writer(sink, outputs, ids).unwrap()
     });
     let period = secs_to_ns(cfg.control.period());
     let mut now = 1_000_000_000u64;

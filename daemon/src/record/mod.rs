@@ -7,13 +7,16 @@
 //! [`RobotRecord`] is the fixed-size record of one robot in one tick; [`simulation`] writes a
 //! finished `formationd simulate` run, [`live`] records `formationd run` from a wait-free ring.
 
+pub mod encode;
+pub mod foxglove;
 pub mod live;
 pub mod scene;
 pub mod schemas;
 pub mod simulation;
 mod writer;
 
-pub use writer::{LOG_TOPIC, LogLevel, METRICS_TOPIC, McapRecorder, SCENE_TOPIC, TF_TOPIC, robot_topic};
+pub use encode::{Channel, Channels, LOG_TOPIC, LogLevel, METRICS_TOPIC, SCENE_TOPIC, TF_TOPIC, robot_topic};
+pub use writer::McapRecorder;
 
 use formation_control::automaton::Mode;
 use formation_control::safety::SafetyOutcome;
@@ -30,6 +33,9 @@ pub enum RecordError {
     /// A record named a robot the recording has no channel for.
     #[error("no robot with index {0} in this recording")]
     UnknownRobot(u32),
+    /// A message named a channel the recording does not have.
+    #[error("no channel {0} in this recording")]
+    UnknownChannel(usize),
 }
 
 /// One robot in one tick, as recorded: fixed size, no pointers, so the real-time loop can hand

@@ -28,24 +28,33 @@ pub fn record_of(row: &TraceRow) -> RobotRecord {
     }
 }
 
-/// The scene of a fleet at `t`: the map, every body, every leader's planned path.
+/// The scene of a fleet at `t` as `foxglove.SceneUpdate`s: the map, every body, every
+/// leader's planned path.
+pub fn scene_updates(cfg: &Config, subgoals: &[Vec<formation_control::vec2::Vec2>], t: f64) -> Vec<serde_json::Value> {
+    let mut updates = vec![scene::map_scene(&cfg.map, t)];
+    let bodies: Vec<(String, f64, f64, bool)> = cfg
+        .robots
+        .iter()
+        .map(|r| (r.id.clone(), r.params.robot.radius, r.params.robot.a, r.role == Role::Leader))
+        .collect();
+    updates.push(scene::bodies_scene(&bodies, t));
+    for (r, goals) in cfg.robots.iter().zip(subgoals) {
+        if let (Role::Leader, Some(start)) = (r.role, r.start) {
+            updates.push(scene::path_scene(&r.id, start.origin(), goals, t));
+        }
+    }
+    updates
+}
+
+/// Writes the scene of a fleet at `t` (see [`scene_updates`]).
 pub fn write_scene(
     rec: &mut McapRecorder,
     cfg: &Config,
     subgoals: &[Vec<formation_control::vec2::Vec2>],
     t: f64,
 ) -> Result<(), RecordError> {
-    rec.scene(t, &scene::map_scene(&cfg.map, t))?;
-    let bodies: Vec<(String, f64, f64, bool)> = cfg
-        .robots
-        .iter()
-        .map(|r| (r.id.clone(), r.params.robot.radius, r.params.robot.a, r.role == Role::Leader))
-        .collect();
-    rec.scene(t, &scene::bodies_scene(&bodies, t))?;
-    for (r, goals) in cfg.robots.iter().zip(subgoals) {
-        if let (Role::Leader, Some(start)) = (r.role, r.start) {
-            rec.scene(t, &scene::path_scene(&r.id, start.origin(), goals, t))?;
-        }
+    for update in scene_updates(cfg, subgoals, t) {
+        rec.scene(t, &update)?;
     }
     Ok(())
 }

@@ -69,6 +69,18 @@ pub fn pin_to_cpu(cpu: usize) -> bool {
     }
 }
 
+/// Lowers the calling thread's nice value to `nice` (0 to 19; higher is kinder), for helper
+/// threads whose bulk work (encoding a recording) should yield the CPU to the loop and the
+/// HAL. False when it could not.
+pub fn be_nice(nice: i32) -> bool {
+    // SAFETY: gettid takes no arguments; on Linux, setpriority(PRIO_PROCESS, tid) sets that
+    // one thread's nice value.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, nice.clamp(0, 19)) == 0
+    }
+}
+
 /// Switches the calling thread to SCHED_FIFO at `priority`; false when not permitted.
 /// Async-signal-safe (one system call), so it may run between fork and exec.
 pub fn set_fifo(priority: u8) -> bool {
