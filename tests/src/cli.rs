@@ -110,6 +110,54 @@ fn simulate_records_an_mcap_file_that_the_mcap_package_reads_back() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `docs/foxglove-layout.json` names only what a recording of the demo fleet has: every topic
+/// of its panels is a channel, every plotted field a property of that channel's schema, and
+/// every panel of the layout tree has a configuration.
+#[test]
+fn the_foxglove_layout_names_real_channels_and_fields() {
+    let text = std::fs::read_to_string(workspace().join("docs/foxglove-layout.json")).unwrap();
+    let layout: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let cfg = formation_config::load_str(formation_config::EMBEDDED_DEFAULT, "demo", None).unwrap();
+    let ids: Vec<String> = cfg.robots.iter().map(|r| r.id.clone()).collect();
+    let table = formationd::record::Channels::new(&ids);
+    let schema_of = |topic: &str| -> serde_json::Value {
+        let spec = table.specs.iter().find(|c| c.topic == topic).unwrap_or_else(|| panic!("no channel {topic}"));
+        serde_json::from_str(&spec.schema).unwrap()
+    };
+    let panels = layout["configById"].as_object().unwrap();
+    let mut plotted = 0;
+    for (id, panel) in panels {
+        for path in panel["paths"].as_array().map(Vec::as_slice).unwrap_or_default() {
+            let value = path["value"].as_str().unwrap();
+            let (topic, field) = value.split_once('.').unwrap_or_else(|| panic!("{id}: {value}"));
+            assert!(schema_of(topic)["properties"].get(field).is_some(), "{id}: {topic} has no field {field}");
+            plotted += 1;
+        }
+        if let Some(topic) = panel["topicToRender"].as_str() {
+            schema_of(topic);
+        }
+        for topic in panel["topics"].as_object().map(|t| t.keys().collect::<Vec<_>>()).unwrap_or_default() {
+            schema_of(topic);
+        }
+    }
+    assert!(plotted >= 4, "the layout plots {plotted} fields");
+    fn leaves<'a>(node: &'a serde_json::Value, out: &mut Vec<&'a str>) {
+        match node {
+            serde_json::Value::String(s) => out.push(s),
+            n => {
+                leaves(&n["first"], out);
+                leaves(&n["second"], out);
+            }
+        }
+    }
+    let mut ids = Vec::new();
+    leaves(&layout["layout"], &mut ids);
+    assert!(ids.iter().any(|i| i.starts_with("3D!")) && ids.iter().any(|i| i.starts_with("RosOut!")), "{ids:?}");
+    for i in ids {
+        assert!(panels.contains_key(i), "panel {i} of the layout has no configuration");
+    }
+}
+
 #[test]
 fn simulate_rejects_a_scenario_that_cannot_start() {
     let dir = std::env::temp_dir().join(format!("formation-bad-{}", std::process::id()));
