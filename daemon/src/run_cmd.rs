@@ -385,7 +385,8 @@ fn start_recording(
             }
             let (feed, _thread) = server.spawn(Arc::new(AtomicBool::new(false))).context("starting the live view")?;
             for update in &scene {
-                feed.latch(Channel::Scene, 0, update.to_string().as_bytes());
+                let key = update["entities"][0]["id"].as_str().unwrap_or_default();
+                feed.latch(Channel::Scene, key, 0, update.to_string().as_bytes());
             }
             tracing::info!(url = %format!("ws://{addr}"), "live view (Foxglove WebSocket) listening");
             anyhow::Ok(feed)

@@ -78,7 +78,8 @@ def main():
 
         adv = recv_json(ws, "advertise")
         by_topic = {c["topic"]: c for c in adv["channels"]}
-        want = {"/tf": "foxglove.FrameTransform", "/scene": "foxglove.SceneUpdate", "/log": "foxglove.Log"}
+        want = {"/tf": "foxglove.FrameTransform", "/scene": "foxglove.SceneUpdate", "/log": "foxglove.Log",
+                "/status": "formation.FleetStatus", "/goals": "formation.Goals"}
         want.update({"/robots/%s/state" % r: "formation.RobotState" for r in robots})
         for topic, name in want.items():
             c = by_topic.get(topic)

@@ -3,7 +3,7 @@
 and checks it against the run's trace.csv.
 
     mcap_check.py --mcap run.mcap --trace trace.csv --metrics metrics.json   (simulate)
-    mcap_check.py --mcap rec.mcap --ids a,b,c --records N                    (run --record)
+    mcap_check.py --mcap rec.mcap --ids a,b,c [--records N] [--goals G]      (run --record)
 
 Checks: every channel exists with its schema (Foxglove's well-known types by name, JSON
 schemas that parse and name the fields the messages carry); /tf has one FrameTransform per
@@ -13,7 +13,8 @@ to 2e-6; the scene holds the bounds, the obstacles, every body and every leader'
 holds one line per mode change of metrics.json; /metrics is the run's metrics.  A recording
 of `run --record` has no trace: there the robots are --ids and the file must hold --records
 robot records (a transform and a state each), the same number for every robot, with times
-one tick apart at most --max-gap seconds.
+one tick apart at most --max-gap seconds, a fleet status every 0.1 s that counts every
+robot's mode, and for --goals G goals sent, G `/goals` messages, new paths and log lines.
 
 Exit 0 when every check passed, 1 at the first failure (one "error: <step>: ..." line).
 """
@@ -45,7 +46,7 @@ def read_trace(path):
 def check_schemas(summary, robots):
     """Every expected topic has one channel with the expected schema; returns topic -> channel id."""
     expected = {"/tf": "foxglove.FrameTransform", "/scene": "foxglove.SceneUpdate", "/log": "foxglove.Log",
-                "/metrics": "formation.Metrics"}
+                "/metrics": "formation.Metrics", "/status": "formation.FleetStatus", "/goals": "formation.Goals"}
     for rid in robots:
         expected["/robots/%s/state" % rid] = "formation.RobotState"
     channels = {}
@@ -182,7 +183,9 @@ def check_live(args):
     messages = read_messages(args.mcap, robots)
     tf_of = transforms_of(messages)
     per_robot = {rid: len(messages["/robots/%s/state" % rid]) for rid in robots}
-    if sum(per_robot.values()) != args.records or len(set(per_robot.values())) != 1:
+    if len(set(per_robot.values())) != 1 or per_robot[robots[0]] < 2:
+        fail("counts", "states per robot %s" % per_robot)
+    if args.records is not None and sum(per_robot.values()) != args.records:
         fail("counts", "states per robot %s, the run reported %d records" % (per_robot, args.records))
     for rid in robots:
         if len(tf_of.get(rid, [])) != per_robot[rid]:
@@ -195,10 +198,38 @@ def check_live(args):
         for (_, s), tfm in zip(states, tf_of[rid]):
             if abs(s["x"] - tfm["translation"]["x"]) > 1e-9 or abs(s["y"] - tfm["translation"]["y"]) > 1e-9:
                 fail("poses", "%s: the state and the transform of one tick disagree" % rid)
-    ok("counts", "%d records, %d per robot, transforms and states agree" % (args.records, per_robot[robots[0]]))
+    ok("counts", "%d records, %d per robot, transforms and states agree"
+       % (sum(per_robot.values()), per_robot[robots[0]]))
     modes = {s["mode"] for rid in robots for _, s in messages["/robots/%s/state" % rid]}
     ok("modes", "modes recorded: %s; %d log lines" % (sorted(modes), len(messages["/log"])))
     check_scene(messages, robots, [])
+
+    # The fleet's status at 10 Hz of loop time, consistent with the robots' states.
+    status = messages["/status"]
+    t_first = messages["/robots/%s/state" % robots[0]][0][0] * 1e-9
+    t_last = messages["/robots/%s/state" % robots[0]][-1][0] * 1e-9
+    want = (t_last - t_first) * 10.0
+    if len(status) < 0.9 * want or len(status) > want + 2:
+        fail("status", "%d status messages over %.2f s (10 Hz)" % (len(status), t_last - t_first))
+    for _, s in status:
+        if s["robots"] != len(robots) or sum(s["modes"].values()) != len(robots) \
+                or s["failsafe"] != s["modes"]["FAILSAFE"]:
+            fail("status", "an inconsistent status: %r" % s)
+    ok("status", "%d fleet status messages, each counting every robot's mode" % len(status))
+
+    # Goals received: one /goals message, one new path in the scene and one log line each.
+    if args.goals is not None:
+        goals = messages["/goals"]
+        paths = [e for _, m in messages["/scene"] for e in m["entities"] if e["id"].startswith("path/")]
+        missions = [m for _, m in messages["/log"] if "new mission" in m["message"]]
+        if len(goals) != args.goals or len(missions) != args.goals or len(paths) < args.goals:
+            fail("goals", "%d /goals messages, %d mission log lines, %d paths for %d goals sent"
+                 % (len(goals), len(missions), len(paths), args.goals))
+        for _, g in goals:
+            if not g["subgoals"] or g["robot"] not in robots:
+                fail("goals", "a goal message without sub-goals or robot: %r" % g)
+        last = goals[-1][1]["subgoals"][-1]
+        ok("goals", "%d goals recorded, the last to (%.2f, %.2f)" % (len(goals), last["x"], last["y"]))
 
 
 def main():
@@ -209,13 +240,14 @@ def main():
     ap.add_argument("--ids", help="robot ids of a run --record recording, comma-separated")
     ap.add_argument("--records", type=int, help="robot records the run reported writing")
     ap.add_argument("--max-gap", type=float, default=0.1, help="most time between two records of a robot, s")
+    ap.add_argument("--goals", type=int, help="goals the run was sent (run --record)")
     args = ap.parse_args()
     if args.trace and args.metrics:
         check_simulation(args)
-    elif args.ids and args.records is not None:
+    elif args.ids:
         check_live(args)
     else:
-        fail("usage", "give --trace and --metrics, or --ids and --records")
+        fail("usage", "give --trace and --metrics, or --ids")
 
 
 if __name__ == "__main__":

@@ -35,10 +35,15 @@ pub(crate) struct Daemon(Child, PathBuf);
 
 impl Daemon {
     pub(crate) fn start(cfg: &std::path::Path) -> Self {
+        Self::start_with(cfg, &[])
+    }
+    /// [`Daemon::start`] with more arguments of `run`.
+    pub(crate) fn start_with(cfg: &std::path::Path, extra: &[&str]) -> Self {
         // The log goes to a file: a pipe nobody reads would block the daemon once full.
         let log = cfg.with_extension("log");
         let child = Command::new(formationd())
             .args(["run", "--config", cfg.to_str().unwrap()])
+            .args(extra)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&log).unwrap())
@@ -116,6 +121,31 @@ fn pymavlink_examples_drive_the_fleet() {
     assert_eq!(code, 0, "mission: {out}");
     assert!(out.contains("reached item 1") && out.contains("mission complete"), "{out}");
     daemon.stop();
+}
+
+/// `run --record` with a ground station: the goal it sends is in the recording (on `/goals`,
+/// as the leader's new path and as a log line) with the fleet status at 10 Hz, read back by
+/// PyPI's `mcap`.
+#[test]
+fn a_recorded_run_holds_the_goals_it_was_sent_and_the_fleet_status() {
+    let (cfg, port) = config("rec", "");
+    let file = cfg.with_extension("mcap");
+    let daemon = Daemon::start_with(&cfg, &["--record", file.to_str().unwrap()]);
+    let (code, out) = example("goto.py", port, &["--x", "7.5", "--y", "9", "--timeout", "60"]);
+    assert_eq!(code, 0, "goto: {out}");
+    daemon.stop();
+    let check = Command::new(python())
+        .arg(workspace().join("tests/python/mcap_check.py"))
+        .args(["--mcap", file.to_str().unwrap(), "--ids", "leader,left,right,tail", "--goals", "1"])
+        .output()
+        .unwrap();
+    let report = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+    assert_eq!(check.status.code(), Some(0), "{report}");
+    for step in ["counts", "scene", "status", "goals"] {
+        assert!(report.contains(&format!("ok {step}:")), "{step} not checked: {report}");
+    }
+    assert!(report.contains("the last to (7.50, 9.00)"), "{report}");
+    let _ = std::fs::remove_file(&file);
 }
 
 pub(crate) fn frame(version: MavlinkVersion, sys: u8, msg: &MavMessage) -> Vec<u8> {

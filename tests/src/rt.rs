@@ -562,7 +562,10 @@ fn tick_allocations(layout: ChannelLayout, tag: &str, record: Option<&std::path:
         // behind, but every tick is either recorded whole or counted as lost.
         assert_eq!(summary.records + summary.lost, 3000 * 4, "{summary:?}");
         assert!(summary.records > 0 && summary.records % 4 == 0, "{summary:?}");
-        assert_eq!(summary.messages, 2 * summary.records, "{summary:?}");
+        // A transform and a state per record, plus at most one fleet status per tick and the
+        // mode changes' log lines.
+        let extra = summary.messages.checked_sub(2 * summary.records).expect("fewer messages than records");
+        assert!(extra <= summary.records / 4 + 16, "{summary:?}");
     }
     (ingest_allocs, publish_allocs)
 }

@@ -1,6 +1,7 @@
 //! The channels of a recording and their JSON messages, shared by the MCAP file and the live
 //! Foxglove view: a fixed table of channels ([`Channels`]: `/tf`, `/scene`, `/log`,
-//! `/metrics`, then one `/robots/<id>/state` per robot) and the encoders of their messages.
+//! `/metrics`, `/status`, `/goals`, then one `/robots/<id>/state` per robot) and the encoders
+//! of their messages.
 
 use super::RobotRecord;
 use super::scene::{MAP_FRAME, nanos, stamp};
@@ -16,6 +17,10 @@ pub const SCENE_TOPIC: &str = "/scene";
 pub const LOG_TOPIC: &str = "/log";
 /// Topic of the run's summary.
 pub const METRICS_TOPIC: &str = "/metrics";
+/// Topic of the fleet's status (10 Hz).
+pub const STATUS_TOPIC: &str = "/status";
+/// Topic of the goals the loop received (a leader's new sub-goals).
+pub const GOALS_TOPIC: &str = "/goals";
 
 /// The topic of robot `id`'s state.
 pub fn robot_topic(id: &str) -> String {
@@ -33,6 +38,10 @@ pub enum Channel {
     Log,
     /// `/metrics`.
     Metrics,
+    /// `/status`.
+    Status,
+    /// `/goals`.
+    Goals,
     /// `/robots/<id>/state` of the robot with this index.
     Robot(u32),
 }
@@ -45,7 +54,9 @@ impl Channel {
             Self::Scene => 1,
             Self::Log => 2,
             Self::Metrics => 3,
-            Self::Robot(i) => 4 + i as usize,
+            Self::Status => 4,
+            Self::Goals => 5,
+            Self::Robot(i) => 6 + i as usize,
         }
     }
 }
@@ -83,6 +94,8 @@ impl Channels {
             spec(SCENE_TOPIC, "foxglove.SceneUpdate", schemas::scene_update()),
             spec(LOG_TOPIC, "foxglove.Log", schemas::log()),
             spec(METRICS_TOPIC, "formation.Metrics", schemas::metrics()),
+            spec(STATUS_TOPIC, "formation.FleetStatus", schemas::fleet_status()),
+            spec(GOALS_TOPIC, "formation.Goals", schemas::goals()),
         ];
         let state = schemas::robot_state();
         specs.extend(ids.iter().map(|id| spec(&robot_topic(id), "formation.RobotState", state.clone())));
@@ -221,7 +234,7 @@ mod tests {
     #[test]
     fn messages_are_json_that_parses_back() {
         let table = Channels::new(&["r\"0".to_string()]);
-        assert_eq!(table.specs.len(), 5);
+        assert_eq!(table.specs.len(), 7);
         assert_eq!(table.specs[Channel::Robot(0).index()].topic, "/robots/r\"0/state");
         let r =
             RobotRecord { time: 1.5, x: 2.0, theta: f64::NAN, nearest_obstacle: f64::INFINITY, ..Default::default() };

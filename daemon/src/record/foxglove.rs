@@ -48,8 +48,9 @@ struct Outgoing {
     channel: usize,
     time_ns: u64,
     payload: Vec<u8>,
-    /// Kept and sent to every later subscriber of the channel (the scene).
-    latch: bool,
+    /// Kept under this key (replacing what the channel kept under it) and sent to every later
+    /// subscriber of the channel: the scene's map, bodies and newest paths.
+    latch: Option<String>,
 }
 
 /// The writer's end of the live view.
@@ -67,12 +68,14 @@ impl LiveFeed {
 
     /// Queues `payload` on `channel` at `time_ns`; drops it (counted) when the queue is full.
     pub fn send(&self, channel: Channel, time_ns: u64, payload: &[u8]) {
-        self.push(Outgoing { channel: channel.index(), time_ns, payload: payload.to_vec(), latch: false });
+        self.push(Outgoing { channel: channel.index(), time_ns, payload: payload.to_vec(), latch: None });
     }
 
-    /// Queues a message that every later subscriber of `channel` also gets (the scene).
-    pub fn latch(&self, channel: Channel, time_ns: u64, payload: &[u8]) {
-        self.push(Outgoing { channel: channel.index(), time_ns, payload: payload.to_vec(), latch: true });
+    /// Queues a message that every later subscriber of `channel` also gets, in place of the
+    /// one queued before under the same `key` (a scene entity's id).
+    pub fn latch(&self, channel: Channel, key: &str, time_ns: u64, payload: &[u8]) {
+        let latch = Some(key.to_string());
+        self.push(Outgoing { channel: channel.index(), time_ns, payload: payload.to_vec(), latch });
     }
 
     fn push(&self, message: Outgoing) {
@@ -303,7 +306,8 @@ impl LiveServer {
                 self.send_to(i, id, m.time_ns, &m.payload);
             }
         }
-        if m.latch {
+        if let Some(key) = &m.latch {
+            self.latched.retain(|l| l.channel != m.channel || l.latch.as_ref() != Some(key));
             self.latched.push(m);
         }
     }

@@ -10,10 +10,13 @@
 use super::encode::{Channel, Channels, LogLevel, log_message};
 use super::foxglove::LiveFeed;
 use super::scene::nanos;
-use super::{McapRecorder, RecordError, RobotRecord};
+use super::{McapRecorder, RecordError, RobotRecord, scene};
+use crate::rt::goal_port::GoalList;
 use formation_config::Config;
 use formation_control::automaton::Mode;
 use formation_control::fleet::{FleetController, Observation, RobotCommand};
+use formation_control::safety::SafetyOutcome;
+use serde_json::json;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::thread::JoinHandle;
@@ -29,14 +32,32 @@ const WRITER_POLL: Duration = Duration::from_millis(5);
 /// The loop's end of a recording.
 pub struct RecordTap {
     ring: rtrb::Producer<RobotRecord>,
+    goals: rtrb::Producer<GoalRecord>,
     lost: Arc<AtomicU64>,
 }
 
-/// The writer's end: the ring and what the writer counts.
+/// The writer's end: the rings and what the writer counts.
 pub struct RecordSink {
     ring: rtrb::Consumer<RobotRecord>,
+    goals: rtrb::Consumer<GoalRecord>,
     lost: Arc<AtomicU64>,
 }
+
+/// New sub-goals of one robot (fixed size, as the goal port carries them).
+#[derive(Debug, Clone, Copy)]
+pub struct GoalRecord {
+    /// When the loop took them, s.
+    pub time: f64,
+    /// Index of the robot.
+    pub robot: u32,
+    /// The sub-goals.
+    pub goals: GoalList,
+}
+
+/// New missions the goal ring holds while the writer is busy.
+const GOAL_RING: usize = 16;
+/// Time between two `/status` messages, s.
+const STATUS_PERIOD: f64 = 0.1;
 
 /// Capacity of the ring of a fleet of `robots` ticking at `rate_hz`: [`RING_SECONDS`] of
 /// records (at least four ticks).
@@ -48,9 +69,10 @@ pub fn ring_capacity(robots: usize, rate_hz: f64) -> usize {
 /// The two ends of a recording of the fleet of `cfg`.
 pub fn channel(cfg: &Config) -> (RecordTap, RecordSink) {
     let (tx, rx) = rtrb::RingBuffer::new(ring_capacity(cfg.robots.len(), cfg.control.rate_hz));
+    let (goals_tx, goals_rx) = rtrb::RingBuffer::new(GOAL_RING);
     let lost = Arc::new(AtomicU64::new(0));
-    let tap = RecordTap { ring: tx, lost: Arc::clone(&lost) };
-    (tap, RecordSink { ring: rx, lost })
+    let tap = RecordTap { ring: tx, goals: goals_tx, lost: Arc::clone(&lost) };
+    (tap, RecordSink { ring: rx, goals: goals_rx, lost })
 }
 
 impl RecordTap {
@@ -92,6 +114,12 @@ impl RecordTap {
         chunk.fill_from_iter(records);
     }
 
+    /// Records robot `robot`'s new sub-goals at `t` (s); a full ring drops them (warned of by
+    /// the writer's log line missing, never waited for). Allocation-free.
+    pub fn push_goals(&mut self, t: f64, robot: usize, goals: &GoalList) {
+        let _ = self.goals.push(GoalRecord { time: t, robot: robot as u32, goals: *goals });
+    }
+
     /// Records lost so far (the ring was full).
     pub fn lost(&self) -> u64 {
         self.lost.load(Ordering::Relaxed)
@@ -123,6 +151,17 @@ impl Outputs {
     fn write(&mut self, channel: Channel, time_ns: u64, message: &[u8]) -> Result<(), RecordError> {
         if let Some(live) = &self.live {
             live.send(channel, time_ns, message);
+        }
+        match &mut self.file {
+            Some(file) => file.write_raw(channel, time_ns, message),
+            None => Ok(()),
+        }
+    }
+
+    /// As [`Outputs::write`], the live view keeping it for later subscribers under `key`.
+    fn write_latched(&mut self, channel: Channel, key: &str, time_ns: u64, message: &[u8]) -> Result<(), RecordError> {
+        if let Some(live) = &self.live {
+            live.latch(channel, key, time_ns, message);
         }
         match &mut self.file {
             Some(file) => file.write_raw(channel, time_ns, message),
@@ -167,10 +206,13 @@ pub fn spawn_writer(
 /// Writes the records of `sink` until the tap is dropped and the ring is empty; returns the
 /// records taken.
 fn drain(sink: &mut RecordSink, out: &mut Outputs, table: &Channels, ids: &[String]) -> Result<u64, RecordError> {
-    let mut modes: Vec<Option<Mode>> = vec![None; ids.len()];
+    let mut fleet = FleetView::new(ids.len());
     let mut records = 0u64;
     let mut buf = Vec::with_capacity(1024);
     loop {
+        while let Ok(g) = sink.goals.pop() {
+            write_goals(out, &g, ids, &fleet, &mut buf)?;
+        }
         let abandoned = sink.ring.is_abandoned();
         let ready = sink.ring.slots();
         if ready == 0 {
@@ -183,28 +225,110 @@ fn drain(sink: &mut RecordSink, out: &mut Outputs, table: &Channels, ids: &[Stri
         let Ok(chunk) = sink.ring.read_chunk(ready) else { continue };
         let (a, b) = chunk.as_slices();
         for r in a.iter().chain(b) {
-            let (Some(slot), Some(id)) = (modes.get_mut(r.robot as usize), ids.get(r.robot as usize)) else {
+            let (Some(&last), Some(id)) = (fleet.modes.get(r.robot as usize), ids.get(r.robot as usize)) else {
                 return Err(RecordError::UnknownRobot(r.robot));
             };
             let mode = r.mode();
             let ns = nanos(r.time);
-            if let Some(from) = slot.filter(|&m| m != mode) {
+            if let Some(from) = last.filter(|&m| m != mode) {
                 let text = format!("{id}: {} -> {} at ({:.2}, {:.2})", from.name(), mode.name(), r.x, r.y);
                 let log = log_message(r.time, LogLevel::of_change_to(mode), id, &text);
-                buf.clear();
-                serde_json::to_writer(&mut buf, &log).expect("a JSON value serializes");
-                out.write(Channel::Log, ns, &buf)?;
+                emit_json(out, Channel::Log, ns, &log, &mut buf)?;
             }
-            *slot = Some(mode);
+            fleet.take(r);
             if out.wanted() {
                 table.transform(r, &mut buf);
                 out.write(Channel::Tf, ns, &buf)?;
                 table.state(r, &mut buf);
                 out.write(Channel::Robot(r.robot), ns, &buf)?;
             }
+            // The last robot of a tick: the fleet's status, at most every STATUS_PERIOD.
+            if r.robot as usize + 1 == ids.len() && r.time >= fleet.next_status {
+                fleet.next_status = r.time + STATUS_PERIOD;
+                let status = fleet.status(r.time, sink.lost.load(Ordering::Relaxed));
+                emit_json(out, Channel::Status, ns, &status, &mut buf)?;
+            }
         }
         records += ready as u64;
         chunk.commit_all();
     }
     Ok(records)
+}
+
+/// What the writer knows of the fleet from the records so far.
+struct FleetView {
+    modes: Vec<Option<Mode>>,
+    positions: Vec<Option<formation_control::vec2::Vec2>>,
+    /// Robots whose last command the safety filter changed.
+    intervened: Vec<bool>,
+    next_status: f64,
+}
+
+impl FleetView {
+    fn new(n: usize) -> Self {
+        Self { modes: vec![None; n], positions: vec![None; n], intervened: vec![false; n], next_status: 0.0 }
+    }
+
+    fn take(&mut self, r: &RobotRecord) {
+        let i = r.robot as usize;
+        self.modes[i] = Some(r.mode());
+        self.positions[i] = Some(formation_control::vec2::Vec2::new(r.x, r.y));
+        self.intervened[i] = r.safety == SafetyOutcome::Modified as u8 || r.safety == SafetyOutcome::Braked as u8;
+    }
+
+    fn status(&self, t: f64, records_lost: u64) -> serde_json::Value {
+        let mut modes = serde_json::Map::new();
+        for m in Mode::ALL {
+            let n = self.modes.iter().filter(|&&x| x == Some(m)).count();
+            modes.insert(m.name().to_string(), n.into());
+        }
+        json!({
+            "timestamp": scene::stamp(t), "robots": self.modes.len(), "modes": modes,
+            "failsafe": self.modes.iter().filter(|&&m| m == Some(Mode::Failsafe)).count(),
+            "safety_interventions": self.intervened.iter().filter(|&&x| x).count(),
+            "records_lost": records_lost,
+        })
+    }
+}
+
+/// A robot's new mission: on `/goals`, as its planned path on `/scene` (from where it stands),
+/// and as a log line.
+fn write_goals(
+    out: &mut Outputs,
+    g: &GoalRecord,
+    ids: &[String],
+    fleet: &FleetView,
+    buf: &mut Vec<u8>,
+) -> Result<(), RecordError> {
+    let Some(id) = ids.get(g.robot as usize) else { return Err(RecordError::UnknownRobot(g.robot)) };
+    let ns = nanos(g.time);
+    let points = g.goals.as_slice();
+    let subgoals: Vec<_> = points.iter().map(|p| json!({"x": p.x, "y": p.y})).collect();
+    let goals = json!({"timestamp": scene::stamp(g.time), "robot": id, "subgoals": subgoals});
+    emit_json(out, Channel::Goals, ns, &goals, buf)?;
+    let start = fleet.positions[g.robot as usize].or(points.first().copied());
+    if let Some(start) = start {
+        let path = scene::path_scene(id, start, points, g.time);
+        buf.clear();
+        serde_json::to_writer(&mut *buf, &path).expect("a JSON value serializes");
+        out.write_latched(Channel::Scene, &format!("path/{id}"), ns, buf)?;
+    }
+    let text = match points.last() {
+        Some(last) => format!("{id}: new mission, {} sub-goals to ({:.2}, {:.2})", points.len(), last.x, last.y),
+        None => format!("{id}: mission cleared"),
+    };
+    emit_json(out, Channel::Log, ns, &log_message(g.time, LogLevel::Info, id, &text), buf)
+}
+
+/// Encodes `message` into `buf` and writes it on `channel`.
+fn emit_json(
+    out: &mut Outputs,
+    channel: Channel,
+    ns: u64,
+    message: &serde_json::Value,
+    buf: &mut Vec<u8>,
+) -> Result<(), RecordError> {
+    buf.clear();
+    serde_json::to_writer(&mut *buf, message).expect("a JSON value serializes");
+    out.write(channel, ns, buf)
 }

@@ -155,3 +155,37 @@ pub fn metrics() -> Value {
         }
     })
 }
+
+/// `formation.FleetStatus`: the fleet at 10 Hz, as the recording saw it.
+pub fn fleet_status() -> Value {
+    let count = |description: &str| json!({"type": "integer", "minimum": 0, "description": description});
+    let modes: serde_json::Map<String, Value> = formation_control::automaton::Mode::ALL
+        .iter()
+        .map(|m| (m.name().to_string(), json!({"type": "integer", "minimum": 0})))
+        .collect();
+    json!({
+        "title": "formation.FleetStatus",
+        "type": "object",
+        "properties": {
+            "timestamp": time(),
+            "robots": count("robots in the fleet"),
+            "modes": {"type": "object", "description": "robots in each mode", "properties": modes},
+            "failsafe": count("robots in FAILSAFE"),
+            "safety_interventions": count("robots whose command the safety filter changed this tick"),
+            "records_lost": count("robot records the recording lost so far (its writer fell behind)"),
+        }
+    })
+}
+
+/// `formation.Goals`: sub-goals a robot received (a new mission), in the map frame.
+pub fn goals() -> Value {
+    json!({
+        "title": "formation.Goals",
+        "type": "object",
+        "properties": {
+            "timestamp": time(),
+            "robot": {"type": "string"},
+            "subgoals": array_of(json!({"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}}})),
+        }
+    })
+}

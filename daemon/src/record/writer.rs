@@ -119,7 +119,7 @@ mod tests {
         rec.robot(&r).unwrap();
         let unknown = RobotRecord { robot: 1, ..r };
         assert!(matches!(rec.robot(&unknown), Err(RecordError::UnknownRobot(1))));
-        assert!(matches!(rec.write_raw(Channel::Robot(1), 0, b"{}"), Err(RecordError::UnknownChannel(5))));
+        assert!(matches!(rec.write_raw(Channel::Robot(1), 0, b"{}"), Err(RecordError::UnknownChannel(7))));
         assert_eq!(rec.finish().unwrap(), 2);
         let _ = std::fs::remove_file(&path);
     }

@@ -431,6 +431,9 @@ impl ControlLoop {
                 if let Some(g) = self.goals.get_mut(robot) {
                     g.clear();
                     g.extend_from_slice(goals.as_slice());
+                    if let Some(tap) = self.record.as_mut() {
+                        tap.push_goals(secs_since(self.epoch_ns, formation_hal::clock::now_ns()), robot, &goals);
+                    }
                     self.paused = false;
                     self.controller.start_mission();
                     if self.status_msg.blocked_robot == robot as u32 {
