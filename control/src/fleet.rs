@@ -119,8 +119,11 @@ pub struct FleetController {
     /// followers are far from their slots).
     paces: Vec<f64>,
     /// Per robot: its distance from its slot at the start of this tick, m (0 for a leader,
-    /// NaN for a follower whose own or leaders' pose is unknown).
+    /// NaN for a follower whose own or leaders' pose is unknown, or that sets no pace while
+    /// `measure_slot_errors` is off).
     slot_errors: Vec<f64>,
+    /// Measure every follower's slot error, not only those that set their leader's pace.
+    measure_slot_errors: bool,
     /// Some robot runs the safety filter (else the reaches and the grid are not computed).
     any_filter: bool,
     /// The largest reach of the fleet this tick, m.
@@ -180,6 +183,7 @@ impl FleetController {
             frames,
             paces,
             slot_errors,
+            measure_slot_errors: false,
             any_filter,
             fleet_reach: 0.0,
             fleet_speed: 0.0,
@@ -262,9 +266,17 @@ impl FleetController {
     }
 
     /// Robot `i`'s distance from its slot at the start of the last tick, m: 0 for a leader,
-    /// NaN for a follower whose own or leaders' pose was unknown.
+    /// NaN for a follower whose own or leaders' pose was unknown. Measured for the followers in
+    /// FORMATION that the safety filter did not hold (they set their leader's pace), and for
+    /// every follower after [`FleetController::measure_slot_errors`]`(true)`.
     pub fn slot_error(&self, i: usize) -> f64 {
         self.slot_errors[i]
+    }
+
+    /// Measures every follower's slot error each tick (a recording wants them all), or only
+    /// those the leaders' pace needs (the default).
+    pub fn measure_slot_errors(&mut self, all: bool) {
+        self.measure_slot_errors = all;
     }
 
     /// The formation slot of follower `i`.
@@ -340,15 +352,16 @@ impl FleetController {
         for (i, slot) in self.slots.iter().enumerate() {
             let Automaton::Follower { automaton, leaders } = &slot.automaton else { continue };
             self.slot_errors[i] = f64::NAN;
-            let Some(me) = &self.frames[i] else { continue };
+            // A follower going round an obstacle (AVOID, SLIDE), stopped by its failsafe, or held
+            // back by its safety filter (another robot or an obstacle in its way) is not helped
+            // by a slower leader: its error is measured only when asked for.
+            let sets_pace = automaton.mode() == Mode::Formation && !slot.last_safety.intervened();
+            let (true, Some(me)) = (sets_pace || self.measure_slot_errors, &self.frames[i]) else { continue };
             let frame = |j: Option<usize>| j.and_then(|j| self.frames[j].as_ref());
             let p = me.offset_point(slot.params.robot.a);
             let Some(error) = automaton.slot_error(p, [frame(leaders[0]), frame(leaders[1])]) else { continue };
             self.slot_errors[i] = error;
-            // A follower going round an obstacle (AVOID, SLIDE), stopped by its failsafe, or held
-            // back by its safety filter (another robot or an obstacle in its way) is not helped
-            // by a slower leader.
-            if automaton.mode() != Mode::Formation || slot.last_safety.intervened() {
+            if !sets_pace {
                 continue;
             }
             for &j in leaders.iter().flatten() {

@@ -738,3 +738,57 @@ fn a_follower_in_its_slot_rests_beside_a_still_leader() {
     assert!(poses[0].x > 1.0, "the leader drove off at 20 s");
     assert!((g.l - slot.l_d).abs() < 0.3, "and the follower came along: l = {:.2}", g.l);
 }
+
+/// The controller's slot error: 0 for a leader, the distance of P from its slot for a follower
+/// in FORMATION; a follower whose leader is unknown has none (NaN), and one that sets no pace
+/// (here: halted in FAILSAFE by its stale leader) is measured only when asked for.
+#[test]
+fn the_slot_error_is_measured_where_the_pace_or_a_recording_needs_it() {
+    let (lp, fp, slot) = (leader_params(), follower_params(), LPsiSlot { l_d: 1.2, psi_d: PI });
+    let (mut fleet, _) = leader_and_tail(lp, fp, slot);
+    let leader = Pose::new(0.0, 0.0, 0.0);
+    // 0.3 m off its slot, to the side.
+    let tail = slot_start(&leader, &slot, fp.robot.a, Vec2::new(0.0, 0.3), 0.0);
+    let goals = [Vec2::new(40.0, 0.0)];
+    let empty: [Vec2; 0] = [];
+    let goal_refs: [&[Vec2]; 2] = [&goals, &empty];
+    let mut cmds = [RobotCommand::default(); 2];
+    let observe = |t: f64, pose: Pose, valid: bool| Observation {
+        valid,
+        stamp: t,
+        pose,
+        boundaries: crate::safety::BoundarySet::empty(5.0),
+        is_new: true,
+        ..Observation::default()
+    };
+    fleet.tick(0.0, DT, &[observe(0.0, leader, true), observe(0.0, tail, true)], &goal_refs, &mut cmds);
+    assert_eq!(fleet.slot_error(0), 0.0);
+    assert!((fleet.slot_error(1) - 0.3).abs() < 1e-9, "{}", fleet.slot_error(1));
+    // The leader's state stops coming: the follower goes to FAILSAFE and sets no pace.
+    let mut t = 0.0;
+    while fleet.mode(1) != Mode::Failsafe {
+        t += DT;
+        assert!(t < 5.0, "the follower never noticed its stale leader");
+        fleet.tick(t, DT, &[observe(0.0, leader, true), observe(t, tail, true)], &goal_refs, &mut cmds);
+    }
+    fleet.tick(t + DT, DT, &[observe(0.0, leader, true), observe(t + DT, tail, true)], &goal_refs, &mut cmds);
+    assert!(fleet.slot_error(1).is_nan(), "not measured by default in FAILSAFE");
+    fleet.measure_slot_errors(true);
+    fleet.tick(
+        t + 2.0 * DT,
+        DT,
+        &[observe(0.0, leader, true), observe(t + 2.0 * DT, tail, true)],
+        &goal_refs,
+        &mut cmds,
+    );
+    assert!((fleet.slot_error(1) - 0.3).abs() < 1e-6, "{}", fleet.slot_error(1));
+    // No leader state at all: no error to measure.
+    fleet.tick(
+        t + 3.0 * DT,
+        DT,
+        &[observe(0.0, leader, false), observe(t + 3.0 * DT, tail, true)],
+        &goal_refs,
+        &mut cmds,
+    );
+    assert!(fleet.slot_error(1).is_nan());
+}

@@ -14,7 +14,8 @@ holds one line per mode change of metrics.json; /metrics is the run's metrics.  
 of `run --record` has no trace: there the robots are --ids and the file must hold --records
 robot records (a transform and a state each), the same number for every robot, with times
 one tick apart at most --max-gap seconds, a fleet status every 0.1 s that counts every
-robot's mode, and for --goals G goals sent, G `/goals` messages, new paths and log lines.
+robot's mode, the first robot a leader with no formation error and every other one a finite
+error in every tick, and for --goals G goals sent, G `/goals` messages, new paths and log lines.
 
 Exit 0 when every check passed, 1 at the first failure (one "error: <step>: ..." line).
 """
@@ -200,6 +201,17 @@ def check_live(args):
                 fail("poses", "%s: the state and the transform of one tick disagree" % rid)
     ok("counts", "%d records, %d per robot, transforms and states agree"
        % (sum(per_robot.values()), per_robot[robots[0]]))
+    # Formation errors as the controller measured them: 0 for a leader (the first id), a
+    # finite distance of metres for every follower in every tick.
+    errors = {rid: [s["formation_error"] for _, s in messages["/robots/%s/state" % rid]] for rid in robots}
+    if any(e != 0 for e in errors[robots[0]]):
+        fail("errors", "the leader %s has a formation error" % robots[0])
+    for rid in robots[1:]:
+        bad = [e for e in errors[rid] if e is None or not 0 <= e < 100]
+        if bad:
+            fail("errors", "%s: %d formation errors missing or absurd, e.g. %r" % (rid, len(bad), bad[0]))
+    ok("errors", "followers' formation errors, last: %s"
+       % ", ".join("%s %.3f m" % (rid, errors[rid][-1]) for rid in robots[1:]))
     modes = {s["mode"] for rid in robots for _, s in messages["/robots/%s/state" % rid]}
     ok("modes", "modes recorded: %s; %d log lines" % (sorted(modes), len(messages["/log"])))
     check_scene(messages, robots, [])

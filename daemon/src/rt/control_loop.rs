@@ -353,6 +353,7 @@ impl ControlLoop {
     /// Records every tick from now on into `tap` (see [`crate::record::live`]).
     pub fn attach_recorder(&mut self, tap: RecordTap) {
         self.record = Some(tap);
+        self.controller.measure_slot_errors(true);
     }
 
     /// Records a recording lost so far (0 without one).
@@ -363,6 +364,7 @@ impl ControlLoop {
     /// Ends the recording: the writer thread finishes the file once it drained the ring.
     pub fn detach_recorder(&mut self) {
         self.record = None;
+        self.controller.measure_slot_errors(false);
     }
 
     /// Connects the goal server.
