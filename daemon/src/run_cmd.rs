@@ -202,19 +202,25 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let mut pacer = Pacer::with_phase(period, if sync_state { sync_window / 2 } else { 0 })
         .spinning(secs_to_ns(cfg.control.realtime.spin));
     let live = args.foxglove.or(cfg.observe.foxglove);
-    let recording = start_recording(cfg, &goals, args.record.as_deref(), live)?;
+    let recording = start_recording(cfg, &goals, args.record.as_deref(), live, pacer.start())?;
     let mut control = ControlLoop::new(cfg, &channels, goals, tx, Arc::clone(&health), pacer.start())
         .context("opening the control channels")?;
-    let recording = recording.map(|(tap, writer)| {
-        control.attach_recorder(tap);
-        writer
-    });
+    let (recording, notes) = match recording {
+        Some((tap, writer, notes)) => {
+            control.attach_recorder(tap);
+            (Some(writer), Some(notes))
+        }
+        None => (None, None),
+    };
     let server_stop = Arc::new(AtomicBool::new(false));
     let server = if args.goal_server {
         let (loop_side, server_side) = goal_port::port(cfg.robots.len());
         control.attach_goal_port(loop_side);
-        let server = GoalServer::new(Arc::new(cfg.clone()), server_side)
+        let mut server = GoalServer::new(Arc::new(cfg.clone()), server_side)
             .with_context(|| format!("starting the MAVLink goal server on {}", cfg.goal_server.url))?;
+        if let Some(notes) = notes {
+            server.record_notes(notes);
+        }
         tracing::info!(addr = ?server.local_addr(), system_id = cfg.goal_server.system_id, "MAVLink goal server listening");
         Some(server.spawn(Arc::clone(&server_stop)))
     } else {
@@ -354,7 +360,8 @@ fn start_recording(
     goals: &[Vec<formation_control::vec2::Vec2>],
     file: Option<&Path>,
     live: Option<std::net::SocketAddr>,
-) -> Result<Option<(crate::record::live::RecordTap, McapWriter)>> {
+    epoch_ns: u64,
+) -> Result<Option<(crate::record::live::RecordTap, McapWriter, crate::record::live::NoteSender)>> {
     use crate::record::foxglove::LiveServer;
     use crate::record::{Channel, Channels, McapRecorder, live, simulation};
     if file.is_none() && live.is_none() {
@@ -393,9 +400,10 @@ fn start_recording(
         })
         .transpose()?;
     let (tap, sink) = live::channel(cfg);
-    let outputs = live::Outputs { file, live };
+    let notes = sink.notes(epoch_ns);
+    let outputs = live::Outputs::new(file, live);
     let writer = live::spawn_writer(sink, outputs, ids).context("spawning the recording's writer thread")?;
-    Ok(Some((tap, writer)))
+    Ok(Some((tap, writer, notes)))
 }
 
 /// Waits for the writer to drain the ring, finish the file (`file`) and close the live view;

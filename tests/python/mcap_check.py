@@ -15,7 +15,8 @@ of `run --record` has no trace: there the robots are --ids and the file must hol
 robot records (a transform and a state each), the same number for every robot, with times
 one tick apart at most --max-gap seconds, a fleet status every 0.1 s that counts every
 robot's mode, the first robot a leader with no formation error and every other one a finite
-error in every tick, and for --goals G goals sent, G `/goals` messages, new paths and log lines.
+error in every tick, and for --goals G goals sent, G `/goals` messages, new paths and log lines, and for --denials
+D at least D warnings of the goal server on /log.
 
 Exit 0 when every check passed, 1 at the first failure (one "error: <step>: ..." line).
 """
@@ -242,6 +243,12 @@ def check_live(args):
                 fail("goals", "a goal message without sub-goals or robot: %r" % g)
         last = goals[-1][1]["subgoals"][-1]
         ok("goals", "%d goals recorded, the last to (%.2f, %.2f)" % (len(goals), last["x"], last["y"]))
+    if args.denials is not None:
+        denials = [m["message"] for _, m in messages["/log"]
+                   if m["name"] == "goal server" and m["level"] == 3 and "denied" in m["message"]]
+        if len(denials) < args.denials:
+            fail("denials", "%d denials on /log, %d sent" % (len(denials), args.denials))
+        ok("denials", "on /log as warnings: %s" % "; ".join(denials))
 
 
 def main():
@@ -253,6 +260,7 @@ def main():
     ap.add_argument("--records", type=int, help="robot records the run reported writing")
     ap.add_argument("--max-gap", type=float, default=0.1, help="most time between two records of a robot, s")
     ap.add_argument("--goals", type=int, help="goals the run was sent (run --record)")
+    ap.add_argument("--denials", type=int, help="goals the run denied (run --record)")
     args = ap.parse_args()
     if args.trace and args.metrics:
         check_simulation(args)

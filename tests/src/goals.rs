@@ -124,24 +124,27 @@ fn pymavlink_examples_drive_the_fleet() {
 }
 
 /// `run --record` with a ground station: the goal it sends is in the recording (on `/goals`,
-/// as the leader's new path and as a log line) with the fleet status at 10 Hz, read back by
-/// PyPI's `mcap`.
+/// as the leader's new path and as a log line), the goal it was denied is a warning on `/log`,
+/// and the fleet status is there at 10 Hz; read back by PyPI's `mcap`.
 #[test]
-fn a_recorded_run_holds_the_goals_it_was_sent_and_the_fleet_status() {
+fn a_recorded_run_holds_the_goals_it_was_sent_its_denials_and_the_fleet_status() {
     let (cfg, port) = config("rec", "");
     let file = cfg.with_extension("mcap");
     let daemon = Daemon::start_with(&cfg, &["--record", file.to_str().unwrap()]);
+    let (code, out) = example("goto.py", port, &["--x", "20", "--y", "8.4", "--timeout", "10"]);
+    assert_eq!(code, 2, "a goal inside an obstacle is denied: {out}");
     let (code, out) = example("goto.py", port, &["--x", "7.5", "--y", "9", "--timeout", "60"]);
     assert_eq!(code, 0, "goto: {out}");
     daemon.stop();
     let check = Command::new(python())
         .arg(workspace().join("tests/python/mcap_check.py"))
         .args(["--mcap", file.to_str().unwrap(), "--ids", "leader,left,right,tail", "--goals", "1"])
+        .args(["--denials", "1"])
         .output()
         .unwrap();
     let report = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
     assert_eq!(check.status.code(), Some(0), "{report}");
-    for step in ["counts", "scene", "status", "goals"] {
+    for step in ["counts", "scene", "status", "goals", "denials"] {
         assert!(report.contains(&format!("ok {step}:")), "{step} not checked: {report}");
     }
     assert!(report.contains("the last to (7.50, 9.00)"), "{report}");

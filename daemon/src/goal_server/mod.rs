@@ -149,6 +149,8 @@ pub struct GoalServer {
     target_planned: Option<(Vec2, Instant)>,
     /// The newest position target not yet planned (REPLAN_INTERVAL had not passed).
     target_next: Option<(Vec2, SocketAddr)>,
+    /// Where what the server tells ground stations (denials, warnings) is also recorded.
+    notes: Option<crate::record::live::NoteSender>,
 }
 
 /// A request that finds the loop's queue full waits this long for room before it is refused.
@@ -268,6 +270,7 @@ impl GoalServer {
             incoming: Vec::with_capacity(16),
             stats: ServerStats::default(),
             text_id: 0,
+            notes: None,
             denial_window: now,
             denials_in_window: 0,
             denials_suppressed: 0,
@@ -346,9 +349,30 @@ impl GoalServer {
         self.transport.broadcast(self.system_id, AUTOPILOT_COMPONENT, &msg);
     }
 
+    /// Records what the server tells ground stations (`run --record`, the live view) from now on.
+    pub fn record_notes(&mut self, notes: crate::record::live::NoteSender) {
+        self.notes = Some(notes);
+    }
+
+    /// A note for the recording, if one is made: a warning for a denial, else information.
+    fn note(&self, severity: apm::MavSeverity, s: &str) {
+        if let Some(n) = &self.notes {
+            let warning = matches!(
+                severity,
+                apm::MavSeverity::MAV_SEVERITY_WARNING
+                    | apm::MavSeverity::MAV_SEVERITY_ERROR
+                    | apm::MavSeverity::MAV_SEVERITY_CRITICAL
+                    | apm::MavSeverity::MAV_SEVERITY_ALERT
+                    | apm::MavSeverity::MAV_SEVERITY_EMERGENCY
+            );
+            n.send(warning, s);
+        }
+    }
+
     /// Sends `s` as STATUSTEXT; longer than 50 bytes it goes out in MAVLink 2 chunks (same
     /// non-zero `id`, increasing `chunk_seq`), as MAVProxy and QGroundControl reassemble them.
     fn statustext(&mut self, severity: apm::MavSeverity, s: &str) {
+        self.note(severity, s);
         for m in statustext_messages(severity, s, &mut self.text_id) {
             self.broadcast(m);
         }
@@ -791,6 +815,10 @@ impl GoalServer {
         if everyone {
             tracing::warn!("{log}");
             self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, text);
+        }
+        if !everyone {
+            // Told the asker only (a flood of denials): recorded all the same.
+            self.note(apm::MavSeverity::MAV_SEVERITY_WARNING, text);
         }
         if let Some(a) = asker
             && !(everyone && self.transport.is_client(a))

@@ -40,7 +40,16 @@ pub struct RecordTap {
 pub struct RecordSink {
     ring: rtrb::Consumer<RobotRecord>,
     goals: rtrb::Consumer<GoalRecord>,
+    notes: std::sync::mpsc::Receiver<Note>,
+    note_tx: std::sync::mpsc::SyncSender<Note>,
     lost: Arc<AtomicU64>,
+}
+
+impl RecordSink {
+    /// A sender of notes to this recording, stamped in the loop time of `epoch_ns`.
+    pub fn notes(&self, epoch_ns: u64) -> NoteSender {
+        NoteSender { tx: self.note_tx.clone(), epoch_ns }
+    }
 }
 
 /// New sub-goals of one robot (fixed size, as the goal port carries them).
@@ -53,6 +62,35 @@ pub struct GoalRecord {
     /// The sub-goals.
     pub goals: GoalList,
 }
+
+/// A line for the recording's `/log` from outside the loop (the goal server's denials).
+#[derive(Debug, Clone)]
+pub struct Note {
+    /// Loop time, s.
+    pub time: f64,
+    /// A warning (else information).
+    pub warning: bool,
+    /// The text.
+    pub text: String,
+}
+
+/// The goal server's end of the notes: never blocks, drops what does not fit.
+#[derive(Debug, Clone)]
+pub struct NoteSender {
+    tx: std::sync::mpsc::SyncSender<Note>,
+    epoch_ns: u64,
+}
+
+impl NoteSender {
+    /// Queues `text` at the loop time of now.
+    pub fn send(&self, warning: bool, text: &str) {
+        let time = formation_hal::clock::now_ns().wrapping_sub(self.epoch_ns) as i64 as f64 * 1e-9;
+        let _ = self.tx.try_send(Note { time, warning, text: text.to_string() });
+    }
+}
+
+/// Notes queued while the writer is busy.
+const NOTE_QUEUE: usize = 256;
 
 /// New missions the goal ring holds while the writer is busy.
 const GOAL_RING: usize = 16;
@@ -71,8 +109,9 @@ pub fn channel(cfg: &Config) -> (RecordTap, RecordSink) {
     let (tx, rx) = rtrb::RingBuffer::new(ring_capacity(cfg.robots.len(), cfg.control.rate_hz));
     let (goals_tx, goals_rx) = rtrb::RingBuffer::new(GOAL_RING);
     let lost = Arc::new(AtomicU64::new(0));
+    let (note_tx, notes) = std::sync::mpsc::sync_channel(NOTE_QUEUE);
     let tap = RecordTap { ring: tx, goals: goals_tx, lost: Arc::clone(&lost) };
-    (tap, RecordSink { ring: rx, goals: goals_rx, lost })
+    (tap, RecordSink { ring: rx, goals: goals_rx, notes, note_tx, lost })
 }
 
 impl RecordTap {
@@ -145,10 +184,31 @@ pub struct Outputs {
     pub file: Option<McapRecorder>,
     /// The live view's feed.
     pub live: Option<LiveFeed>,
+    /// Per channel, the last log time written: a note that arrives after the records passed
+    /// its time is logged at that time (its message keeps its own timestamp), so every
+    /// channel's log times stay in order.
+    last_ns: Vec<u64>,
 }
 
 impl Outputs {
+    /// Both outputs.
+    pub fn new(file: Option<McapRecorder>, live: Option<LiveFeed>) -> Self {
+        Self { file, live, last_ns: Vec::new() }
+    }
+
+    /// `time_ns`, or the channel's last log time if that is later.
+    fn in_order(&mut self, channel: Channel, time_ns: u64) -> u64 {
+        match self.last_ns.get_mut(channel.index()) {
+            Some(last) => {
+                *last = (*last).max(time_ns);
+                *last
+            }
+            None => time_ns,
+        }
+    }
+
     fn write(&mut self, channel: Channel, time_ns: u64, message: &[u8]) -> Result<(), RecordError> {
+        let time_ns = self.in_order(channel, time_ns);
         if let Some(live) = &self.live {
             live.send(channel, time_ns, message);
         }
@@ -160,6 +220,7 @@ impl Outputs {
 
     /// As [`Outputs::write`], the live view keeping it for later subscribers under `key`.
     fn write_latched(&mut self, channel: Channel, key: &str, time_ns: u64, message: &[u8]) -> Result<(), RecordError> {
+        let time_ns = self.in_order(channel, time_ns);
         if let Some(live) = &self.live {
             live.latch(channel, key, time_ns, message);
         }
@@ -206,17 +267,25 @@ pub fn spawn_writer(
 /// Writes the records of `sink` until the tap is dropped and the ring is empty; returns the
 /// records taken.
 fn drain(sink: &mut RecordSink, out: &mut Outputs, table: &Channels, ids: &[String]) -> Result<u64, RecordError> {
+    out.last_ns = vec![0; table.specs.len()];
     let mut fleet = FleetView::new(ids.len());
+    let mut pending = PendingQueue::default();
     let mut records = 0u64;
     let mut buf = Vec::with_capacity(1024);
     loop {
+        // Goals and notes wait until the records reach their time, so every channel's log
+        // times stay in order.
         while let Ok(g) = sink.goals.pop() {
-            write_goals(out, &g, ids, &fleet, &mut buf)?;
+            pending.insert(Pending::Goals(Box::new(g)));
+        }
+        while let Ok(n) = sink.notes.try_recv() {
+            pending.insert(Pending::Note(n));
         }
         let abandoned = sink.ring.is_abandoned();
         let ready = sink.ring.slots();
         if ready == 0 {
             if abandoned {
+                pending.emit_until(f64::INFINITY, out, ids, &fleet, &mut buf)?;
                 break;
             }
             std::thread::sleep(WRITER_POLL);
@@ -228,6 +297,7 @@ fn drain(sink: &mut RecordSink, out: &mut Outputs, table: &Channels, ids: &[Stri
             let (Some(&last), Some(id)) = (fleet.modes.get(r.robot as usize), ids.get(r.robot as usize)) else {
                 return Err(RecordError::UnknownRobot(r.robot));
             };
+            pending.emit_until(r.time, out, ids, &fleet, &mut buf)?;
             let mode = r.mode();
             let ns = nanos(r.time);
             if let Some(from) = last.filter(|&m| m != mode) {
@@ -253,6 +323,56 @@ fn drain(sink: &mut RecordSink, out: &mut Outputs, table: &Channels, ids: &[Stri
         chunk.commit_all();
     }
     Ok(records)
+}
+
+/// A goal or a note waiting for the records to reach its time.
+enum Pending {
+    /// Boxed: 4 KiB of sub-goals (the writer thread may allocate).
+    Goals(Box<GoalRecord>),
+    Note(Note),
+}
+
+impl Pending {
+    fn time(&self) -> f64 {
+        match self {
+            Self::Goals(g) => g.time,
+            Self::Note(n) => n.time,
+        }
+    }
+}
+
+/// Goals and notes in time order.
+#[derive(Default)]
+struct PendingQueue(std::collections::VecDeque<Pending>);
+
+impl PendingQueue {
+    fn insert(&mut self, p: Pending) {
+        let at = self.0.iter().position(|q| q.time() > p.time()).unwrap_or(self.0.len());
+        self.0.insert(at, p);
+    }
+
+    /// Writes every waiting item up to time `t`.
+    fn emit_until(
+        &mut self,
+        t: f64,
+        out: &mut Outputs,
+        ids: &[String],
+        fleet: &FleetView,
+        buf: &mut Vec<u8>,
+    ) -> Result<(), RecordError> {
+        while self.0.front().is_some_and(|p| p.time() <= t) {
+            match self.0.pop_front() {
+                Some(Pending::Goals(g)) => write_goals(out, &g, ids, fleet, buf)?,
+                Some(Pending::Note(n)) => {
+                    let level = if n.warning { LogLevel::Warning } else { LogLevel::Info };
+                    let log = log_message(n.time, level, "goal server", &n.text);
+                    emit_json(out, Channel::Log, nanos(n.time), &log, buf)?;
+                }
+                None => break,
+            }
+        }
+        Ok(())
+    }
 }
 
 /// What the writer knows of the fleet from the records so far.
