@@ -153,8 +153,8 @@ impl RecordTap {
         chunk.fill_from_iter(records);
     }
 
-    /// Records robot `robot`'s new sub-goals at `t` (s); a full ring drops them (warned of by
-    /// the writer's log line missing, never waited for). Allocation-free.
+    /// Records robot `robot`'s new sub-goals at `t` (s). Allocation-free and never waits: with
+    /// more than 16 new missions unwritten, the newest is not recorded.
     pub fn push_goals(&mut self, t: f64, robot: usize, goals: &GoalList) {
         let _ = self.goals.push(GoalRecord { time: t, robot: robot as u32, goals: *goals });
     }
@@ -168,7 +168,8 @@ impl RecordTap {
 /// What a finished recording holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RecordSummary {
-    /// Robot records written (each is a transform and a state message).
+    /// Robot records taken from the ring (each a transform and a state message in the file,
+    /// and for the live view's subscribers).
     pub records: u64,
     /// Records lost because the ring was full.
     pub lost: u64,
@@ -230,8 +231,8 @@ impl Outputs {
         }
     }
 
-    /// True when someone takes `channel`'s messages of robot records (encoding them is
-    /// skipped otherwise).
+    /// True when someone takes the robot records' messages (encoding them is skipped
+    /// otherwise: a live view without subscribers and no file).
     fn wanted(&self) -> bool {
         self.file.is_some() || self.live.as_ref().is_some_and(LiveFeed::wanted)
     }
