@@ -146,8 +146,13 @@ def main():
         ok("status", "a malformed request: warning %r" % status["message"])
 
         ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [10]}))
-        # Frames already in flight may still come; after a quiet moment, none of /tf.
-        time.sleep(0.3)
+        # The server answers its requests in order on one stream: the warning for this
+        # unsupported op comes after the unsubscribe took effect. /tf frames before it were in
+        # flight (skipped by recv_json); after it, none may come.
+        ws.send(json.dumps({"op": "marker"}))
+        marker = recv_json(ws, "status")
+        if "marker" not in marker.get("message", ""):
+            fail("unsubscribe", "expected the marker's warning, got %r" % marker)
         end = time.monotonic() + 0.5
         while time.monotonic() < end:
             try:
