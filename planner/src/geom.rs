@@ -11,6 +11,15 @@ fn point_segment_distance2(p: Vec2, a: Vec2, b: Vec2) -> f64 {
     (a + ab * t - p).norm_squared()
 }
 
+/// The point of the closed segment `a-b` nearest to `p`.
+#[inline]
+pub fn closest_on_segment(p: Vec2, a: Vec2, b: Vec2) -> Vec2 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 > 0.0 { ((p - a).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    a + ab * t
+}
+
 /// Distance from `p` to the closed segment `a-b` (a point when `a == b`).
 #[inline]
 pub fn point_segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {

@@ -2,7 +2,8 @@
 //! uniform-grid index so that a query touches only the obstacles near it.
 
 use crate::geom::{
-    box_box_distance2, point_box_distance, point_segment_distance, segment_disc_distance, segment_segment_distance,
+    box_box_distance2, closest_on_segment, point_box_distance, point_segment_distance, segment_disc_distance,
+    segment_segment_distance,
 };
 use crate::grid::Grid;
 use formation_config::map::{Bounds, Map, Obstacle, point_in_polygon};
@@ -30,6 +31,20 @@ impl Feature {
         match self.piece {
             Piece::Segment(c, d) => segment_segment_distance(a, b, c, d),
             Piece::Disc(c, r) => segment_disc_distance(a, b, c, r),
+        }
+    }
+
+    /// The point of the piece's boundary nearest to `p` (a circle's centre gives its rightmost
+    /// point).
+    #[inline]
+    fn closest_point(&self, p: Vec2) -> Vec2 {
+        match self.piece {
+            Piece::Segment(c, d) => closest_on_segment(p, c, d),
+            Piece::Disc(c, r) => {
+                let w = p - c;
+                let n = w.norm();
+                c + if n > 0.0 { w * (r / n) } else { Vec2::new(r, 0.0) }
+            }
         }
     }
 
@@ -222,6 +237,52 @@ impl ObstacleIndex {
                     let f = &self.features[f as usize];
                     if point_box_distance(p, f.lo, f.hi) <= range {
                         best = best.min(f.point_distance(p));
+                    }
+                }
+            }
+        }
+        best
+    }
+
+    /// The nearest point to `p` of the obstacle boundaries within `range` and of the bounds'
+    /// sides, with its (unsigned) distance; None when none is within `range`.
+    pub(crate) fn nearest_boundary_point(&self, p: Vec2, range: f64) -> Option<(f64, Vec2)> {
+        self.nearest_boundary_point_where(p, range, |_| true)
+    }
+
+    /// [`Self::nearest_boundary_point`] among the pieces whose nearest point `q` passes
+    /// `keep(q)`.
+    pub(crate) fn nearest_boundary_point_where(
+        &self,
+        p: Vec2,
+        range: f64,
+        keep: impl Fn(Vec2) -> bool,
+    ) -> Option<(f64, Vec2)> {
+        let b = &self.bounds;
+        let sides = [
+            (p.x - b.min.x, Vec2::new(b.min.x, p.y)),
+            (b.max.x - p.x, Vec2::new(b.max.x, p.y)),
+            (p.y - b.min.y, Vec2::new(p.x, b.min.y)),
+            (b.max.y - p.y, Vec2::new(p.x, b.max.y)),
+        ];
+        let mut best: Option<(f64, Vec2)> = None;
+        let mut offer = |d: f64, q: Vec2| {
+            if d <= range && best.is_none_or(|(bd, _)| d < bd) && keep(q) {
+                best = Some((d, q));
+            }
+        };
+        for (d, q) in sides {
+            offer(d.abs(), q);
+        }
+        let r = Vec2::repeat(range);
+        let (x0, x1, y0, y1) = self.feature_grid.range(p - r, p + r);
+        for iy in y0..=y1 {
+            for ix in x0..=x1 {
+                for &f in self.feature_grid.items(ix, iy) {
+                    let f = &self.features[f as usize];
+                    if point_box_distance(p, f.lo, f.hi) <= range {
+                        let q = f.closest_point(p);
+                        offer((p - q).norm(), q);
                     }
                 }
             }

@@ -9,7 +9,9 @@
 //!   that boundary piece): what is left traces the generalized Voronoi diagram, the points
 //!   equidistant from the two nearest boundaries, which keeps the largest clearance. Every
 //!   edge's clearance is then computed exactly against the obstacles and the bounds (a grid
-//!   index keeps that local), and only edges admitting [`RoadmapConfig::clearance`] are kept.
+//!   index keeps that local), and only edges admitting [`RoadmapConfig::clearance`] are kept;
+//!   edges the sampling put just below it are moved onto the exact medial axis and split until
+//!   they clear (complete for passages 1 mm wider than twice the clearance).
 //! * [`Roadmap::plan`] (one query, also for replanning from the leader's pose) takes the straight
 //!   segment when it keeps the clearance; otherwise it links start and goal to nearby roadmap
 //!   nodes with clear segments, runs A* (integer costs in µm, optionally weighted by low
@@ -58,6 +60,7 @@ mod geom;
 mod grid;
 mod index;
 mod plan;
+mod retract;
 mod roadmap;
 mod sampling;
 mod search;

@@ -102,7 +102,7 @@ impl Roadmap {
         let index = ObstacleIndex::new(map);
         let (sites, boundaries) = sampling::sample(map, &index, h);
         let n_sites = sites.len();
-        let diagram = voronoi::diagram(sites, &boundaries, &index, cfg.clearance)?;
+        let diagram = voronoi::diagram(sites, &boundaries, &index, cfg.clearance, h)?;
         let n = diagram.nodes.len();
         let edges: Vec<Edge> = diagram.edges.iter().map(|&(a, b, clearance)| Edge { a, b, clearance }).collect();
         let mut adj_start = vec![0u32; n + 1];

@@ -3,4 +3,5 @@
 mod common;
 mod errors;
 mod known_maps;
+mod passages;
 mod random_maps;
