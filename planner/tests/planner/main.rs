@@ -5,3 +5,4 @@ mod errors;
 mod known_maps;
 mod passages;
 mod random_maps;
+mod reference;

@@ -8,12 +8,12 @@ use formation_control::vec2::Vec2;
 use formation_planner::{PlanError, Roadmap, RoadmapConfig};
 
 /// One single passage between a start and a goal: its map, its width, the ends.
-struct Passage {
-    name: &'static str,
-    map: Map,
-    width: f64,
-    start: Vec2,
-    goal: Vec2,
+pub(crate) struct Passage {
+    pub name: &'static str,
+    pub map: Map,
+    pub width: f64,
+    pub start: Vec2,
+    pub goal: Vec2,
 }
 
 fn disc(x: f64, y: f64, r: f64) -> Obstacle {
@@ -25,7 +25,7 @@ fn triangle(a: (f64, f64), b: (f64, f64), c: (f64, f64)) -> Obstacle {
 }
 
 /// Every passage closes the map from its bottom side to its top side but for the gap.
-fn passages() -> Vec<Passage> {
+pub(crate) fn passages() -> Vec<Passage> {
     let (start, goal) = (Vec2::new(2.0, 5.0), Vec2::new(18.0, 5.0));
     let mut out = vec![
         // `../shared/repro/planner/gap_3m_clearance_1_49.toml`: a wall's end and a disc.
