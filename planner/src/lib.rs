@@ -54,6 +54,7 @@
 //! # Ok::<(), PlanError>(())
 //! ```
 
+mod anyangle;
 mod config;
 mod error;
 mod geom;

@@ -40,9 +40,10 @@ pub struct Plan {
     pub length_m: f64,
     /// Smallest clearance along that polyline (exact), m; at least the required clearance.
     pub min_clearance_m: f64,
-    /// The raw roadmap path before shortcutting, start and goal included.
+    /// The raw path before shortcutting, start and goal included: the roadmap's least-cost
+    /// path (A*), or the any-angle search's path when that shortened to less.
     pub path: Vec<Vec2>,
-    /// Search cost of the raw path, µm (its length when `clearance_weight` is 0).
+    /// Cost of the roadmap's least-cost path, µm (its length when `clearance_weight` is 0).
     pub cost: u64,
 }
 
@@ -54,6 +55,9 @@ impl Roadmap {
     /// line-of-sight shortcutting (at the same clearance) leaves the turning points, each turn
     /// slides back along the path to the earliest point that still sees its neighbours, and
     /// the turns are pulled towards their neighbours' chords while the segments stay clear.
+    /// Without a clearance weight, an any-angle search over the same graph (Lazy Theta*,
+    /// choosing the corridor by straight-line lengths) gives a second path, shortened the same
+    /// way, and the shorter of the two is kept.
     /// A query only reads the roadmap, so queries may run concurrently.
     ///
     /// Errors: [`PlanError::InvalidInput`] for a NaN or infinite coordinate,
@@ -73,24 +77,45 @@ impl Roadmap {
         }
         let q = self.query(start, goal);
         let found = self.search_astar(&q).ok_or_else(|| self.no_path(start, goal))?;
-        let path = found.path;
+        let (mut subgoals, mut length_m) = self.shorten(start, &found.path);
+        let mut path = found.path;
+        // A pure-length search: the corridor whose shortened path is shorter, A*'s or the
+        // any-angle search's (a clearance-weighted search keeps A*'s choice).
+        if self.cfg.clearance_weight == 0.0
+            && let Some(any) = self.search_any_angle(&q)
+        {
+            let (other, other_length) = self.shorten(start, &any);
+            if other_length < length_m {
+                (subgoals, length_m, path) = (other, other_length, any);
+            }
+        }
+        let mut min_clearance_m = f64::INFINITY;
+        let mut prev = start;
+        for &p in &subgoals {
+            min_clearance_m = min_clearance_m.min(self.index.segment_clearance(prev, p));
+            prev = p;
+        }
+        Ok(Plan { subgoals, length_m, min_clearance_m, path, cost: found.cost })
+    }
+
+    /// The sub-goals left of `path` (start included) after shortcutting, sliding back and
+    /// pulling taut at the roadmap's clearance, and the length of the polyline start, sub-goals.
+    fn shorten(&self, start: Vec2, path: &[Vec2]) -> (Vec<Vec2>, f64) {
         let c = self.cfg.clearance;
         // Points along the long edges too, so that a shortcut may leave the roadmap mid-edge.
-        let dense = densify(&path, self.cfg.sample_spacing.max(MIN_STEP));
+        let dense = densify(path, self.cfg.sample_spacing.max(MIN_STEP));
         let clear = |i: usize, j: usize| self.index.segment_is_clear(dense[i], dense[j], c);
         let mut keep = shortcut(dense.len(), clear);
         slide_back(&mut keep, |i| dense[i], clear);
         let mut subgoals: Vec<Vec2> = keep.iter().map(|&i| dense[i]).collect();
         pull_taut(start, &mut subgoals, PULL_PASSES, PULL_DEPTH, |a, b| self.index.segment_is_clear(a, b, c));
-        let mut length_m = 0.0;
-        let mut min_clearance_m = f64::INFINITY;
+        let mut length = 0.0;
         let mut prev = start;
         for &p in &subgoals {
-            length_m += (p - prev).norm();
-            min_clearance_m = min_clearance_m.min(self.index.segment_clearance(prev, p));
+            length += (p - prev).norm();
             prev = p;
         }
-        Ok(Plan { subgoals, length_m, min_clearance_m, path, cost: found.cost })
+        (subgoals, length)
     }
 }
 

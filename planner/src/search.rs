@@ -6,9 +6,9 @@ use crate::roadmap::{COST_SCALE, MAX_HEURISTIC, Roadmap};
 use formation_control::vec2::Vec2;
 
 /// Virtual node id of the start.
-const START: u32 = u32::MAX - 1;
+pub(crate) const START: u32 = u32::MAX - 1;
 /// Virtual node id of the goal.
-const GOAL: u32 = u32::MAX;
+pub(crate) const GOAL: u32 = u32::MAX;
 
 /// Roadmap nodes linked to each query end, at most.
 const MAX_LINKS: usize = 8;
@@ -142,7 +142,7 @@ impl Roadmap {
         Query { start, goal, start_links: self.links(start), goal_links: self.links(goal), direct }
     }
 
-    fn position(&self, q: &Query, n: u32) -> Vec2 {
+    pub(crate) fn position(&self, q: &Query, n: u32) -> Vec2 {
         match n {
             START => q.start,
             GOAL => q.goal,
@@ -150,13 +150,24 @@ impl Roadmap {
         }
     }
 
-    fn successors<'a>(&'a self, q: &'a Query, n: u32) -> impl Iterator<Item = (u32, u64)> + 'a {
+    pub(crate) fn successors<'a>(&'a self, q: &'a Query, n: u32) -> impl Iterator<Item = (u32, u64)> + 'a {
         let (base, to_goal): (&[(u32, u64)], Option<u64>) = match n {
             START => (&q.start_links, q.direct),
             GOAL => (&[], None),
             _ => (self.neighbours(n), q.goal_links.iter().find(|&&(m, _)| m == n).map(|&(_, c)| c)),
         };
         base.iter().copied().chain(to_goal.map(|c| (GOAL, c)))
+    }
+
+    /// The nodes that have `n` among their successors (the graph is undirected but for the
+    /// ends' links, which only leave the start and only enter the goal).
+    pub(crate) fn predecessors<'a>(&'a self, q: &'a Query, n: u32) -> impl Iterator<Item = u32> + 'a {
+        let (base, from_start): (&[(u32, u64)], bool) = match n {
+            START => (&[], false),
+            GOAL => (&q.goal_links, q.direct.is_some()),
+            _ => (self.neighbours(n), q.start_links.iter().any(|&(m, _)| m == n)),
+        };
+        base.iter().map(|&(m, _)| m).chain(from_start.then_some(START))
     }
 
     /// Straight-line distance to the goal in µm, rounded down with a little slack for rounding:
