@@ -5,10 +5,7 @@ use formation_control::vec2::{Vec2, cross};
 /// Squared distance from `p` to the closed segment `a-b` (a point when `a == b`).
 #[inline]
 fn point_segment_distance2(p: Vec2, a: Vec2, b: Vec2) -> f64 {
-    let ab = b - a;
-    let len2 = ab.norm_squared();
-    let t = if len2 > 0.0 { ((p - a).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
-    (a + ab * t - p).norm_squared()
+    (closest_on_segment(p, a, b) - p).norm_squared()
 }
 
 /// The point of the closed segment `a-b` nearest to `p`.

@@ -1,6 +1,7 @@
 //! Line-of-sight shortcutting: from a polyline whose consecutive segments are clear, keep only the
 //! turning points needed so that every remaining segment is still clear, then pull them taut.
 
+use crate::geom::closest_on_segment;
 use formation_control::vec2::Vec2;
 
 /// Indices of the points of `path` kept as turning points, excluding the first and ending with
@@ -138,16 +139,6 @@ pub(crate) fn pull_taut(
 
 /// Moves shorter than this are not worth a clearance test, m.
 const PULL_TOLERANCE: f64 = 0.01;
-
-/// The point of the segment `a-c` nearest to `p`.
-fn closest_on_segment(p: Vec2, a: Vec2, c: Vec2) -> Vec2 {
-    let d = c - a;
-    let len2 = d.norm_squared();
-    if len2 == 0.0 {
-        return a;
-    }
-    a + d * ((p - a).dot(&d) / len2).clamp(0.0, 1.0)
-}
 
 #[cfg(test)]
 mod tests {
