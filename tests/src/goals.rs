@@ -251,11 +251,7 @@ fn malformed_and_hostile_frames_change_nothing() {
     // UDP drops what does not fit the server's socket buffer: let it drain the flood, and
     // forget what it sent us meanwhile.
     std::thread::sleep(Duration::from_millis(1500));
-    let drain = Instant::now();
-    let mut scratch = [0u8; 2048];
-    while drain.elapsed() < Duration::from_millis(300) {
-        let _ = sock.recv(&mut scratch);
-    }
+    drain(&sock);
     // A NaN goal is denied with a reason.
     let _ = sock.send(&frame(MavlinkVersion::V2, 200, &goal(f32::NAN, 1.0)));
     assert!(wait_for(&sock, Duration::from_secs(5), |m| text_of(m).is_some_and(|t| t.contains("denied"))).is_some());
@@ -391,6 +387,17 @@ fn param_set(name: &str, value: f32) -> MavMessage {
     })
 }
 
+/// Empties `sock`'s receive buffer. The server streams about 76 datagrams a second to a
+/// client; the kernel holds at most 256 (212 992 bytes on loopback), so after a quiet wait of
+/// a few seconds the buffer is full and an answer to the next request would be dropped if
+/// it arrived before the test read the backlog.
+pub(crate) fn drain(sock: &UdpSocket) {
+    sock.set_nonblocking(true).unwrap();
+    let mut buf = [0u8; 2048];
+    while sock.recv(&mut buf).is_ok() {}
+    sock.set_nonblocking(false).unwrap();
+}
+
 /// Every message from `sock` for `d`.
 pub(crate) fn collect(sock: &UdpSocket, d: Duration) -> Vec<MavMessage> {
     let t0 = Instant::now();
@@ -480,6 +487,7 @@ fn a_burst_of_requests_is_answered_only_with_what_the_loop_does() {
         Some(apm::MavResult::MAV_RESULT_ACCEPTED) => {
             assert!(texts.iter().any(|t| t.contains("paused: leader holds")), "{texts:?}");
             std::thread::sleep(Duration::from_millis(1500));
+            drain(&sock);
             let v = leader.newest().unwrap().expect("a leader state").v;
             assert!(v.abs() < 0.02, "acknowledged pause, yet the leader drives at {v} m/s");
         }
@@ -500,6 +508,7 @@ fn a_burst_of_requests_is_answered_only_with_what_the_loop_does() {
     let Some(MavMessage::PARAM_VALUE(p)) = echo else { panic!("no echo of F3_L_D") };
     assert_eq!(p.param_value, 2.4);
     std::thread::sleep(Duration::from_secs(6));
+    drain(&sock);
     let s = status.newest().unwrap().expect("a status");
     assert!(modes(&s)[3] == Mode::Formation, "tail mode {:?}", modes(&s)[3]);
     let (l, t) = (leader.newest().unwrap().unwrap(), tail.newest().unwrap().unwrap());
@@ -784,7 +793,7 @@ fn a_dead_hal_stops_the_telemetry_and_the_heartbeat_says_critical() {
     hal.kill9();
     // What was sent while the states were still fresh (0.25 s) is in the socket: drop it.
     std::thread::sleep(Duration::from_millis(800));
-    let _ = collect(&sock, Duration::from_millis(100));
+    drain(&sock);
     let _ = sock.send(&frame(MavlinkVersion::V2, 200, &heartbeat()));
     let got = collect(&sock, Duration::from_millis(2500));
     let stale = got.iter().filter(|m| matches!(m, MavMessage::LOCAL_POSITION_NED(_))).count();
