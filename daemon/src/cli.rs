@@ -33,8 +33,9 @@ pub enum Command {
         /// Configuration file; omit for the embedded default.
         file: Option<PathBuf>,
     },
-    /// Run a scenario on the simulated backend in lock-step time; write metrics.json,
-    /// trace.csv and plot.svg.
+    /// Run a scenario on the simulated backend in lock-step time (or at the wall clock's pace
+    /// with --realtime, for the live view); write metrics.json, trace.csv, plot.svg and
+    /// run.mcap.
     Simulate {
         /// Scenario (configuration) file; omit for the embedded demo.
         #[arg(long)]
@@ -48,6 +49,15 @@ pub enum Command {
         /// Output directory.
         #[arg(long, default_value = "out")]
         out: PathBuf,
+        /// Keep to the wall clock (one period per period) instead of running as fast as the
+        /// CPU allows; with `[observe] foxglove` the live view serves the run. Ctrl-C ends the
+        /// run early and still writes its files.
+        #[arg(long)]
+        realtime: bool,
+        /// Serve the live view (the Foxglove WebSocket protocol) of a --realtime run on this
+        /// address, e.g. 127.0.0.1:8765 (overrides `[observe] foxglove`).
+        #[arg(long, value_name = "ADDR", requires = "realtime")]
+        foxglove: Option<std::net::SocketAddr>,
     },
     /// Run many random scenarios on every core; write sweep.json and print how safe they were.
     ///
@@ -373,12 +383,13 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             }
             Err(e) => bad_config(&e),
         },
-        Command::Simulate { scenario, automaton, seed, out } => {
+        Command::Simulate { scenario, automaton, seed, out, realtime, foxglove } => {
             let cfg = match load_config(scenario.as_deref()) {
                 Ok(c) => c,
                 Err(e) => return bad_config(&e),
             };
-            crate::simulate_cmd::run(&cfg, automaton, seed, &out)
+            let live = crate::simulate_cmd::Live { realtime, foxglove: foxglove.or(cfg.observe.foxglove) };
+            crate::simulate_cmd::run(&cfg, automaton, seed, &out, live)
         }
         Command::Sweep { count, seed, base, out, jobs, followers, noise, save_failures } => {
             let jobs = match jobs {

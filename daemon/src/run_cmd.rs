@@ -202,7 +202,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let mut pacer = Pacer::with_phase(period, if sync_state { sync_window / 2 } else { 0 })
         .spinning(secs_to_ns(cfg.control.realtime.spin));
     let live = args.foxglove.or(cfg.observe.foxglove);
-    let recording = start_recording(cfg, &goals, args.record.as_deref(), live, pacer.start())?;
+    let recording = crate::record::session::start(cfg, &goals, args.record.as_deref(), live, pacer.start())?;
     let mut control = ControlLoop::new(cfg, &channels, goals, tx, Arc::clone(&health), pacer.start())
         .context("opening the control channels")?;
     let (recording, notes) = match recording {
@@ -330,7 +330,7 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     control.detach_recorder();
     let mut recorded = None;
     if let Some(writer) = recording {
-        let (line, outcome) = finish_recording_of_ticks(writer, args.record.as_deref());
+        let (line, outcome) = crate::record::session::finish(writer, args.record.as_deref());
         summary.push_str(&line);
         recorded = outcome;
     }
@@ -347,93 +347,6 @@ pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
         summary,
         recording: recorded,
     })
-}
-
-/// The writer thread of a recording.
-type McapWriter = std::thread::JoinHandle<Result<crate::record::live::RecordSummary, crate::record::RecordError>>;
-
-/// Starts what records the ticks, if anything does: the MCAP file at `file` (with the scene:
-/// the map, the bodies, the planned paths) and the live view on `live`, fed by one writer
-/// thread; returns the loop's end of the ring and the thread.
-fn start_recording(
-    cfg: &Config,
-    goals: &[Vec<formation_control::vec2::Vec2>],
-    file: Option<&Path>,
-    live: Option<std::net::SocketAddr>,
-    epoch_ns: u64,
-) -> Result<Option<(crate::record::live::RecordTap, McapWriter, crate::record::live::NoteSender)>> {
-    use crate::record::foxglove::LiveServer;
-    use crate::record::{Channel, Channels, McapRecorder, live, simulation};
-    if file.is_none() && live.is_none() {
-        return Ok(None);
-    }
-    let ids: Vec<String> = cfg.robots.iter().map(|r| r.id.clone()).collect();
-    let scene = simulation::scene_updates(cfg, goals, 0.0);
-    let file = file
-        .map(|path| {
-            let create = || -> Result<McapRecorder, crate::record::RecordError> {
-                let mut rec = McapRecorder::create(path, &ids)?;
-                for update in &scene {
-                    rec.scene(0.0, update)?;
-                }
-                Ok(rec)
-            };
-            let rec = create().with_context(|| format!("creating the recording {}", path.display()))?;
-            tracing::info!(file = %path.display(), "recording every tick");
-            anyhow::Ok(rec)
-        })
-        .transpose()?;
-    let live = live
-        .map(|addr| {
-            let server = LiveServer::bind(addr, &Channels::new(&ids)).context("starting the live view")?;
-            let addr = server.local_addr().unwrap_or(addr);
-            if !addr.ip().is_loopback() {
-                tracing::warn!(%addr, "the live view listens beyond this computer: anyone on that network can watch the fleet");
-            }
-            let (feed, _thread) = server.spawn(Arc::new(AtomicBool::new(false))).context("starting the live view")?;
-            for update in &scene {
-                let key = update["entities"][0]["id"].as_str().unwrap_or_default();
-                feed.latch(Channel::Scene, key, 0, update.to_string().as_bytes());
-            }
-            tracing::info!(url = %format!("ws://{addr}"), "live view (Foxglove WebSocket) listening");
-            anyhow::Ok(feed)
-        })
-        .transpose()?;
-    let (tap, sink) = live::channel(cfg);
-    let notes = sink.notes(epoch_ns);
-    let outputs = live::Outputs::new(file, live);
-    let writer = live::spawn_writer(sink, outputs, ids).context("spawning the recording's writer thread")?;
-    Ok(Some((tap, writer, notes)))
-}
-
-/// Waits for the writer to drain the ring, finish the file (`file`) and close the live view;
-/// the summary's line about it and what it wrote.
-fn finish_recording_of_ticks(
-    writer: McapWriter,
-    file: Option<&Path>,
-) -> (String, Option<crate::record::live::RecordSummary>) {
-    let what = file.map_or_else(|| "the live view".to_string(), |p| format!("recording {}", p.display()));
-    match writer.join() {
-        Ok(Ok(s)) => {
-            if s.lost > 0 {
-                tracing::warn!(lost = s.lost, "the recording's writer fell behind: records lost");
-            }
-            let messages = if file.is_some() { format!(" ({} messages)", s.messages) } else { String::new() };
-            let mut line = format!("\n  {what}: {} robot records{messages}, {} lost", s.records, s.lost);
-            if s.live_dropped > 0 {
-                line.push_str(&format!("; the live view dropped {} messages", s.live_dropped));
-            }
-            (line, Some(s))
-        }
-        Ok(Err(e)) => {
-            tracing::error!("{what} failed: {e}");
-            (format!("\n  {what} FAILED: {e}"), None)
-        }
-        Err(_) => {
-            tracing::error!("{what}: the writer thread panicked");
-            (format!("\n  {what} FAILED: its writer thread panicked"), None)
-        }
-    }
 }
 
 /// What a state-synchronous tick waits for.

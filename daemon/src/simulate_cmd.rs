@@ -1,7 +1,8 @@
-//! `formationd simulate`: run a scenario and write its files, with a progress bar on a terminal.
+//! `formationd simulate`: run a scenario and write its files, with a progress bar on a terminal;
+//! with `--realtime`, at the wall clock's pace and served to the live view.
 
 use crate::cli::EXIT_BAD_INPUT;
-use crate::simulate::{RunError, RunOptions, output, run_scenario};
+use crate::simulate::{RunError, RunOptions, Watch, output, run_watched};
 use anyhow::Result;
 use formation_config::Config;
 use formation_control::params::AutomatonKind;
@@ -10,8 +11,23 @@ use std::io::IsTerminal;
 use std::path::Path;
 use std::process::ExitCode;
 
+/// How a run is watched while it goes.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Live {
+    /// Keep to the wall clock; SIGINT and SIGTERM end the run early (its files are written).
+    pub realtime: bool,
+    /// Serve the live view here (only with `realtime`: a lock-step run is over in moments).
+    pub foxglove: Option<std::net::SocketAddr>,
+}
+
 /// Runs the scenario, writes `out/`, prints a one-line summary per robot.
-pub fn run(cfg: &Config, automaton: Option<AutomatonKind>, seed: Option<u64>, out: &Path) -> Result<ExitCode> {
+pub fn run(
+    cfg: &Config,
+    automaton: Option<AutomatonKind>,
+    seed: Option<u64>,
+    out: &Path,
+    live: Live,
+) -> Result<ExitCode> {
     let bar = if std::io::stderr().is_terminal() {
         let b = ProgressBar::new((cfg.scenario.time_limit * 10.0) as u64);
         b.set_style(
@@ -22,12 +38,35 @@ pub fn run(cfg: &Config, automaton: Option<AutomatonKind>, seed: Option<u64>, ou
     } else {
         None
     };
-    let opts = RunOptions { automaton, seed, ..RunOptions::default() };
-    let result = match run_scenario(cfg, &opts, |t, _| {
+    let opts = RunOptions { automaton, seed, realtime: live.realtime, ..RunOptions::default() };
+    let stop = if live.realtime { Some(crate::run_cmd::termination_flag()?) } else { None };
+    let viewer = match (live.realtime, live.foxglove) {
+        (true, Some(addr)) => {
+            let goals = match crate::simulate::runner_subgoals(cfg) {
+                Ok(g) => g,
+                Err(e) => {
+                    eprintln!("formationd: {e}");
+                    return Ok(ExitCode::from(EXIT_BAD_INPUT));
+                }
+            };
+            crate::record::session::start(cfg, &goals, None, Some(addr), 0)?
+        }
+        _ => None,
+    };
+    let (mut tap, writer) = match viewer {
+        Some((tap, writer, _notes)) => (Some(tap), Some(writer)),
+        None => (None, None),
+    };
+    let watch = Watch { tap: tap.as_mut(), stop: stop.as_deref() };
+    let result = run_watched(cfg, &opts, watch, |t, _| {
         if let Some(b) = &bar {
             b.set_position((t * 10.0) as u64);
         }
-    }) {
+    });
+    // The tap's end closes the ring: the writer sends what is left and stops.
+    drop(tap);
+    let viewed = writer.map(|w| crate::record::session::finish(w, None).0);
+    let result = match result {
         Ok(r) => r,
         Err(e @ (RunError::Start(_) | RunError::Plan(_))) => {
             eprintln!("formationd: {e}");
@@ -36,6 +75,9 @@ pub fn run(cfg: &Config, automaton: Option<AutomatonKind>, seed: Option<u64>, ou
     };
     if let Some(b) = bar {
         b.finish_and_clear();
+    }
+    if stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed)) {
+        println!("stopped by a signal at {:.2} s of sim time", result.metrics.sim_time_s);
     }
     output::write_all(&result, cfg, out)?;
     let m = &result.metrics;
@@ -61,6 +103,9 @@ pub fn run(cfg: &Config, automaton: Option<AutomatonKind>, seed: Option<u64>, ou
             r.mode_transitions,
             r.zeno_bursts
         );
+    }
+    if let Some(line) = viewed {
+        println!("{}", line.trim_start());
     }
     println!("wrote {}/metrics.json, trace.csv, plot.svg, run.mcap", out.display());
     Ok(ExitCode::SUCCESS)

@@ -243,6 +243,19 @@ fn run_records_every_tick_to_an_mcap_file() {
 /// running daemon on loopback, reads the advertised channels, subscribes, gets the scene at
 /// once and every robot's pose at the loop's rate, and unsubscribes; the daemon then stops
 /// cleanly and says what the live view sent.
+/// `tests/python/foxglove_live.py` against the demo fleet's live view on `addr` for 3 s: its
+/// exit status and everything it printed.
+fn watch_live_view(addr: &str) -> (std::process::ExitStatus, String) {
+    let client = Command::new(crate::goals::python())
+        .arg(workspace().join("tests/python/foxglove_live.py"))
+        .args(["--url", &format!("ws://{addr}"), "--ids", "leader,left,right,tail", "--rate", "100"])
+        .args(["--seconds", "3"])
+        .output()
+        .unwrap();
+    let report = format!("{}{}", String::from_utf8_lossy(&client.stdout), String::from_utf8_lossy(&client.stderr));
+    (client.status, report)
+}
+
 #[test]
 fn the_live_view_streams_the_fleet_over_the_foxglove_websocket_protocol() {
     let (_fleet, path) = demo_config("fox");
@@ -254,21 +267,57 @@ fn the_live_view_streams_the_fleet_over_the_foxglove_websocket_protocol() {
         &["run", "--no-goal-server", "--duration", "30", "--config", cfg, "--foxglove", &addr],
         Some(&log),
     );
-    let client = Command::new(crate::goals::python())
-        .arg(workspace().join("tests/python/foxglove_live.py"))
-        .args(["--url", &format!("ws://{addr}"), "--ids", "leader,left,right,tail", "--rate", "100"])
-        .args(["--seconds", "3"])
-        .output()
-        .unwrap();
-    let report = format!("{}{}", String::from_utf8_lossy(&client.stdout), String::from_utf8_lossy(&client.stderr));
+    let (client, report) = watch_live_view(&addr);
     let code = daemon.term();
     let log = std::fs::read_to_string(&log).unwrap_or_default();
-    assert_eq!(client.status.code(), Some(0), "{report}\ndaemon log:\n{log}");
+    assert_eq!(client.code(), Some(0), "{report}\ndaemon log:\n{log}");
     for step in ["connect", "advertise", "scene", "rate", "status", "unsubscribe"] {
         assert!(report.contains(&format!("ok {step}:")), "{step} not checked: {report}");
     }
     assert_eq!(code, Some(0), "the daemon did not stop cleanly: {log}");
     assert!(log.contains("live view (Foxglove WebSocket) listening") && log.contains("client connected"), "{log}");
+}
+
+#[test]
+fn simulate_realtime_keeps_to_the_wall_clock_and_serves_the_live_view() {
+    let (_fleet, path) = demo_config("simrt");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let addr = format!("127.0.0.1:{port}");
+    let out = path.with_file_name("simulate-out");
+    let (log, summary) = (path.with_extension("log"), path.with_extension("stdout"));
+    let mut sim = Command::new(formationd())
+        .args(["simulate", "--realtime", "--foxglove", &addr, "--scenario", path.to_str().unwrap()])
+        .args(["--out", out.to_str().unwrap()])
+        .env("NO_COLOR", "1")
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&summary).unwrap())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let (client, report) = watch_live_view(&addr);
+    // Ctrl-C ends the run early; its files are still written.
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(sim.id() as libc::pid_t, libc::SIGINT) };
+    let code = sim.wait().unwrap().code();
+    let log = std::fs::read_to_string(&log).unwrap_or_default();
+    let summary = std::fs::read_to_string(&summary).unwrap_or_default();
+    assert_eq!(client.code(), Some(0), "{report}\nsimulate log:\n{log}");
+    for step in ["connect", "advertise", "scene", "rate", "unsubscribe"] {
+        assert!(report.contains(&format!("ok {step}:")), "{step} not checked: {report}");
+    }
+    assert_eq!(code, Some(0), "simulate did not stop cleanly:\n{summary}\n{log}");
+    assert!(summary.contains("stopped by a signal") && summary.contains("the live view: "), "{summary}");
+    assert!(summary.contains(", 0 lost"), "records lost: {summary}");
+    // Paced by absolute deadlines: the wall clock never runs behind the simulated one, and the
+    // run lasted as long as the client watched (3 s of rate, then the other checks).
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let (sim_s, wall_s) = (metrics["sim_time_s"].as_f64().unwrap(), metrics["wall_time_s"].as_f64().unwrap());
+    assert!(wall_s >= sim_s, "ran ahead of the wall clock: {sim_s} s simulated in {wall_s} s");
+    assert!(sim_s >= 3.0 && metrics["goal_reached"] == false, "{metrics}");
+    for f in ["trace.csv", "plot.svg", "run.mcap"] {
+        assert!(out.join(f).is_file(), "{f} not written");
+    }
 }
 
 #[test]

@@ -12,6 +12,7 @@ pub mod foxglove;
 pub mod live;
 pub mod scene;
 pub mod schemas;
+pub mod session;
 pub mod simulation;
 mod writer;
 

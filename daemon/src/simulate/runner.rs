@@ -2,6 +2,8 @@
 
 use super::metrics::{ContactCounts, Metrics, RobotMetrics, formation_error};
 use crate::planning::{self, MissionPlanner};
+use crate::record::live::RecordTap;
+use crate::rt::goal_port::GoalList;
 use formation_config::geometry::MapGeometry;
 use formation_config::{Config, Role};
 use formation_control::automaton::Mode;
@@ -12,6 +14,8 @@ use formation_control::params::AutomatonKind;
 use formation_control::safety::SafetyOutcome;
 use formation_control::vec2::Vec2;
 use formation_sim::{Collision, CollisionKind, SimError, SimWorld};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 /// Options of one run.
 #[derive(Debug, Clone, Copy)]
@@ -24,12 +28,25 @@ pub struct RunOptions {
     pub settle_time: f64,
     /// Record a trace row per robot every `trace_every` ticks (0: no trace).
     pub trace_every: usize,
+    /// Keep to the wall clock: tick `k` ends no earlier than `k` periods after the start
+    /// (absolute deadlines), so a live view shows the fleet at its real speed.
+    pub realtime: bool,
 }
 
 impl Default for RunOptions {
     fn default() -> Self {
-        Self { automaton: None, seed: None, settle_time: 5.0, trace_every: 1 }
+        Self { automaton: None, seed: None, settle_time: 5.0, trace_every: 1, realtime: false }
     }
+}
+
+/// What watches a run while it goes; both parts are optional.
+#[derive(Default)]
+pub struct Watch<'a> {
+    /// Takes every tick's records and each new plan, as it does from the real-time loop (the
+    /// live view's ring).
+    pub tap: Option<&'a mut RecordTap>,
+    /// Ends the run at the next tick when set (SIGINT, SIGTERM): what ran so far is the result.
+    pub stop: Option<&'a AtomicBool>,
 }
 
 /// Why a scenario could not run.
@@ -187,10 +204,17 @@ pub fn subgoals(cfg: &Config) -> Result<Vec<Vec<Vec2>>, RunError> {
         .collect()
 }
 
-/// Runs `cfg`'s scenario to arrival (plus the settle time) or to its time limit.
-pub fn run_scenario(
+/// Runs `cfg`'s scenario to arrival (plus the settle time) or to its time limit;
+/// `progress(t, limit)` every 200 ticks.
+pub fn run_scenario(cfg: &Config, opts: &RunOptions, progress: impl FnMut(f64, f64)) -> Result<RunResult, RunError> {
+    run_watched(cfg, opts, Watch::default(), progress)
+}
+
+/// [`run_scenario`] with a [`Watch`]: records for a live view, a flag that stops it early.
+pub fn run_watched(
     cfg: &Config,
     opts: &RunOptions,
+    mut watch: Watch<'_>,
     mut progress: impl FnMut(f64, f64),
 ) -> Result<RunResult, RunError> {
     let mut cfg = cfg.clone();
@@ -213,6 +237,8 @@ pub fn run_scenario(
     let mut blocked: Option<String> = None;
     let n = cfg.robots.len();
     let mut controller = FleetController::new(&cfg.robot_setups(), &cfg.control_order());
+    // A recording shows every follower's slot error, not only those that set a pace.
+    controller.measure_slot_errors(watch.tap.is_some());
     let dt = cfg.control.period();
     let mut obs = vec![Observation::default(); n];
     let mut cmds = vec![RobotCommand::default(); n];
@@ -227,7 +253,7 @@ pub fn run_scenario(
     let mut end_of_mission: Option<f64> = None;
     let leaders: Vec<usize> = (0..n).filter(|&i| cfg.robots[i].role == Role::Leader).collect();
     let limit = cfg.scenario.time_limit;
-    let wall = std::time::Instant::now();
+    let wall = Instant::now();
     loop {
         let now = ticks as f64 * dt;
         for (i, o) in obs.iter_mut().enumerate() {
@@ -254,6 +280,9 @@ pub fn run_scenario(
                     Ok(()) => {
                         goals[i].clone_from(&r.subgoals);
                         controller.restart_leader(i);
+                        if let (Some(tap), Some(list)) = (watch.tap.as_deref_mut(), GoalList::new(&goals[i])) {
+                            tap.push_goals(now, i, &list);
+                        }
                     }
                     Err(why) => {
                         tracing::warn!(robot = cfg.robots[i].id, "BLOCKED: {why}");
@@ -276,9 +305,18 @@ pub fn run_scenario(
                 transitions.push(TransitionEvent { time: now, robot: i, from: t.from, to: t.to, position: p.origin() });
             }
         }
+        if let Some(tap) = watch.tap.as_deref_mut() {
+            tap.push_tick(now, &controller, &obs, &cmds);
+        }
         world.advance(dt);
         ticks += 1;
         let t = ticks as f64 * dt;
+        if opts.realtime {
+            let due = wall + Duration::from_secs_f64(t);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
         for i in 0..n {
             let e = formation_error(&cfg, &world, i);
             err_sum[i] += e * e;
@@ -313,7 +351,8 @@ pub fn run_scenario(
             progress(t, limit);
         }
         let settled = end_of_mission.is_some_and(|a| t >= a + opts.settle_time);
-        if settled || t >= limit - 1e-9 {
+        let interrupted = watch.stop.is_some_and(|s| s.load(Ordering::Relaxed));
+        if settled || interrupted || t >= limit - 1e-9 {
             break;
         }
     }
