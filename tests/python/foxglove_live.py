@@ -103,7 +103,8 @@ def main():
             if sub not in subs:
                 fail("data", "a frame for subscription %d, which was never made" % sub)
             if sub == 11:
-                scene_ids |= {e["id"] for e in body["entities"]}
+                # Each scene message is the whole scene (a new plan sends it all again).
+                scene_ids = {e["id"] for e in body["entities"]}
             elif sub == 10:
                 rid = body["child_frame_id"]
                 if rid not in tf_times:

@@ -118,11 +118,15 @@ def transforms_of(messages):
 
 
 def check_scene(messages, robots, leaders):
-    ids = {e["id"] for _, m in messages["/scene"] for e in m["entities"]}
+    """Every /scene message holds the whole scene: after a seek a player shows only the last."""
     want = {"bounds", "obstacles"} | {"body/%s" % r for r in robots} | {"path/%s" % r for r in leaders}
-    if not want <= ids:
-        fail("scene", "the scene lacks %s" % sorted(want - ids))
-    ok("scene", "entities %s" % sorted(ids))
+    if not messages["/scene"]:
+        fail("scene", "no /scene message")
+    for t, m in messages["/scene"]:
+        ids = {e["id"] for e in m["entities"]}
+        if not want <= ids:
+            fail("scene", "the scene at %d ns lacks %s" % (t, sorted(want - ids)))
+    ok("scene", "%d scene messages, each with %s" % (len(messages["/scene"]), sorted(ids)))
 
 
 def check_simulation(args):

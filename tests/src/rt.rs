@@ -579,7 +579,7 @@ fn tick_allocations(layout: ChannelLayout, tag: &str, record: Option<&std::path:
         let rec = formationd::record::McapRecorder::create(path, &ids).unwrap();
         let (tap, sink) = formationd::record::live::channel(&cfg);
         control.attach_recorder(tap);
-        let outputs = formationd::record::live::Outputs::new(Some(rec), None);
+        let outputs = formationd::record::live::Outputs::new(Some(rec), None, Default::default());
         formationd::record::live::spawn_writer(sink, outputs, ids).unwrap()
     });
     let period = secs_to_ns(cfg.control.period());

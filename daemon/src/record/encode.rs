@@ -148,14 +148,12 @@ impl Channels {
             Num(r.wheel_left),
             Num(r.wheel_right),
         );
-        let _ = write!(
-            buf,
-            r#""mode":"{}","formation_error":{},"nearest_obstacle":{},"safety":"{}"}}"#,
-            r.mode().name(),
-            Num(r.formation_error),
-            Num(r.nearest_obstacle),
-            r.safety_name()
-        );
+        let _ = write!(buf, r#""mode":"{}","formation_error":{},"#, r.mode().name(), Num(r.formation_error));
+        // Nothing sensed (infinite): the field is left out.
+        if r.nearest_obstacle.is_finite() {
+            let _ = write!(buf, r#""nearest_obstacle":{},"#, Num(r.nearest_obstacle));
+        }
+        let _ = write!(buf, r#""safety":"{}"}}"#, r.safety_name());
         Some(())
     }
 }
@@ -246,7 +244,10 @@ mod tests {
         assert_eq!(tf["translation"]["x"], 2.0);
         table.state(&r, &mut buf).unwrap();
         let state: Value = serde_json::from_slice(&buf).unwrap();
-        assert!(state["theta"].is_null() && state["nearest_obstacle"].is_null());
+        assert!(state["theta"].is_null() && state.get("nearest_obstacle").is_none(), "{state}");
+        table.state(&RobotRecord { nearest_obstacle: 0.25, ..r }, &mut buf).unwrap();
+        let state: Value = serde_json::from_slice(&buf).unwrap();
+        assert_eq!(state["nearest_obstacle"], 0.25);
         assert!(table.state(&RobotRecord { robot: 1, ..r }, &mut buf).is_none());
     }
 }

@@ -9,8 +9,8 @@
 
 use super::encode::{Channel, Channels, LogLevel, log_message};
 use super::foxglove::LiveFeed;
-use super::scene::nanos;
-use super::{McapRecorder, RecordError, RobotRecord, scene};
+use super::scene::{self, Scene, nanos};
+use super::{McapRecorder, RecordError, RobotRecord};
 use crate::rt::goal_port::GoalList;
 use formation_config::Config;
 use formation_control::automaton::Mode;
@@ -96,6 +96,9 @@ const NOTE_QUEUE: usize = 256;
 const GOAL_RING: usize = 16;
 /// Time between two `/status` messages, s.
 const STATUS_PERIOD: f64 = 0.1;
+
+/// The live view's key of the scene: each new one replaces the last for later subscribers.
+pub const SCENE_LATCH: &str = "scene";
 
 /// Capacity of the ring of a fleet of `robots` ticking at `rate_hz`: [`RING_SECONDS`] of
 /// records (at least four ticks).
@@ -185,6 +188,9 @@ pub struct Outputs {
     pub file: Option<McapRecorder>,
     /// The live view's feed.
     pub live: Option<LiveFeed>,
+    /// The scene as written last: a new plan replaces its path and the whole scene is written
+    /// again.
+    scene: Scene,
     /// Per channel, the last log time written: a note that arrives after the records passed
     /// its time is logged at that time (its message keeps its own timestamp), so every
     /// channel's log times stay in order.
@@ -192,9 +198,9 @@ pub struct Outputs {
 }
 
 impl Outputs {
-    /// Both outputs.
-    pub fn new(file: Option<McapRecorder>, live: Option<LiveFeed>) -> Self {
-        Self { file, live, last_ns: Vec::new() }
+    /// Both outputs, whose `/scene` already holds `scene`.
+    pub fn new(file: Option<McapRecorder>, live: Option<LiveFeed>, scene: Scene) -> Self {
+        Self { file, live, scene, last_ns: Vec::new() }
     }
 
     /// `time_ns`, or the channel's last log time if that is later.
@@ -429,10 +435,10 @@ fn write_goals(
     emit_json(out, Channel::Goals, ns, &goals, buf)?;
     let start = fleet.positions[g.robot as usize].or(points.first().copied());
     if let Some(start) = start {
-        let path = scene::path_scene(id, start, points, g.time);
+        out.scene.put(scene::path_scene(id, start, points, g.time));
         buf.clear();
-        serde_json::to_writer(&mut *buf, &path).expect("a JSON value serializes");
-        out.write_latched(Channel::Scene, &format!("path/{id}"), ns, buf)?;
+        serde_json::to_writer(&mut *buf, &out.scene.message()).expect("a JSON value serializes");
+        out.write_latched(Channel::Scene, SCENE_LATCH, ns, buf)?;
     }
     let text = match points.last() {
         Some(last) => format!("{id}: new mission, {} sub-goals to ({:.2}, {:.2})", points.len(), last.x, last.y),

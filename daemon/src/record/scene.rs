@@ -1,6 +1,10 @@
 //! The 3D scene of a recording as `foxglove.SceneUpdate` entities: the map (its bounds and
 //! obstacles) in the `map` frame, each robot's body in its own frame (drawn wherever its
 //! `foxglove.FrameTransform` puts it), and each leader's planned path with its sub-goals.
+//!
+//! Every `/scene` message carries the whole [`Scene`]: a player shows the last message of a
+//! channel after a seek (Foxglove does), and a scene spread over several messages would lose
+//! the map and the bodies there.
 
 use formation_config::map::{Map, Obstacle};
 use formation_control::vec2::Vec2;
@@ -37,6 +41,41 @@ fn pose_at(p: Vec2, z: f64, yaw: f64) -> Value {
 
 fn color(r: f64, g: f64, b: f64, a: f64) -> Value {
     json!({"r": r, "g": g, "b": b, "a": a})
+}
+
+/// The whole scene: its entities, each replaced by a newer one of the same id.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Scene {
+    entities: Vec<Value>,
+}
+
+impl Scene {
+    /// The entities of `updates` (`foxglove.SceneUpdate`s), later ones replacing earlier ones
+    /// of the same id.
+    pub fn of(updates: impl IntoIterator<Item = Value>) -> Self {
+        let mut scene = Self::default();
+        for u in updates {
+            scene.put(u);
+        }
+        scene
+    }
+
+    /// Adds the entities of `update`, replacing those of the same id.
+    pub fn put(&mut self, update: Value) {
+        let Value::Object(mut update) = update else { return };
+        let Some(Value::Array(entities)) = update.remove("entities") else { return };
+        for e in entities {
+            match self.entities.iter_mut().find(|old| old["id"] == e["id"]) {
+                Some(old) => *old = e,
+                None => self.entities.push(e),
+            }
+        }
+    }
+
+    /// The whole scene as one `foxglove.SceneUpdate`.
+    pub fn message(&self) -> Value {
+        json!({"deletions": [], "entities": self.entities})
+    }
 }
 
 /// An entity that lives until replaced (lifetime 0).
@@ -126,4 +165,25 @@ pub fn path_scene(robot: &str, start: Vec2, subgoals: &[Vec2], t: f64) -> Value 
         .collect();
     e.insert("spheres".into(), spheres.into());
     json!({"deletions": [], "entities": [Value::Object(e)]})
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scene_message_holds_every_entity_the_newest_of_each_id() {
+        let one = |id: &str, n: u32| json!({"deletions": [], "entities": [{"id": id, "n": n}]});
+        let mut scene = Scene::of([one("bounds", 0), one("path/leader", 1)]);
+        scene.put(one("path/leader", 2));
+        scene.put(one("body/a", 3));
+        let m = scene.message();
+        let got: Vec<(&str, u64)> = m["entities"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| (e["id"].as_str().unwrap(), e["n"].as_u64().unwrap()))
+            .collect();
+        assert_eq!(got, [("bounds", 0), ("path/leader", 2), ("body/a", 3)]);
+    }
 }

@@ -64,13 +64,25 @@ pub fn scene_update() -> Value {
     let text = json!({"type": "object", "properties": {
         "pose": pose(), "billboard": {"type": "boolean"}, "font_size": {"type": "number"},
         "scale_invariant": {"type": "boolean"}, "color": color(), "text": {"type": "string"}}});
+    // Every object lists its properties: Foxglove derives the channel's datatypes from them
+    // (an object without `properties` fails the whole channel).
+    let arrow = json!({"type": "object", "properties": {
+        "pose": pose(), "shaft_length": {"type": "number"}, "shaft_diameter": {"type": "number"},
+        "head_length": {"type": "number"}, "head_diameter": {"type": "number"}, "color": color()}});
+    let triangles = json!({"type": "object", "properties": {
+        "pose": pose(), "points": array_of(vector3()), "color": color(), "colors": array_of(color()),
+        "indices": array_of(json!({"type": "integer"}))}});
+    let model = json!({"type": "object", "properties": {
+        "pose": pose(), "scale": vector3(), "color": color(), "override_color": {"type": "boolean"},
+        "url": {"type": "string"}, "media_type": {"type": "string"},
+        "data": {"type": "string", "contentEncoding": "base64"}}});
     let entity = json!({"type": "object", "properties": {
         "timestamp": time(), "frame_id": {"type": "string"}, "id": {"type": "string"},
         "lifetime": time(), "frame_locked": {"type": "boolean"},
         "metadata": array_of(json!({"type": "object", "properties": {"key": {"type": "string"}, "value": {"type": "string"}}})),
-        "arrows": array_of(json!({"type": "object"})), "cubes": array_of(cube), "spheres": array_of(sphere),
-        "cylinders": array_of(cylinder), "lines": array_of(line), "triangles": array_of(json!({"type": "object"})),
-        "texts": array_of(text), "models": array_of(json!({"type": "object"}))}});
+        "arrows": array_of(arrow), "cubes": array_of(cube), "spheres": array_of(sphere),
+        "cylinders": array_of(cylinder), "lines": array_of(line), "triangles": array_of(triangles),
+        "texts": array_of(text), "models": array_of(model)}});
     json!({
         "title": "foxglove.SceneUpdate",
         "type": "object",
@@ -118,7 +130,7 @@ pub fn robot_state() -> Value {
             "wheel_right": number("commanded right wheel speed, rad/s"),
             "mode": {"type": "string"},
             "formation_error": number("distance from the slot, m (0 for a leader)"),
-            "nearest_obstacle": {"type": ["number", "null"], "description": "m from P; null: nothing sensed"},
+            "nearest_obstacle": number("m from P to the nearest sensed boundary; absent: nothing sensed"),
             "safety": {"type": "string", "enum": ["off", "nominal", "modified", "braked"]},
         }
     })
@@ -126,7 +138,8 @@ pub fn robot_state() -> Value {
 
 /// `formation.Metrics`: the run's summary (`metrics.json`), written once at its end.
 pub fn metrics() -> Value {
-    let number = |description: &str| json!({"type": ["number", "null"], "description": description});
+    // Fields without a value are left out: Foxglove reads no union types (a number or null).
+    let number = |description: &str| json!({"type": "number", "description": description});
     let robot = json!({"type": "object", "properties": {
         "id": {"type": "string"}, "role": {"type": "string", "enum": ["leader", "follower"]},
         "formation_error_final_m": number("m"), "formation_error_rms_m": number("m"),
@@ -149,8 +162,8 @@ pub fn metrics() -> Value {
             "automaton": {"type": "string"},
             "seed": {"type": "integer"},
             "rate_hz": number("Hz"),
-            "arrival_time_s": number("s; null: not reached"),
-            "blocked": {"type": ["string", "null"], "description": "why the mission stopped, if it did"},
+            "arrival_time_s": number("s; absent: not reached"),
+            "blocked": {"type": "string", "description": "why the mission stopped; absent: it did not"},
             "robots": array_of(robot),
         }
     })

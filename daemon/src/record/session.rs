@@ -2,6 +2,7 @@
 //! the MCAP file and the live view, fed through one ring by one writer thread.
 
 use super::foxglove::LiveServer;
+use super::live::SCENE_LATCH;
 use super::{Channel, Channels, McapRecorder, RecordError, live, simulation};
 use anyhow::{Context, Result};
 use formation_config::Config;
@@ -26,14 +27,12 @@ pub fn start(
         return Ok(None);
     }
     let ids: Vec<String> = cfg.robots.iter().map(|r| r.id.clone()).collect();
-    let scene = simulation::scene_updates(cfg, goals, 0.0);
+    let scene = simulation::scene_of(cfg, goals, 0.0);
     let file = file
         .map(|path| {
             let create = || -> Result<McapRecorder, RecordError> {
                 let mut rec = McapRecorder::create(path, &ids)?;
-                for update in &scene {
-                    rec.scene(0.0, update)?;
-                }
+                rec.scene(0.0, &scene.message())?;
                 Ok(rec)
             };
             let rec = create().with_context(|| format!("creating the recording {}", path.display()))?;
@@ -49,17 +48,14 @@ pub fn start(
                 tracing::warn!(%addr, "the live view listens beyond this computer: anyone on that network can watch the fleet");
             }
             let (feed, _thread) = server.spawn(Arc::new(AtomicBool::new(false))).context("starting the live view")?;
-            for update in &scene {
-                let key = update["entities"][0]["id"].as_str().unwrap_or_default();
-                feed.latch(Channel::Scene, key, 0, update.to_string().as_bytes());
-            }
+            feed.latch(Channel::Scene, SCENE_LATCH, 0, scene.message().to_string().as_bytes());
             tracing::info!(url = %format!("ws://{addr}"), "live view (Foxglove WebSocket) listening");
             anyhow::Ok(feed)
         })
         .transpose()?;
     let (tap, sink) = live::channel(cfg);
     let notes = sink.notes(epoch_ns);
-    let outputs = live::Outputs::new(file, live);
+    let outputs = live::Outputs::new(file, live, scene);
     let writer = live::spawn_writer(sink, outputs, ids).context("spawning the recording's writer thread")?;
     Ok(Some((tap, writer, notes)))
 }

@@ -1,7 +1,8 @@
 //! `run.mcap` of a finished `formationd simulate` run: the scene at the start, every trace row
 //! as a robot record, every mode change as a log line at its time, the metrics at the end.
 
-use super::{LogLevel, McapRecorder, RecordError, RobotRecord, scene};
+use super::scene::{self, Scene};
+use super::{LogLevel, McapRecorder, RecordError, RobotRecord};
 use crate::simulate::{RunResult, TraceRow};
 use formation_config::{Config, Role};
 use formation_control::automaton::Mode;
@@ -28,9 +29,8 @@ pub fn record_of(row: &TraceRow) -> RobotRecord {
     }
 }
 
-/// The scene of a fleet at `t` as `foxglove.SceneUpdate`s: the map, every body, every
-/// leader's planned path.
-pub fn scene_updates(cfg: &Config, subgoals: &[Vec<formation_control::vec2::Vec2>], t: f64) -> Vec<serde_json::Value> {
+/// The scene of a fleet at `t`: the map, every body, every leader's planned path.
+pub fn scene_of(cfg: &Config, subgoals: &[Vec<formation_control::vec2::Vec2>], t: f64) -> Scene {
     let mut updates = vec![scene::map_scene(&cfg.map, t)];
     let bodies: Vec<(String, f64, f64, bool)> = cfg
         .robots
@@ -43,20 +43,17 @@ pub fn scene_updates(cfg: &Config, subgoals: &[Vec<formation_control::vec2::Vec2
             updates.push(scene::path_scene(&r.id, start.origin(), goals, t));
         }
     }
-    updates
+    Scene::of(updates)
 }
 
-/// Writes the scene of a fleet at `t` (see [`scene_updates`]).
+/// Writes the scene of a fleet at `t` (see [`scene_of`]) as one message.
 pub fn write_scene(
     rec: &mut McapRecorder,
     cfg: &Config,
     subgoals: &[Vec<formation_control::vec2::Vec2>],
     t: f64,
 ) -> Result<(), RecordError> {
-    for update in scene_updates(cfg, subgoals, t) {
-        rec.scene(t, &update)?;
-    }
-    Ok(())
+    rec.scene(t, &scene_of(cfg, subgoals, t).message())
 }
 
 /// Writes `result` to `path`; returns the messages written.

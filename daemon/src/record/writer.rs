@@ -92,9 +92,9 @@ impl McapRecorder {
         self.write(Channel::Log, t, &log_message(t, level, name, message))
     }
 
-    /// The run's summary.
+    /// The run's summary; fields without a value (`null`) are left out, as its schema says.
     pub fn metrics(&mut self, t: f64, metrics: &Value) -> Result<(), RecordError> {
-        self.write(Channel::Metrics, t, metrics)
+        self.write(Channel::Metrics, t, &without_nulls(metrics))
     }
 
     /// Writes the summary section and closes the file; returns the messages written.
@@ -103,6 +103,17 @@ impl McapRecorder {
         let mut file = self.writer.into_inner();
         file.flush().map_err(|e| RecordError::Io("the recording".into(), e))?;
         Ok(summary.stats.map_or(0, |s| s.message_count))
+    }
+}
+
+/// `v` with every `null` member of its objects left out, at any depth.
+fn without_nulls(v: &Value) -> Value {
+    match v {
+        Value::Object(m) => {
+            Value::Object(m.iter().filter(|(_, x)| !x.is_null()).map(|(k, x)| (k.clone(), without_nulls(x))).collect())
+        }
+        Value::Array(a) => Value::Array(a.iter().map(without_nulls).collect()),
+        other => other.clone(),
     }
 }
 
@@ -122,5 +133,11 @@ mod tests {
         assert!(matches!(rec.write_raw(Channel::Robot(1), 0, b"{}"), Err(RecordError::UnknownChannel(7))));
         assert_eq!(rec.finish().unwrap(), 2);
         let _ = std::fs::remove_file(&path);
+    }
+
+    #[test]
+    fn null_members_are_left_out_at_any_depth() {
+        let v = serde_json::json!({"a": null, "b": 1, "c": [{"d": null, "e": "x"}], "f": {"g": null}});
+        assert_eq!(without_nulls(&v), serde_json::json!({"b": 1, "c": [{"e": "x"}], "f": {}}));
     }
 }
