@@ -46,6 +46,8 @@ mod autopilot;
 #[cfg(test)]
 mod cli;
 #[cfg(test)]
+mod foxglove_app;
+#[cfg(test)]
 mod goals;
 #[cfg(test)]
 mod procs;
