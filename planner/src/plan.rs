@@ -2,13 +2,20 @@
 
 use crate::error::PlanError;
 use crate::roadmap::Roadmap;
-use crate::shortcut::{pull_taut, shortcut, slide_back};
+use crate::shortcut::{cut_corners, pull_taut, shortcut, slide_back};
 use formation_control::vec2::Vec2;
 
 /// Sweeps of [`pull_taut`] over the sub-goals.
 const PULL_PASSES: usize = 3;
 /// Bisection steps of each pull (the last one moves 1/64 of the way).
 const PULL_DEPTH: usize = 6;
+
+/// Rounds of [`cut_corners`] (each followed by [`pull_taut`]): each cuts a corner's excess
+/// over the arc it goes round to about a quarter.
+const CUT_ROUNDS: usize = 2;
+/// Turns smaller than this are left alone by [`cut_corners`], rad (round a 1 m radius, a
+/// single point at 0.1 rad costs 0.08 mm over the arc).
+const CUT_MIN_TURN: f64 = 0.1;
 
 /// Shortest spacing of the points that shortcutting may turn at, m.
 const MIN_STEP: f64 = 0.25;
@@ -32,7 +39,8 @@ fn densify(path: &[Vec2], step: f64) -> Vec<Vec2> {
 pub struct Plan {
     /// Sub-goals in driving order: the turning points left after line-of-sight shortcutting of
     /// the roadmap path (points on its edges, every `sample_spacing` or 0.25 m at least, may be
-    /// turning points too). Excludes the start, ends with the goal; every one is inside the bounds
+    /// turning points too), pulled taut and with their sharp corners cut (so off the roadmap, and
+    /// several round one obstacle's arc). Excludes the start, ends with the goal; every one is inside the bounds
     /// with at least the required clearance. Just `[goal]` when the straight segment is clear
     /// (including when the start is the goal).
     pub subgoals: Vec<Vec2>,
@@ -54,7 +62,9 @@ impl Roadmap {
     /// to up to 8 of its nearest roadmap nodes by clear segments, A* finds the minimum-cost path,
     /// line-of-sight shortcutting (at the same clearance) leaves the turning points, each turn
     /// slides back along the path to the earliest point that still sees its neighbours, and
-    /// the turns are pulled towards their neighbours' chords while the segments stay clear.
+    /// the turns are pulled towards their neighbours' chords while the segments stay clear;
+    /// then each sharp turn is split in two ([`cut_corners`]) and pulled taut again, twice, so
+    /// that the path follows the arcs round the obstacles grown by the clearance.
     /// Without a clearance weight, an any-angle search over the same graph (Lazy Theta*,
     /// choosing the corridor by straight-line lengths) gives a second path, shortened the same
     /// way, and the shorter of the two is kept.
@@ -98,8 +108,9 @@ impl Roadmap {
         Ok(Plan { subgoals, length_m, min_clearance_m, path, cost: found.cost })
     }
 
-    /// The sub-goals left of `path` (start included) after shortcutting, sliding back and
-    /// pulling taut at the roadmap's clearance, and the length of the polyline start, sub-goals.
+    /// The sub-goals left of `path` (start included) after shortcutting, sliding back, pulling
+    /// taut and cutting the corners at the roadmap's clearance, and the length of the polyline
+    /// start, sub-goals.
     fn shorten(&self, start: Vec2, path: &[Vec2]) -> (Vec<Vec2>, f64) {
         let c = self.cfg.clearance;
         // Points along the long edges too, so that a shortcut may leave the roadmap mid-edge.
@@ -108,7 +119,14 @@ impl Roadmap {
         let mut keep = shortcut(dense.len(), clear);
         slide_back(&mut keep, |i| dense[i], clear);
         let mut subgoals: Vec<Vec2> = keep.iter().map(|&i| dense[i]).collect();
-        pull_taut(start, &mut subgoals, PULL_PASSES, PULL_DEPTH, |a, b| self.index.segment_is_clear(a, b, c));
+        let clear = |a: Vec2, b: Vec2| self.index.segment_is_clear(a, b, c);
+        pull_taut(start, &mut subgoals, PULL_PASSES, PULL_DEPTH, clear);
+        for _ in 0..CUT_ROUNDS {
+            if !cut_corners(start, &mut subgoals, CUT_MIN_TURN, PULL_DEPTH, clear) {
+                break;
+            }
+            pull_taut(start, &mut subgoals, PULL_PASSES, PULL_DEPTH, clear);
+        }
         let mut length = 0.0;
         let mut prev = start;
         for &p in &subgoals {

@@ -2,7 +2,7 @@
 //! turning points needed so that every remaining segment is still clear, then pull them taut.
 
 use crate::geom::closest_on_segment;
-use formation_control::vec2::Vec2;
+use formation_control::vec2::{Vec2, cross};
 
 /// Indices of the points of `path` kept as turning points, excluding the first and ending with
 /// the last. `clear(i, j)` says whether the straight segment from point `i` to point `j` is
@@ -140,6 +140,59 @@ pub(crate) fn pull_taut(
 /// Moves shorter than this are not worth a clearance test, m.
 const PULL_TOLERANCE: f64 = 0.01;
 
+/// Cuts the corners of the taut polyline `start, points...`: each interior point whose path
+/// turns by more than `min_turn` (rad) is replaced by two, one on each of its segments, as far
+/// from it (a fraction of the shorter segment, found by bisection, `depth` halvings) as keeps the
+/// segment between them clear. Returns whether any corner was cut.
+///
+/// A taut polyline turns round an obstacle at a single point, outside the obstacle grown by the
+/// clearance, while the shortest path follows that grown obstacle's arc: one point costs
+/// `2 r tan(phi / 2) - r phi` over an arc of radius `r` and turn `phi` (0.43 m round a 1 m
+/// radius at 90 deg). Two points cost about a quarter of that; cutting, pulling taut and cutting
+/// again approaches the arc. The first and last points never move; every new segment has been
+/// tested.
+pub(crate) fn cut_corners(
+    start: Vec2,
+    points: &mut Vec<Vec2>,
+    min_turn: f64,
+    depth: usize,
+    mut clear: impl FnMut(Vec2, Vec2) -> bool,
+) -> bool {
+    let mut cut = false;
+    let mut i = 0;
+    while i + 1 < points.len() {
+        let a = if i == 0 { start } else { points[i - 1] };
+        let (b, c) = (points[i], points[i + 1]);
+        let (ab, bc) = (b - a, c - b);
+        let turn = cross(&ab, &bc).atan2(ab.dot(&bc)).abs();
+        if !turn.is_finite() || turn <= min_turn {
+            i += 1;
+            continue;
+        }
+        // The new points lie within the half of the shorter segment next to b.
+        let reach = 0.5 * ab.norm().min(bc.norm());
+        let (ua, uc) = (-ab.normalize(), bc.normalize());
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..depth {
+            let mid = 0.5 * (lo + hi);
+            if clear(b + ua * (reach * mid), b + uc * (reach * mid)) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        if lo * reach < PULL_TOLERANCE {
+            i += 1;
+            continue;
+        }
+        points[i] = b + ua * (reach * lo);
+        points.insert(i + 1, b + uc * (reach * lo));
+        cut = true;
+        i += 2;
+    }
+    cut
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -185,6 +238,36 @@ mod tests {
         let mut straight = vec![Vec2::new(5.0, 1.0), Vec2::new(7.0, 3.0), Vec2::new(8.0, 0.0)];
         pull_taut(start, &mut straight, 2, 8, |_, _| true);
         assert_eq!(straight, vec![Vec2::new(8.0, 0.0)]);
+    }
+
+    #[test]
+    fn cutting_corners_follows_the_arc_round_a_disc() {
+        // A disc of radius 1 at the origin; the path goes round it from (-3, 0) to (3, 0) over
+        // one corner at (0, 3): 2 sqrt(18) = 8.49 m. The shortest is the two tangents, sqrt(8)
+        // each, and the arc of 2 asin(1/3) between their tangent points: 6.34 m.
+        let clear = |a: Vec2, b: Vec2| (closest_on_segment(Vec2::zeros(), a, b)).norm() >= 1.0;
+        let start = Vec2::new(-3.0, 0.0);
+        let mut pts = vec![Vec2::new(0.0, 3.0), Vec2::new(3.0, 0.0)];
+        let length = |pts: &[Vec2]| {
+            let mut prev = start;
+            pts.iter().map(|&p| (p - std::mem::replace(&mut prev, p)).norm()).sum::<f64>()
+        };
+        let before = length(&pts);
+        for _ in 0..4 {
+            cut_corners(start, &mut pts, 0.05, 12, clear);
+            pull_taut(start, &mut pts, 3, 12, clear);
+        }
+        let shortest = 2.0 * 8f64.sqrt() + 2.0 * (1.0f64 / 3.0).asin();
+        let after = length(&pts);
+        assert!(before > shortest + 1.0 && after < shortest * 1.005, "{before} -> {after} (shortest {shortest})");
+        let mut prev = start;
+        for &p in &pts {
+            assert!(clear(prev, p), "a segment enters the disc: {pts:?}");
+            prev = p;
+        }
+        // A straight path has no corner to cut.
+        let mut straight = vec![Vec2::new(1.0, 0.0), Vec2::new(2.0, 0.0)];
+        assert!(!cut_corners(start, &mut straight, 0.05, 12, |_, _| true));
     }
 
     #[test]

@@ -47,13 +47,12 @@ fn narrow_gap_passes_below_half_the_gap() {
         let ys = crossings(GAP_START, &plan.subgoals, 20.0);
         assert_eq!(ys.len(), 1, "c = {c}: {:?}", plan.subgoals);
         assert!(ys[0] >= 9.0 + c - 1e-9 && ys[0] <= 11.0 - c + 1e-9, "c = {c}: crosses at y = {}", ys[0]);
-        // No shorter than the best crossing allows; within 5 % of the taut string around the
+        // No shorter than the best crossing allows; within 1 % of the taut string around the
         // inflated wall corners (about 2 * hypot(14, 5 + c) + 2).
         let lower = 2.0 * 15f64.hypot(5.0 + c);
         let taut = 2.0 * 14f64.hypot(5.0 + c) + 2.0;
         assert!(plan.length_m >= lower, "c = {c}: {} < {lower}", plan.length_m);
-        assert!(plan.length_m <= taut * 1.05, "c = {c}: {} > {}", plan.length_m, taut * 1.05);
-        assert!(plan.subgoals.len() <= 4, "c = {c}: {:?}", plan.subgoals);
+        assert!(plan.length_m <= taut * 1.01, "c = {c}: {} > {}", plan.length_m, taut * 1.01);
     }
 }
 

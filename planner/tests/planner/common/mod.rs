@@ -124,10 +124,12 @@ pub fn check_plan(map: &Map, plan: &Plan, start: Vec2, goal: Vec2, clearance: f6
         min_c = min_c.min(c);
         prev = s;
     }
-    if (length - plan.length_m).abs() > EPS {
+    // Coordinates of a planet-sized map carry rounding far above EPS: allow 64 ulps of its size.
+    let tol = EPS.max(64.0 * f64::EPSILON * (map.bounds.max - map.bounds.min).norm());
+    if (length - plan.length_m).abs() > tol {
         return Err(format!("length {} reported, {length} measured", plan.length_m));
     }
-    if (min_c - plan.min_clearance_m).abs() > EPS {
+    if (min_c - plan.min_clearance_m).abs() > tol {
         return Err(format!("min clearance {} reported, {min_c} measured", plan.min_clearance_m));
     }
     if plan.path.first() != Some(&start) || plan.path.last() != Some(&goal) {
