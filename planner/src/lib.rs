@@ -56,6 +56,7 @@
 
 mod anyangle;
 mod config;
+mod corners;
 mod error;
 mod geom;
 mod grid;

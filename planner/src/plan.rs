@@ -48,10 +48,12 @@ pub struct Plan {
     pub length_m: f64,
     /// Smallest clearance along that polyline (exact), m; at least the required clearance.
     pub min_clearance_m: f64,
-    /// The raw path before shortcutting, start and goal included: the roadmap's least-cost
-    /// path (A*), or the any-angle search's path when that shortened to less.
+    /// The raw path before shortcutting, start and goal included: without a clearance weight
+    /// the any-angle search's path (turning at roadmap nodes and corner points), with one the
+    /// roadmap's least-cost path (A*).
     pub path: Vec<Vec2>,
-    /// Cost of the roadmap's least-cost path, µm (its length when `clearance_weight` is 0).
+    /// Search cost of `path`, µm: its length without a clearance weight, the least weighted
+    /// cost along the roadmap with one.
     pub cost: u64,
 }
 
@@ -59,15 +61,16 @@ impl Roadmap {
     /// Plans from `start` (for replanning: the leader's current position) to `goal`.
     ///
     /// The straight segment is used when it keeps the clearance; otherwise each end is linked
-    /// to up to 8 of its nearest roadmap nodes by clear segments, A* finds the minimum-cost path,
-    /// line-of-sight shortcutting (at the same clearance) leaves the turning points, each turn
+    /// to up to 8 of its nearest roadmap nodes by clear segments, and a search finds the raw
+    /// path. Without a clearance weight it is an any-angle search (Lazy Theta*) over the roadmap
+    /// and the corner points round the obstacles grown by the clearance ([`crate::corners`]):
+    /// the corridor is chosen by the straight-line length of a path that may turn where
+    /// shortest paths turn. With a weight, A* finds the roadmap's least weighted cost.
+    /// Line-of-sight shortcutting (at the same clearance) leaves the turning points, each turn
     /// slides back along the path to the earliest point that still sees its neighbours, and
     /// the turns are pulled towards their neighbours' chords while the segments stay clear;
     /// then each sharp turn is split in two ([`cut_corners`]) and pulled taut again, twice, so
     /// that the path follows the arcs round the obstacles grown by the clearance.
-    /// Without a clearance weight, an any-angle search over the same graph (Lazy Theta*,
-    /// choosing the corridor by straight-line lengths) gives a second path, shortened the same
-    /// way, and the shorter of the two is kept.
     /// A query only reads the roadmap, so queries may run concurrently.
     ///
     /// Errors: [`PlanError::InvalidInput`] for a NaN or infinite coordinate,
@@ -86,26 +89,25 @@ impl Roadmap {
             });
         }
         let q = self.query(start, goal);
-        let found = self.search_astar(&q).ok_or_else(|| self.no_path(start, goal))?;
-        let (mut subgoals, mut length_m) = self.shorten(start, &found.path);
-        let mut path = found.path;
-        // A pure-length search: the corridor whose shortened path is shorter, A*'s or the
-        // any-angle search's (a clearance-weighted search keeps A*'s choice).
-        if self.cfg.clearance_weight == 0.0
-            && let Some(any) = self.search_any_angle(&q)
-        {
-            let (other, other_length) = self.shorten(start, &any);
-            if other_length < length_m {
-                (subgoals, length_m, path) = (other, other_length, any);
-            }
-        }
+        // A pure-length search chooses the corridor by straight-line lengths (any-angle, turning
+        // at roadmap nodes and at the corner points round the obstacles); a clearance-weighted
+        // one by the weighted cost along the roadmap's edges (A*).
+        let (path, cost) = if self.cfg.clearance_weight == 0.0 {
+            let path = self.search_any_angle(&q).ok_or_else(|| self.no_path(start, goal))?;
+            let cost = path.windows(2).map(|w| self.segment_cost(w[0], w[1])).sum();
+            (path, cost)
+        } else {
+            let found = self.search_astar(&q).ok_or_else(|| self.no_path(start, goal))?;
+            (found.path, found.cost)
+        };
+        let (subgoals, length_m) = self.shorten(start, &path);
         let mut min_clearance_m = f64::INFINITY;
         let mut prev = start;
         for &p in &subgoals {
             min_clearance_m = min_clearance_m.min(self.index.segment_clearance(prev, p));
             prev = p;
         }
-        Ok(Plan { subgoals, length_m, min_clearance_m, path, cost: found.cost })
+        Ok(Plan { subgoals, length_m, min_clearance_m, path, cost })
     }
 
     /// The sub-goals left of `path` (start included) after shortcutting, sliding back, pulling

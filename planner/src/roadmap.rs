@@ -2,6 +2,7 @@
 //! graph with a spatial index of its nodes. Built once per map; queries only read it.
 
 use crate::config::RoadmapConfig;
+use crate::corners::Corners;
 use crate::error::PlanError;
 use crate::grid::Grid;
 use crate::index::ObstacleIndex;
@@ -38,6 +39,9 @@ pub struct RoadmapStats {
     pub nodes: usize,
     /// Roadmap edges (Voronoi edges that admit the clearance).
     pub edges: usize,
+    /// Corner points round the obstacles that keep the clearance (nodes of the any-angle
+    /// search only).
+    pub corners: usize,
 }
 
 /// The roadmap of one map at one clearance: built once ([`Roadmap::build`]), queried many times
@@ -52,6 +56,8 @@ pub struct Roadmap {
     adj_start: Vec<u32>,
     adj: Vec<(u32, u64)>,
     pub(crate) node_grid: Grid,
+    /// Where shortest paths bend: extra nodes of the any-angle search.
+    pub(crate) corners: Corners,
     stats: RoadmapStats,
 }
 
@@ -127,8 +133,15 @@ impl Roadmap {
         let cell = (size.x * size.y / n.max(1) as f64).sqrt() * 2.0;
         let boxes: Vec<(Vec2, Vec2)> = diagram.nodes.iter().map(|p| (*p, *p)).collect();
         let node_grid = Grid::build(map.bounds.min, map.bounds.max, cell, &boxes);
-        let stats = RoadmapStats { sites: n_sites, triangles: diagram.triangles, nodes: n, edges: edges.len() };
-        Ok(Roadmap { cfg: *cfg, index, nodes: diagram.nodes, edges, adj_start, adj, node_grid, stats })
+        let corners = Corners::build(map, &index, cfg.clearance, &diagram.nodes, &node_grid);
+        let stats = RoadmapStats {
+            sites: n_sites,
+            triangles: diagram.triangles,
+            nodes: n,
+            edges: edges.len(),
+            corners: corners.points.len(),
+        };
+        Ok(Roadmap { cfg: *cfg, index, nodes: diagram.nodes, edges, adj_start, adj, node_grid, corners, stats })
     }
 
     /// Loads a map file (see [`formation_config::load_map_file`]) and builds its roadmap; a file

@@ -146,7 +146,8 @@ impl Roadmap {
         match n {
             START => q.start,
             GOAL => q.goal,
-            _ => self.nodes[n as usize],
+            _ if (n as usize) < self.nodes.len() => self.nodes[n as usize],
+            _ => self.corners.points[n as usize - self.nodes.len()],
         }
     }
 

@@ -154,8 +154,17 @@ fn clearance_weight_prefers_wide_passages() {
     let p_safe = safe.plan(s, g).unwrap();
     check_plan(&m, &p_short, s, g, 0.5).unwrap();
     check_plan(&m, &p_safe, s, g, 0.5).unwrap();
-    let through_gap =
-        |p: &formation_planner::Plan| p.path.iter().any(|q| (q.x - 20.0).abs() < 1.0 && (q.y - 15.0).abs() < 1.0);
+    // The raw path crosses the wall's line x = 20 in the gap (14 < y < 16).
+    let through_gap = |p: &formation_planner::Plan| {
+        p.path.windows(2).any(|w| {
+            let (a, b) = (w[0], w[1]);
+            if (a.x - 20.0) * (b.x - 20.0) > 0.0 || a.x == b.x {
+                return false;
+            }
+            let y = a.y + (b.y - a.y) * (20.0 - a.x) / (b.x - a.x);
+            y > 14.0 && y < 16.0
+        })
+    };
     assert!(through_gap(&p_short), "{:?}", p_short.path);
     assert!(!through_gap(&p_safe), "{:?}", p_safe.path);
     assert!(p_safe.length_m > p_short.length_m);

@@ -146,8 +146,14 @@ proptest! {
                 // The cost is at least the straight-line length in µm, and the plan reports it.
                 prop_assert!(cost as f64 >= (g - s).norm() * 1e6 - 1.0);
                 let plan = roadmap.plan(s, g).unwrap();
-                if plan.path.len() > 2 {
+                if plan.path.len() > 2 && cfg.clearance_weight > 0.0 {
                     prop_assert_eq!(plan.cost, cost);
+                }
+                if cfg.clearance_weight == 0.0 {
+                    // Without a weight the plan's search is the any-angle one: its cost is the
+                    // length of its path, each segment rounded up to the µm.
+                    let length: f64 = plan.path.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+                    prop_assert!((plan.cost as f64 - length * 1e6).abs() <= plan.path.len() as f64);
                 }
             }
         }

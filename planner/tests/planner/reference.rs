@@ -282,8 +282,9 @@ fn random_site(rng: &mut impl rand::Rng, n: usize) -> Map {
 }
 
 /// On random sites the planner's paths are feasible, so never shorter than the exact shortest;
-/// how much longer they are is printed (issue 17's 2 % is not met there: the roadmap's A* can
-/// choose the wrong side of an obstacle).
+/// how much longer they are is printed (issue 17's 2 % is not met on every site: the any-angle
+/// search fixes a node's parent when it first expands it, and can still choose the wrong side
+/// of an obstacle; 1.0495 on the 10-obstacle site).
 #[test]
 fn on_random_sites_the_planner_is_never_shorter_than_the_shortest() {
     use rand::SeedableRng;
@@ -300,6 +301,11 @@ fn on_random_sites_the_planner_is_never_shorter_than_the_shortest() {
         }
     }
     assert!(ratios.len() >= 10, "most sites have a path: {}", ratios.len());
+    // The corner points let the search turn where shortest paths turn: all sites but one are
+    // within 1 % (before them, 4 of 12 were more than 2 % longer).
+    let within_1 = ratios.iter().filter(|&&r| r <= 1.01).count();
+    assert!(within_1 + 1 >= ratios.len(), "{within_1} of {} sites within 1 %: {ratios:?}", ratios.len());
     let (median, worst) = median_and_worst(ratios);
     eprintln!("random sites: median {median:.5}, worst {worst:.5}");
+    assert!(median <= 1.001, "median {median}");
 }
