@@ -27,16 +27,21 @@ use std::collections::BinaryHeap;
 type Linked = (u32, bool);
 
 impl Roadmap {
+    /// Whether `s` is on the roadmap (a node, the start or the goal), and the corner points it
+    /// is linked to.
+    fn corner_links(&self, s: u32) -> (bool, &[u32]) {
+        let n = self.nodes.len();
+        match s {
+            START | GOAL => (true, &[]),
+            _ if (s as usize) < n => (true, self.corners.of_node(s as usize)),
+            _ => (false, self.corners.links(s as usize - n)),
+        }
+    }
+
     /// The neighbours of `s` in the any-angle search: its roadmap edges, its corner points
     /// ([`crate::corners`]), the goal when linked.
     fn any_successors<'a>(&'a self, q: &'a Query, s: u32) -> impl Iterator<Item = u32> + 'a {
-        let n = self.nodes.len();
-        let on_roadmap = matches!(s, START | GOAL) || (s as usize) < n;
-        let corners = match s {
-            START | GOAL => &[][..],
-            _ if (s as usize) < n => self.corners.of_node(s as usize),
-            _ => self.corners.links(s as usize - n),
-        };
+        let (on_roadmap, corners) = self.corner_links(s);
         let roadmap = on_roadmap.then(|| self.successors(q, s).map(|(m, _)| m));
         roadmap.into_iter().flatten().chain(corners.iter().copied())
     }
@@ -44,20 +49,15 @@ impl Roadmap {
     /// The nodes from which the search may have reached `s`, each with whether that segment is
     /// known to be clear.
     fn any_predecessors<'a>(&'a self, q: &'a Query, s: u32) -> impl Iterator<Item = Linked> + 'a {
-        let n = self.nodes.len();
-        let on_roadmap = matches!(s, START | GOAL) || (s as usize) < n;
-        let corners = match s {
-            START | GOAL => &[][..],
-            _ if (s as usize) < n => self.corners.of_node(s as usize),
-            _ => self.corners.links(s as usize - n),
-        };
+        let (on_roadmap, corners) = self.corner_links(s);
         let roadmap = on_roadmap.then(|| self.predecessors(q, s).map(|m| (m, true)));
         roadmap.into_iter().flatten().chain(corners.iter().map(|&m| (m, false)))
     }
 
     /// The any-angle path from the query's start to its goal (start and goal included), or None
-    /// when the goal cannot be reached through the roadmap.
-    pub(crate) fn search_any_angle(&self, q: &Query) -> Option<Vec<Vec2>> {
+    /// when the goal cannot be reached through the roadmap by a path of at most `bound` m (the
+    /// search leaves out the nodes that only a longer path could pass).
+    pub(crate) fn search_any_angle(&self, q: &Query, bound: f64) -> Option<Vec<Vec2>> {
         let n = self.nodes.len() + self.corners.points.len();
         let slot = |id: u32| match id {
             START => n,
@@ -133,10 +133,11 @@ impl Roadmap {
                     continue;
                 }
                 let candidate = gp + (at(m) - at(p)).norm();
-                if candidate < g[mi] {
+                let f = candidate + (at(m) - q.goal).norm();
+                if candidate < g[mi] && f <= bound {
                     g[mi] = candidate;
                     parent[mi] = p;
-                    open.push(Reverse(((candidate + (at(m) - q.goal).norm()).to_bits(), m)));
+                    open.push(Reverse((f.to_bits(), m)));
                 }
             }
         }

@@ -124,8 +124,8 @@ fn points(map: &Map, c: f64) -> (Vec<Vec2>, Vec<(usize, usize, bool)>) {
 impl Corners {
     /// The corner points of `map` at clearance `c` that keep it (the others lie in another
     /// obstacle or outside the bounds), each linked to its [`NODE_LINKS`] nearest roadmap
-    /// `nodes` (through `node_grid`) and to its neighbours on its arc.
-    pub(crate) fn build(map: &Map, index: &ObstacleIndex, c: f64, nodes: &[Vec2], node_grid: &Grid) -> Corners {
+    /// `nodes` and to its neighbours on its arc.
+    pub(crate) fn build(map: &Map, index: &ObstacleIndex, c: f64, nodes: &[Vec2]) -> Corners {
         let (all, runs) = points(map, c);
         let n_nodes = nodes.len() as u32;
         // Kept points get consecutive ids.
@@ -158,8 +158,13 @@ impl Corners {
         }
         let mut of_node = Vec::new();
         if !nodes.is_empty() {
+            // About one node per cell: the first two rings hold the nearest few.
+            let size = map.bounds.size();
+            let cell = (size.x * size.y / nodes.len() as f64).sqrt();
+            let boxes: Vec<(Vec2, Vec2)> = nodes.iter().map(|p| (*p, *p)).collect();
+            let node_grid = Grid::build(map.bounds.min, map.bounds.max, cell, &boxes);
             for (k, p) in points.iter().enumerate() {
-                for m in nearest_nodes(*p, nodes, node_grid) {
+                for m in nearest_nodes(*p, nodes, &node_grid) {
                     links.push((k as u32, m));
                     of_node.push((m, n_nodes + k as u32));
                 }

@@ -154,10 +154,23 @@ impl ObstacleIndex {
         }
         let r = Vec2::repeat(clearance);
         let (lo, hi) = (a.inf(&b) - r, a.sup(&b) + r);
+        // A feature whose box is farther than the clearance from the segment's line is far
+        // enough from the segment: one dot product instead of the exact distance (most of the
+        // features of a long line of sight's cells).
+        let d = b - a;
+        let length = d.norm();
+        let normal = if length > 0.0 { Vec2::new(-d.y, d.x) / length } else { Vec2::zeros() };
+        let line = normal.dot(&a);
+        let (nx, ny) = (normal.x.abs(), normal.y.abs());
         self.feature_grid.visit_near_segment(a, b, clearance, |items| {
             items.iter().all(|&f| {
                 let f = &self.features[f as usize];
-                !f.overlaps(lo, hi) || f.segment_distance(a, b) >= clearance
+                if !f.overlaps(lo, hi) {
+                    return true;
+                }
+                let (centre, half) = ((f.lo + f.hi) * 0.5, (f.hi - f.lo) * 0.5);
+                (normal.dot(&centre) - line).abs() > clearance + nx * half.x + ny * half.y
+                    || f.segment_distance(a, b) >= clearance
             })
         })
     }

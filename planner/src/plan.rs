@@ -17,6 +17,11 @@ const CUT_ROUNDS: usize = 2;
 /// single point at 0.1 rad costs 0.08 mm over the arc).
 const CUT_MIN_TURN: f64 = 0.1;
 
+/// Length of a polyline, m.
+fn polyline_length(path: &[Vec2]) -> f64 {
+    path.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
+}
+
 /// Shortest spacing of the points that shortcutting may turn at, m.
 const MIN_STEP: f64 = 0.25;
 
@@ -65,7 +70,10 @@ impl Roadmap {
     /// path. Without a clearance weight it is an any-angle search (Lazy Theta*) over the roadmap
     /// and the corner points round the obstacles grown by the clearance ([`crate::corners`]):
     /// the corridor is chosen by the straight-line length of a path that may turn where
-    /// shortest paths turn. With a weight, A* finds the roadmap's least weighted cost.
+    /// shortest paths turn. It runs from the start, then from the goal for a path shorter than
+    /// the first (the search fixes a node's parent when it first expands it, so the two
+    /// directions can choose different corridors); both are shortened and the shorter is kept.
+    /// With a weight, A* finds the roadmap's least weighted cost.
     /// Line-of-sight shortcutting (at the same clearance) leaves the turning points, each turn
     /// slides back along the path to the earliest point that still sees its neighbours, and
     /// the turns are pulled towards their neighbours' chords while the segments stay clear;
@@ -89,18 +97,34 @@ impl Roadmap {
             });
         }
         let q = self.query(start, goal);
+        let length_cost = |path: &[Vec2]| path.windows(2).map(|w| self.segment_cost(w[0], w[1])).sum::<u64>();
         // A pure-length search chooses the corridor by straight-line lengths (any-angle, turning
         // at roadmap nodes and at the corner points round the obstacles); a clearance-weighted
         // one by the weighted cost along the roadmap's edges (A*).
-        let (path, cost) = if self.cfg.clearance_weight == 0.0 {
-            let path = self.search_any_angle(&q).ok_or_else(|| self.no_path(start, goal))?;
-            let cost = path.windows(2).map(|w| self.segment_cost(w[0], w[1])).sum();
-            (path, cost)
+        let (path, cost, subgoals, length_m) = if self.cfg.clearance_weight == 0.0 {
+            let forward = self.search_any_angle(&q, f64::INFINITY).ok_or_else(|| self.no_path(start, goal))?;
+            let (subgoals, length_m) = self.shorten(start, &forward);
+            let raw = polyline_length(&forward);
+            let mut best = (length_cost(&forward), forward, subgoals, length_m);
+            // The search fixes each node's parent when it first expands it, so the other
+            // direction can find another corridor. It looks only for paths shorter than this
+            // one (before shortening both), and the shorter after shortening is kept.
+            if let Some(mut backward) = self.search_any_angle(&self.query(goal, start), raw)
+                && polyline_length(&backward) < raw
+            {
+                backward.reverse();
+                let (subgoals, length_m) = self.shorten(start, &backward);
+                if length_m < best.3 {
+                    best = (length_cost(&backward), backward, subgoals, length_m);
+                }
+            }
+            let (cost, path, subgoals, length_m) = best;
+            (path, cost, subgoals, length_m)
         } else {
             let found = self.search_astar(&q).ok_or_else(|| self.no_path(start, goal))?;
-            (found.path, found.cost)
+            let (subgoals, length_m) = self.shorten(start, &found.path);
+            (found.path, found.cost, subgoals, length_m)
         };
-        let (subgoals, length_m) = self.shorten(start, &path);
         let mut min_clearance_m = f64::INFINITY;
         let mut prev = start;
         for &p in &subgoals {

@@ -133,7 +133,7 @@ impl Roadmap {
         let cell = (size.x * size.y / n.max(1) as f64).sqrt() * 2.0;
         let boxes: Vec<(Vec2, Vec2)> = diagram.nodes.iter().map(|p| (*p, *p)).collect();
         let node_grid = Grid::build(map.bounds.min, map.bounds.max, cell, &boxes);
-        let corners = Corners::build(map, &index, cfg.clearance, &diagram.nodes, &node_grid);
+        let corners = Corners::build(map, &index, cfg.clearance, &diagram.nodes);
         let stats = RoadmapStats {
             sites: n_sites,
             triangles: diagram.triangles,

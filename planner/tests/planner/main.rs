@@ -6,3 +6,4 @@ mod known_maps;
 mod passages;
 mod random_maps;
 mod reference;
+mod suite;

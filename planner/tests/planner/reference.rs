@@ -77,26 +77,140 @@ fn tangent_points(p: Vec2, circle: &Circle) -> Vec<Vec2> {
     bitangent_normals(&point, circle, 1.0).into_iter().map(|n| circle.center + n * circle.radius).collect()
 }
 
-/// True when the segment keeps the clearance (up to [`TOUCH`]).
-fn clear(geo: &MapGeometry, map: &Map, c: f64, a: Vec2, b: Vec2) -> bool {
-    segment_clearance(geo, map, a, b) >= c - TOUCH
+/// The clearance checks of the reference: parry2d through one `MapGeometry` per obstacle, asked
+/// only for the obstacles whose box grown by the clearance overlaps the query's box (a bucket
+/// grid finds them), so that maps of a thousand obstacles stay affordable. Exact: an obstacle
+/// whose grown box misses the query's box is farther than the clearance from it.
+struct Oracle {
+    bounds: formation_config::map::Bounds,
+    c: f64,
+    /// One geometry per obstacle, with its box grown by `c`.
+    parts: Vec<(MapGeometry, Vec2, Vec2)>,
+    /// Bucket grid of the parts' boxes: `cells[iy * nx + ix]`.
+    cells: Vec<Vec<usize>>,
+    origin: Vec2,
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    /// The number of the last query, and per part the query that last looked at it (each part
+    /// once per query).
+    stamp: std::cell::RefCell<(u64, Vec<u64>)>,
+}
+
+impl Oracle {
+    fn new(map: &Map, c: f64) -> Self {
+        let grow = Vec2::repeat(c + 1e-6);
+        let parts: Vec<(MapGeometry, Vec2, Vec2)> = map
+            .obstacles
+            .iter()
+            .map(|o| {
+                let (lo, hi) = o.aabb();
+                let single = Map { bounds: map.bounds, obstacles: vec![o.clone()] };
+                (MapGeometry::new(&single), lo - grow, hi + grow)
+            })
+            .collect();
+        let size = map.bounds.size();
+        let cell = (size.x * size.y / parts.len().max(1) as f64).sqrt().max(1e-3);
+        let nx = ((size.x / cell).ceil() as usize).clamp(1, 512);
+        let ny = ((size.y / cell).ceil() as usize).clamp(1, 512);
+        let mut oracle = Oracle {
+            bounds: map.bounds,
+            c,
+            parts: Vec::new(),
+            cells: vec![Vec::new(); nx * ny],
+            origin: map.bounds.min,
+            cell: (size.x / nx as f64).max(size.y / ny as f64),
+            nx,
+            ny,
+            stamp: std::cell::RefCell::new((0, vec![0; parts.len()])),
+        };
+        for (k, (_, lo, hi)) in parts.iter().enumerate() {
+            let (x0, x1, y0, y1) = oracle.range(*lo, *hi);
+            for iy in y0..=y1 {
+                for ix in x0..=x1 {
+                    oracle.cells[iy * nx + ix].push(k);
+                }
+            }
+        }
+        oracle.parts = parts;
+        oracle
+    }
+
+    /// The cells that the box `[lo, hi]` overlaps (clamped into the grid).
+    fn range(&self, lo: Vec2, hi: Vec2) -> (usize, usize, usize, usize) {
+        let i = |v: f64, o: f64, n: usize| (((v - o) / self.cell).floor().max(0.0) as usize).min(n - 1);
+        (
+            i(lo.x, self.origin.x, self.nx),
+            i(hi.x, self.origin.x, self.nx),
+            i(lo.y, self.origin.y, self.ny),
+            i(hi.y, self.origin.y, self.ny),
+        )
+    }
+
+    /// True when `test` holds for every part whose grown box overlaps `[lo, hi]`.
+    fn all_near(&self, lo: Vec2, hi: Vec2, mut test: impl FnMut(&MapGeometry) -> bool) -> bool {
+        let mut guard = self.stamp.borrow_mut();
+        let (query, seen) = &mut *guard;
+        *query += 1;
+        let (x0, x1, y0, y1) = self.range(lo, hi);
+        for iy in y0..=y1 {
+            for ix in x0..=x1 {
+                for &k in &self.cells[iy * self.nx + ix] {
+                    if seen[k] == *query {
+                        continue;
+                    }
+                    seen[k] = *query;
+                    let (geo, plo, phi) = &self.parts[k];
+                    let overlaps = plo.x <= hi.x && phi.x >= lo.x && plo.y <= hi.y && phi.y >= lo.y;
+                    if overlaps && !test(geo) {
+                        return false;
+                    }
+                }
+            }
+        }
+        true
+    }
+
+    /// True when the point keeps the clearance (up to [`TOUCH`]).
+    fn point_clear(&self, p: Vec2) -> bool {
+        self.bounds.inner_distance(p) >= self.c - TOUCH && self.all_near(p, p, |g| g.clearance(p) >= self.c - TOUCH)
+    }
+
+    /// True when the segment keeps the clearance (up to [`TOUCH`]).
+    fn segment_clear(&self, a: Vec2, b: Vec2) -> bool {
+        let side = self.bounds.inner_distance(a).min(self.bounds.inner_distance(b));
+        side >= self.c - TOUCH && self.all_near(a.inf(&b), a.sup(&b), |g| g.segment_clearance(a, b) >= self.c - TOUCH)
+    }
 }
 
 /// The length of the shortest path from `start` to `goal` that keeps `c` from every obstacle
 /// and side of `map`, or None when there is none.
 pub fn shortest_length(map: &Map, c: f64, start: Vec2, goal: Vec2) -> Option<f64> {
-    let geo = MapGeometry::new(map);
-    if point_clearance(&geo, map, start) < c - TOUCH || point_clearance(&geo, map, goal) < c - TOUCH {
+    shortest_length_within(map, c, start, goal, f64::INFINITY)
+}
+
+/// [`shortest_length`] when a feasible path of length `bound` is known: the circles and tangents
+/// that only a longer path could use are left out (a path through `x` is at least `|start - x| +
+/// |x - goal|` long), which keeps large maps affordable and the result exact.
+pub fn shortest_length_within(map: &Map, c: f64, start: Vec2, goal: Vec2, bound: f64) -> Option<f64> {
+    let oracle = Oracle::new(map, c);
+    if !oracle.point_clear(start) || !oracle.point_clear(goal) {
         return None;
     }
-    if clear(&geo, map, c, start, goal) {
+    if oracle.segment_clear(start, goal) {
         return Some((goal - start).norm());
     }
-    let circles = circles(map, c);
+    let bound = bound * (1.0 + 1e-9) + 1e-9;
+    let circles: Vec<Circle> = circles(map, c)
+        .into_iter()
+        .filter(|k| (k.center - start).norm() + (goal - k.center).norm() - 2.0 * k.radius <= bound)
+        .collect();
     let mut nodes = vec![Node { p: start, on: None }, Node { p: goal, on: None }];
     let mut edges: Vec<(usize, usize, f64)> = Vec::new();
     let mut add_segment = |nodes: &mut Vec<Node>, a: Node, b: Node, a_id: Option<usize>| {
-        if !clear(&geo, map, c, a.p, b.p) {
+        // A path along a-b (either way) is at least this long.
+        let along = |x: Vec2, y: Vec2| (x - start).norm() + (y - x).norm() + (goal - y).norm();
+        if along(a.p, b.p).min(along(b.p, a.p)) > bound || !oracle.segment_clear(a.p, b.p) {
             return;
         }
         let ia = a_id.unwrap_or_else(|| {
@@ -145,15 +259,20 @@ pub fn shortest_length(map: &Map, c: f64, start: Vec2, goal: Vec2) -> Option<f64
             if m + 1 == n {
                 a1 += TAU;
             }
-            if n < 2 || a1 - a0 <= 0.0 {
+            if n < 2 || a1 - a0 < 0.0 {
+                continue;
+            }
+            if a1 == a0 {
+                // Tangent points that coincide (several tangents touch the circle at one point,
+                // as collinear edges of a maze's walls do): one node in effect.
+                edges.push((ia, ib, 0.0));
                 continue;
             }
             let sweep = a1 - a0;
             let steps = ((circle.radius * sweep / ARC_STEP).ceil() as usize).max(2);
             let free = (0..=steps).all(|s| {
                 let a = a0 + sweep * s as f64 / steps as f64;
-                let p = circle.center + Vec2::new(a.cos(), a.sin()) * circle.radius;
-                point_clearance(&geo, map, p) >= c - TOUCH
+                oracle.point_clear(circle.center + Vec2::new(a.cos(), a.sin()) * circle.radius)
             });
             if free {
                 edges.push((ia, ib, circle.radius * sweep));
@@ -229,15 +348,16 @@ fn the_reference_goes_round_a_wall_end_on_its_corner_arc() {
 
 /// The planner's path length over the exact shortest and the shortest length, on a map at
 /// clearance `c` (default sampling); None when either finds no path.
-fn ratio(m: &Map, c: f64, start: Vec2, goal: Vec2) -> Option<(f64, f64)> {
+pub fn ratio(m: &Map, c: f64, start: Vec2, goal: Vec2) -> Option<(f64, f64)> {
     let cfg = RoadmapConfig { clearance: c, ..RoadmapConfig::default() };
     let plan = Roadmap::build(m, &cfg).unwrap().plan(start, goal).ok()?;
-    let best = shortest_length(m, c, start, goal)?;
+    let best = shortest_length_within(m, c, start, goal, plan.length_m)
+        .expect("the planner's path is feasible, so the reference finds one at most as long");
     Some((plan.length_m / best, best))
 }
 
 /// Median and worst of `ratios`.
-fn median_and_worst(mut ratios: Vec<f64>) -> (f64, f64) {
+pub fn median_and_worst(mut ratios: Vec<f64>) -> (f64, f64) {
     ratios.sort_by(f64::total_cmp);
     (ratios[ratios.len() / 2], ratios[ratios.len() - 1])
 }
@@ -260,33 +380,14 @@ fn through_a_single_passage_the_planner_is_within_2_percent_of_the_shortest() {
 
 /// `n` discs and convex polygons (radius 0.5 to 2 m) in a 30 m x 20 m site, from `rng`.
 fn random_site(rng: &mut impl rand::Rng, n: usize) -> Map {
-    let obstacles = (0..n)
-        .map(|i| {
-            let r = rng.random_range(0.5..2.0);
-            let c = Vec2::new(rng.random_range(4.0..26.0), rng.random_range(r..20.0 - r));
-            if i % 2 == 0 {
-                return Obstacle::Circle { center: c, radius: r };
-            }
-            let sides = rng.random_range(3..=6);
-            let phase = rng.random_range(0.0..TAU);
-            let vertices = (0..sides)
-                .map(|j| {
-                    let a = phase + TAU * j as f64 / sides as f64;
-                    c + Vec2::new(a.cos(), a.sin()) * r
-                })
-                .collect();
-            Obstacle::Polygon { vertices }
-        })
-        .collect();
-    map(30.0, 20.0, obstacles)
+    map(30.0, 20.0, discs_and_polygons(rng, n, 0.5..2.0, |_| 4.0..26.0, 20.0, 6))
 }
 
-/// On random sites the planner's paths are feasible, so never shorter than the exact shortest;
-/// how much longer they are is printed (issue 17's 2 % is not met on every site: the any-angle
-/// search fixes a node's parent when it first expands it, and can still choose the wrong side
-/// of an obstacle; 1.0495 on the 10-obstacle site).
+/// On random sites the planner's paths are feasible, so never shorter than the exact shortest,
+/// and within 2 % of it (before the corner points and the search in both directions, 4 of
+/// these 12 sites were 4.6 to 8 % longer).
 #[test]
-fn on_random_sites_the_planner_is_never_shorter_than_the_shortest() {
+fn on_random_sites_the_planner_is_within_2_percent_of_the_shortest() {
     use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
     let mut ratios = Vec::new();
@@ -301,11 +402,7 @@ fn on_random_sites_the_planner_is_never_shorter_than_the_shortest() {
         }
     }
     assert!(ratios.len() >= 10, "most sites have a path: {}", ratios.len());
-    // The corner points let the search turn where shortest paths turn: all sites but one are
-    // within 1 % (before them, 4 of 12 were more than 2 % longer).
-    let within_1 = ratios.iter().filter(|&&r| r <= 1.01).count();
-    assert!(within_1 + 1 >= ratios.len(), "{within_1} of {} sites within 1 %: {ratios:?}", ratios.len());
     let (median, worst) = median_and_worst(ratios);
     eprintln!("random sites: median {median:.5}, worst {worst:.5}");
-    assert!(median <= 1.001, "median {median}");
+    assert!(worst <= 1.02, "a site's path is {worst} of the shortest");
 }

@@ -19,6 +19,42 @@ pub fn rect(x0: f64, y0: f64, x1: f64, y1: f64) -> Obstacle {
     Obstacle::Polygon { vertices: vec![Vec2::new(x0, y0), Vec2::new(x1, y0), Vec2::new(x1, y1), Vec2::new(x0, y1)] }
 }
 
+/// The convex polygon of `sides` vertices on the circle of `radius` round `centre`, the first
+/// at angle `phase`.
+pub fn regular_polygon(centre: Vec2, radius: f64, sides: usize, phase: f64) -> Obstacle {
+    let vertices = (0..sides)
+        .map(|j| {
+            let a = phase + TAU * j as f64 / sides as f64;
+            centre + Vec2::new(a.cos(), a.sin()) * radius
+        })
+        .collect();
+    Obstacle::Polygon { vertices }
+}
+
+/// `n` obstacles from `rng`, alternately discs and regular polygons of 3 to `max_sides`
+/// vertices, of radius in `radius`, centred at `x` within `x_range(r)` and `y` within `[r, h -
+/// r]`.
+pub fn discs_and_polygons(
+    rng: &mut impl rand::Rng,
+    n: usize,
+    radius: std::ops::Range<f64>,
+    x_range: impl Fn(f64) -> std::ops::Range<f64>,
+    h: f64,
+    max_sides: usize,
+) -> Vec<Obstacle> {
+    (0..n)
+        .map(|i| {
+            let r = rng.random_range(radius.clone());
+            let c = Vec2::new(rng.random_range(x_range(r)), rng.random_range(r..h - r));
+            if i % 2 == 0 {
+                return Obstacle::Circle { center: c, radius: r };
+            }
+            let sides = rng.random_range(3..=max_sides);
+            regular_polygon(c, r, sides, rng.random_range(0.0..TAU))
+        })
+        .collect()
+}
+
 /// A map of bounds `[0, w] x [0, h]`.
 pub fn map(w: f64, h: f64, obstacles: Vec<Obstacle>) -> Map {
     Map { bounds: Bounds { min: Vec2::new(0.0, 0.0), max: Vec2::new(w, h) }, obstacles }

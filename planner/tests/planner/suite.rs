@@ -1,0 +1,181 @@
+//! Issue 17's suite: the planner's path length against the exact shortest path
+//! ([`crate::reference`]) on mazes, serpentines, spirals, random discs and polygons from 10 to
+//! 1000 obstacles, and narrow gaps, each at several clearances.
+
+use crate::common::*;
+use crate::reference::{median_and_worst, ratio, shortest_length};
+use formation_config::map::Map;
+use formation_control::vec2::Vec2;
+use formation_planner::{Roadmap, RoadmapConfig};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+
+/// A map of the suite with its query and clearances.
+struct Case {
+    name: String,
+    map: Map,
+    start: Vec2,
+    goal: Vec2,
+    clearances: Vec<f64>,
+}
+
+fn shipped(name: &str) -> Map {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/maps").join(name);
+    formation_config::load_map_file(&path).unwrap()
+}
+
+/// A serpentine: `n` walls across a 40 m x 20 m site, open by 3 m at alternate ends.
+fn serpentine(n: usize) -> Map {
+    let gap = 40.0 / (n + 1) as f64;
+    let walls = (1..=n)
+        .map(|i| {
+            let x = i as f64 * gap;
+            if i % 2 == 1 { rect(x - 0.2, 0.0, x + 0.2, 17.0) } else { rect(x - 0.2, 3.0, x + 0.2, 20.0) }
+        })
+        .collect();
+    map(40.0, 20.0, walls)
+}
+
+/// A square spiral: four nested rings of walls round the centre of a 40 m square, each open by
+/// 3 m in the middle of one side, the openings turning east, north, west, south inwards.
+fn spiral() -> Map {
+    let (c, t, door) = (20.0, 0.2, 1.5);
+    let mut walls = Vec::new();
+    for (k, h) in [17.0, 13.0, 9.0, 5.0].into_iter().enumerate() {
+        let (lo, hi) = (c - h, c + h);
+        // Sides: east, north, west, south; the open one in two pieces.
+        let sides = [
+            ((hi - t, lo - t), (hi + t, hi + t), true),
+            ((lo - t, hi - t), (hi + t, hi + t), false),
+            ((lo - t, lo - t), (lo + t, hi + t), true),
+            ((lo - t, lo - t), (hi + t, lo + t), false),
+        ];
+        for (s, ((x0, y0), (x1, y1), vertical)) in sides.into_iter().enumerate() {
+            if s != k % 4 {
+                walls.push(rect(x0, y0, x1, y1));
+            } else if vertical {
+                walls.push(rect(x0, y0, x1, c - door));
+                walls.push(rect(x0, c + door, x1, y1));
+            } else {
+                walls.push(rect(x0, y0, c - door, y1));
+                walls.push(rect(c + door, y0, x1, y1));
+            }
+        }
+    }
+    map(40.0, 40.0, walls)
+}
+
+/// `n` discs and convex polygons (3 to 8 vertices) in 100 m x 100 m, as the planner's benchmark
+/// places them: radii in `[r/5, r]` with `r = min(2.5, 30/sqrt(n))` m, overlaps allowed.
+fn random_field(n: usize, seed: u64) -> Map {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let r_max = (30.0 / (n as f64).sqrt()).min(2.5);
+    map(100.0, 100.0, discs_and_polygons(&mut rng, n, r_max / 5.0..r_max, |r| r..100.0 - r, 100.0, 8))
+}
+
+/// Every map of the suite.
+fn cases() -> Vec<Case> {
+    let mut out = vec![
+        Case {
+            name: "maze".into(),
+            map: shipped("maze.toml"),
+            start: Vec2::new(4.0, 4.0),
+            goal: Vec2::new(36.0, 36.0),
+            clearances: vec![0.3, 0.8, 1.4],
+        },
+        Case {
+            name: "narrow gap".into(),
+            map: shipped("narrow-gap.toml"),
+            start: Vec2::new(5.0, 16.0),
+            goal: Vec2::new(35.0, 16.0),
+            clearances: vec![0.3, 0.6, 0.95],
+        },
+        Case {
+            name: "spiral".into(),
+            map: spiral(),
+            start: Vec2::new(1.5, 1.5),
+            goal: Vec2::new(20.0, 20.0),
+            // The outer corridor is 2.8 m wide.
+            clearances: vec![0.3, 0.8, 1.2],
+        },
+    ];
+    for n in [4, 7] {
+        out.push(Case {
+            name: format!("serpentine of {n}"),
+            map: serpentine(n),
+            start: Vec2::new(1.5, 1.5),
+            goal: Vec2::new(38.5, if n % 2 == 0 { 1.5 } else { 18.5 }),
+            clearances: vec![0.3, 0.8, 1.4],
+        });
+    }
+    for (n, seed) in [(10, 1), (10, 2), (30, 3), (30, 4), (100, 5), (100, 6), (300, 7), (1000, 42)] {
+        let map = random_field(n, seed);
+        let (start, goal) = (free_near(&map, Vec2::new(3.0, 3.0), 1.0), free_near(&map, Vec2::new(97.0, 97.0), 1.0));
+        // Among 1000 obstacles a clearance of 1 m leaves no way across.
+        let clearances = if n < 1000 { vec![0.5, 1.0] } else { vec![0.5, 0.7] };
+        out.push(Case { name: format!("{n} obstacles (seed {seed})"), map, start, goal, clearances });
+    }
+    out
+}
+
+#[test]
+fn on_every_map_of_the_suite_the_planner_is_within_2_percent_of_the_shortest() {
+    let mut ratios = Vec::new();
+    let mut misses = Vec::new();
+    for case in cases() {
+        for &c in &case.clearances {
+            let Some((r, best)) = ratio(&case.map, c, case.start, case.goal) else {
+                let best = shortest_length(&case.map, c, case.start, case.goal);
+                panic!("{} at clearance {c}: the planner finds no path, the shortest is {best:?}", case.name);
+            };
+            eprintln!("{:>24} c {c:.2}: {r:.5} of {best:.3} m", case.name);
+            assert!(r >= 1.0 - 1e-9, "{} at {c}: shorter than the shortest: {r}", case.name);
+            if r > 1.02 {
+                misses.push(format!("{} at {c}: {r:.4}", case.name));
+            }
+            ratios.push(r);
+        }
+    }
+    let (median, worst) = median_and_worst(ratios);
+    eprintln!("suite: median {median:.5}, worst {worst:.5}");
+    assert!(misses.is_empty(), "more than 2 % longer than the shortest: {misses:?}");
+}
+
+/// Length against clearance on the suite's maps (but the largest two, for time), from 0.2 m up
+/// in steps of 0.1 m until no path is left. The exact shortest never grows as the clearance
+/// shrinks. The planner's does not on the maze, the narrow gap, the spiral and the
+/// serpentines; on random fields it can, by at most what separates it from the shortest (it
+/// may choose another corridor at the smaller clearance): under 1 %.
+#[test]
+fn the_length_does_not_grow_as_the_clearance_shrinks_beyond_the_planners_tolerance() {
+    let mut worst_field: f64 = 0.0;
+    for case in cases().into_iter().filter(|c| c.map.obstacles.len() <= 100) {
+        let structured = !case.name.contains("obstacles");
+        let mut longer: Option<f64> = None;
+        let mut worst: f64 = 0.0;
+        // From the largest clearance down.
+        let lengths: Vec<f64> = (0..12)
+            .map(|k| 0.2 + 0.1 * k as f64)
+            .map_while(|c| {
+                let cfg = RoadmapConfig { clearance: c, ..RoadmapConfig::default() };
+                Roadmap::build(&case.map, &cfg).unwrap().plan(case.start, case.goal).ok().map(|p| p.length_m)
+            })
+            .collect();
+        assert!(lengths.len() >= 4, "{}: a path at 0.2 to 0.5 m at least", case.name);
+        for &l in lengths.iter().rev() {
+            if let Some(prev) = longer {
+                worst = worst.max(l / prev - 1.0);
+            }
+            longer = Some(l);
+        }
+        eprintln!("{:>24}: worst growth {worst:.2e} over {} clearances", case.name, lengths.len());
+        if structured {
+            assert!(worst <= 1e-12, "{}: the length grew by {worst} as the clearance shrank: {lengths:?}", case.name);
+        } else {
+            worst_field = worst_field.max(worst);
+        }
+    }
+    eprintln!("random fields: worst growth {worst_field:.2e}");
+    assert!(worst_field < 0.01, "{worst_field}");
+}
