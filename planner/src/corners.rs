@@ -27,6 +27,10 @@ const DISC_POINTS: usize = 8;
 /// Roadmap nodes each corner point is linked to, at most (its nearest).
 const NODE_LINKS: usize = 6;
 
+/// Rings of cells searched for a corner point's nodes, at most (with about one node per cell):
+/// a point with none so near is in a pocket that no roadmap edge enters, and stays unlinked.
+const MAX_RING: usize = 4;
+
 /// How far beyond the clearance the corner points stand, relative (and at least
 /// [`MIN_STANDOFF`]), so that the lines of sight through them are not decided by rounding.
 const STANDOFF: f64 = 1e-6;
@@ -138,7 +142,7 @@ impl Corners {
             }
         }
         // (corner index, linked id) and (node, corner id) pairs, then one array each.
-        let mut links = Vec::new();
+        let mut links = Vec::with_capacity(points.len() * (NODE_LINKS + 2));
         for &(start, end, closed) in &runs {
             let len = end - start;
             for k in start..end {
@@ -156,15 +160,17 @@ impl Corners {
                 }
             }
         }
-        let mut of_node = Vec::new();
+        let mut of_node = Vec::with_capacity(points.len() * NODE_LINKS);
         if !nodes.is_empty() {
             // About one node per cell: the first two rings hold the nearest few.
             let size = map.bounds.size();
             let cell = (size.x * size.y / nodes.len() as f64).sqrt();
             let boxes: Vec<(Vec2, Vec2)> = nodes.iter().map(|p| (*p, *p)).collect();
             let node_grid = Grid::build(map.bounds.min, map.bounds.max, cell, &boxes);
+            // The nodes in the grid's order: a cell's nodes are read in one run.
+            let in_cells: Vec<(Vec2, u32)> = node_grid.all_items().iter().map(|&n| (nodes[n as usize], n)).collect();
             for (k, p) in points.iter().enumerate() {
-                for m in nearest_nodes(*p, nodes, &node_grid) {
+                for m in nearest_nodes(*p, &in_cells, &node_grid) {
                     links.push((k as u32, m));
                     of_node.push((m, n_nodes + k as u32));
                 }
@@ -213,33 +219,43 @@ fn compress(n: usize, pairs: &[(u32, u32)]) -> (Vec<u32>, Vec<u32>) {
 /// The [`NODE_LINKS`] roadmap nodes nearest to `p` among those of the first rings of cells round
 /// its own that hold as many (fewer when the roadmap has fewer). Nearer ones may lie just across
 /// a ring's border: the links need only be near, for the search to find the corner.
-fn nearest_nodes(p: Vec2, nodes: &[Vec2], grid: &Grid) -> impl Iterator<Item = u32> {
+fn nearest_nodes(p: Vec2, in_cells: &[(Vec2, u32)], grid: &Grid) -> impl Iterator<Item = u32> {
     let (cx, cy) = grid.cell_of(p);
     let (nx, ny) = grid.dims();
-    let max_ring = cx.max(nx - 1 - cx).max(cy).max(ny - 1 - cy);
+    let max_ring = cx.max(nx - 1 - cx).max(cy).max(ny - 1 - cy).min(MAX_RING);
     // The nearest so far, nearest first.
     let mut best = [(f64::INFINITY, u32::MAX); NODE_LINKS];
+    // Offers one cell's nodes; returns how many.
+    let mut offer = |ix: usize, iy: usize| {
+        let cell = &in_cells[grid.cell_span(ix, iy)];
+        for &(q, n) in cell {
+            let mut item = ((q - p).norm_squared(), n);
+            if item.0 >= best[NODE_LINKS - 1].0 {
+                continue;
+            }
+            for slot in &mut best {
+                if item.0 < slot.0 {
+                    std::mem::swap(slot, &mut item);
+                }
+            }
+        }
+        cell.len()
+    };
     let mut count = 0;
     for ring in 0..=max_ring {
         let (y0, y1) = (cy.saturating_sub(ring), (cy + ring).min(ny - 1));
         let (x0, x1) = (cx.saturating_sub(ring), (cx + ring).min(nx - 1));
         for iy in y0..=y1 {
-            for ix in x0..=x1 {
-                // Only the ring's own cells.
-                if ix.abs_diff(cx) != ring && iy.abs_diff(cy) != ring {
-                    continue;
+            if iy.abs_diff(cy) == ring {
+                // The ring's top or bottom row.
+                count += (x0..=x1).map(|ix| offer(ix, iy)).sum::<usize>();
+            } else {
+                // Its two sides.
+                if cx >= ring {
+                    count += offer(cx - ring, iy);
                 }
-                for &n in grid.items(ix, iy) {
-                    count += 1;
-                    let mut item = ((nodes[n as usize] - p).norm_squared(), n);
-                    if item.0 >= best[NODE_LINKS - 1].0 {
-                        continue;
-                    }
-                    for slot in &mut best {
-                        if item.0 < slot.0 {
-                            std::mem::swap(slot, &mut item);
-                        }
-                    }
+                if ring > 0 && cx + ring < nx {
+                    count += offer(cx + ring, iy);
                 }
             }
         }

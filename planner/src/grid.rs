@@ -90,6 +90,19 @@ impl Grid {
         (self.ix(lo.x), self.ix(hi.x), self.iy(lo.y), self.iy(hi.y))
     }
 
+    /// Every item id, cell by cell: `all_items()[cell_span(ix, iy)]` is [`Grid::items`]`(ix, iy)`
+    /// (for data laid out in the grid's order).
+    pub(crate) fn all_items(&self) -> &[u32] {
+        &self.items
+    }
+
+    /// The span of cell `(ix, iy)` in [`Grid::all_items`].
+    #[inline]
+    pub(crate) fn cell_span(&self, ix: usize, iy: usize) -> std::ops::Range<usize> {
+        let c = iy * self.nx + ix;
+        self.starts[c] as usize..self.starts[c + 1] as usize
+    }
+
     /// Items of cell `(ix, iy)`.
     #[inline]
     pub(crate) fn items(&self, ix: usize, iy: usize) -> &[u32] {
