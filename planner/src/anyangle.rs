@@ -85,7 +85,8 @@ impl Roadmap {
             let p = parent[si];
             if p != s && !self.segment_is_clear(at(p), at(s)) {
                 // The assumed line of sight is blocked: the best expanded neighbour instead (a
-                // corner point's link only once its segment is checked).
+                // corner point's link only once its segment is checked; of a node with more
+                // than 16 such links, the first 16 are tried).
                 let mut best: Option<(f64, u32)> = None;
                 let mut unchecked: [(f64, u32); 16] = [(f64::INFINITY, u32::MAX); 16];
                 let mut n_unchecked = 0;
