@@ -133,8 +133,11 @@ struct Replanner {
     geometry: MapGeometry,
     robot: usize,
     subgoals: Vec<Vec2>,
-    /// For each mission goal, the index of its sub-goal.
+    /// For each goal of the current plan, the index of its sub-goal.
     ends: Vec<usize>,
+    /// Index in the mission's goals of the current plan's first goal (a replan plans only the
+    /// goals not yet reached).
+    first_goal: usize,
     replans: usize,
 }
 
@@ -148,7 +151,7 @@ impl Replanner {
         let start = r.start.ok_or_else(|| RunError::Plan(format!("robot `{}` has no start", r.id)))?;
         let (subgoals, ends) = planning::plan_legs(cfg, &geometry, r, used, start.origin(), &cfg.mission.goals)
             .map_err(|e| RunError::Plan(e.to_string()))?;
-        Ok(Self { planner, geometry, robot, subgoals, ends, replans: 0 })
+        Ok(Self { planner, geometry, robot, subgoals, ends, first_goal: 0, replans: 0 })
     }
 
     /// Replans from `from` (the leader's P) through the goals not yet reached at sub-goal
@@ -160,8 +163,10 @@ impl Replanner {
             return Err(format!("no progress for {stall:.0} s after {MAX_REPLANS} replans"));
         }
         self.replans += 1;
+        // The current plan's goal at `subgoal`, as an index into the whole mission.
         let leg = self.ends.iter().position(|&e| e >= subgoal).unwrap_or(self.ends.len().saturating_sub(1));
-        let remaining = &cfg.mission.goals[leg.min(cfg.mission.goals.len())..];
+        let first_goal = (self.first_goal + leg).min(cfg.mission.goals.len());
+        let remaining = &cfg.mission.goals[first_goal..];
         let r = &cfg.robots[self.robot];
         let (subgoals, ends) = planning::plan_legs(cfg, &self.geometry, r, Some(&self.planner), from, remaining)
             .map_err(|e| {
@@ -176,6 +181,7 @@ impl Replanner {
         );
         self.subgoals = subgoals;
         self.ends = ends;
+        self.first_goal = first_goal;
         Ok(())
     }
 }
@@ -302,6 +308,8 @@ pub fn run_watched(
             }
             if let Some(t) = c.step.and_then(|s| s.transition) {
                 let p = world.true_pose(i);
+                let fault = c.step.and_then(|s| s.fault);
+                tracing::debug!(robot = cfg.robots[i].id, ?fault, "{:.2} s: {} -> {}", now, t.from.name(), t.to.name());
                 transitions.push(TransitionEvent { time: now, robot: i, from: t.from, to: t.to, position: p.origin() });
             }
         }
@@ -405,4 +413,66 @@ pub fn run_watched(
         arrival_time: arrival,
         period: dt,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A leader alone on an open site with three goals.
+    const THREE_GOALS: &str = r#"
+[fleet]
+name = "replan"
+
+[[robots]]
+id = "leader"
+role = "leader"
+start = [2.0, 2.0, 0.0]
+
+[map.bounds]
+min = [0.0, 0.0]
+max = [30.0, 20.0]
+
+[[map.obstacles]]
+circle = { center = [15.0, 10.0], radius = 1.0 }
+
+[mission]
+goals = [[8.0, 4.0], [20.0, 6.0], [26.0, 16.0]]
+plan = true
+"#;
+
+    #[test]
+    fn every_replan_plans_only_the_goals_not_yet_reached() {
+        let cfg = formation_config::load_str(THREE_GOALS, "replan.toml", None).unwrap();
+        let mut r = Replanner::new(&cfg, 0).unwrap();
+        assert_eq!(r.ends.len(), 3);
+        let last = *cfg.mission.goals.last().unwrap();
+        // Stalls on the way to the third goal, again and again: each replan keeps to that goal
+        // (an earlier replanner went back through the first two from the second replan on).
+        for k in 1..=MAX_REPLANS {
+            let subgoal = *r.ends.last().unwrap();
+            r.replan(&cfg, Vec2::new(22.0, 9.0), subgoal).unwrap();
+            assert_eq!(r.ends.len(), 1, "replan {k}: {:?}", r.subgoals);
+            assert_eq!(*r.subgoals.last().unwrap(), last, "replan {k}");
+            assert_eq!(r.first_goal, 2, "replan {k}");
+        }
+        let subgoal = *r.ends.last().unwrap();
+        let why = r.replan(&cfg, Vec2::new(22.0, 9.0), subgoal).unwrap_err();
+        assert!(why.contains("after 5 replans"), "{why}");
+    }
+
+    #[test]
+    fn a_replan_on_the_second_leg_keeps_the_second_and_third_goals() {
+        let cfg = formation_config::load_str(THREE_GOALS, "replan.toml", None).unwrap();
+        let mut r = Replanner::new(&cfg, 0).unwrap();
+        // Stalled before the second goal: the plan goes through goals 2 and 3.
+        let subgoal = r.ends[0] + 1;
+        r.replan(&cfg, Vec2::new(12.0, 5.0), subgoal).unwrap();
+        assert_eq!((r.first_goal, r.ends.len()), (1, 2));
+        assert_eq!(r.subgoals[r.ends[0]], cfg.mission.goals[1]);
+        // Then stalled before the third: only goal 3 is left.
+        let subgoal = r.ends[1];
+        r.replan(&cfg, Vec2::new(21.0, 8.0), subgoal).unwrap();
+        assert_eq!((r.first_goal, r.ends.len()), (2, 1));
+    }
 }
