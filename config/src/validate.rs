@@ -172,6 +172,7 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
     let mut d_safe_set = false;
     let Some(raw) = raw else {
         params.obstacle.min_dwell_ticks = dwell_ticks(DEFAULT_MIN_DWELL, control.rate_hz);
+        params.obstacle.switch_window_ticks = dwell_ticks(SWITCH_WINDOW, control.rate_hz);
         params.nav.stall_ticks = dwell_ticks(DEFAULT_STALL_TIME, control.rate_hz);
         return Ok(Gains { params, leader_speed, follower_speed, d_safe_set, control });
     };
@@ -369,6 +370,7 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
         g.max_age = opt_pos(src, &c("safety", "max_age"), sf.max_age, g.max_age)?;
     }
     params.obstacle.min_dwell_ticks = dwell_ticks(min_dwell, control.rate_hz);
+    params.obstacle.switch_window_ticks = dwell_ticks(SWITCH_WINDOW, control.rate_hz);
     params.nav.stall_ticks = dwell_ticks(stall_time, control.rate_hz);
     params.automaton = control.automaton;
     params.unshaped = raw.shape_commands.is_some_and(|shape| !shape);
@@ -380,6 +382,9 @@ const DEFAULT_STALL_TIME: f64 = 20.0;
 
 /// Default minimum dwell of the sliding automaton's obstacle phases, s.
 const DEFAULT_MIN_DWELL: f64 = 0.4;
+
+/// The window of the sliding automaton's switch budget, s: the Zeno-burst window of spec §7.5.
+const SWITCH_WINDOW: f64 = 1.0;
 
 /// A dwell time in whole ticks (rounded up) at `rate_hz`.
 fn dwell_ticks(seconds: f64, rate_hz: f64) -> u32 {

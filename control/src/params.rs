@@ -146,6 +146,10 @@ pub struct ObstacleParams {
     /// The sliding automaton stays at least this many ticks in an obstacle phase (NAV or
     /// FORMATION, AVOID, SLIDE) before the next obstacle transition (0: no dwell).
     pub min_dwell_ticks: u32,
+    /// The sliding automaton makes at most three transitions of its own choice within any
+    /// window of this many ticks (the Zeno-burst window of spec §7.5, 1 s; the configuration
+    /// sets it from its rate): see [`crate::automaton::SwitchBudget`].
+    pub switch_window_ticks: u32,
 }
 
 impl Default for ObstacleParams {
@@ -164,6 +168,8 @@ impl Default for ObstacleParams {
             look_ahead: 3.0,
             // 0.4 s at the spec's 20 Hz; the configuration sets it from its rate.
             min_dwell_ticks: 8,
+            // 1 s at the spec's 20 Hz.
+            switch_window_ticks: 20,
         }
     }
 }

@@ -1,7 +1,7 @@
 //! The follower automaton: FORMATION, AVOID, SLIDE, FAILSAFE (spec §7.3).
 
 use super::guard_table::{AvoidMemory, ObstacleView, Phase, next_phase};
-use super::{Mode, StepOutput, fresh, transition};
+use super::{Mode, StepOutput, SwitchBudget, fresh, transition};
 use crate::error::ControlError;
 use crate::kinematics::{Frame, Pose, Twist, integrate};
 use crate::laws::ll::{LlSlot, ll_control_frames};
@@ -104,6 +104,8 @@ pub struct FollowerAutomaton {
     resting: bool,
     /// While resting with `align_at_rest`: the heading alignment ([`crate::laws::park`]).
     park: Option<Park>,
+    /// How many transitions the sliding automaton may still choose ([`SwitchBudget`]).
+    budget: SwitchBudget,
 }
 
 /// A leader slower than this (m/s) and turning slower than [`REST_LEADER_TURN`] stands still.
@@ -128,6 +130,7 @@ impl FollowerAutomaton {
             lpsi: LPsiMemory::default(),
             resting: false,
             park: None,
+            budget: SwitchBudget::default(),
         }
     }
 
@@ -168,8 +171,17 @@ impl FollowerAutomaton {
         }
     }
 
-    /// One tick: F0/F1 failsafe guards, then rows L3 to L7 with FORMATION for NAV.
+    /// One tick: F0/F1 failsafe guards, then rows L3 to L7 with FORMATION for NAV; the
+    /// sliding automaton's chosen transitions within its [`SwitchBudget`].
     pub fn step(&mut self, input: &FollowerInput, params: &Params) -> StepOutput {
+        self.budget.tick();
+        let out = self.transit(input, params);
+        self.budget.note(&out);
+        out
+    }
+
+    /// [`FollowerAutomaton::step`] without the budget's bookkeeping.
+    fn transit(&mut self, input: &FollowerInput, params: &Params) -> StepOutput {
         let from = self.mode;
         let need = self.spec.leader_count();
         let fault = validate(input, need);
@@ -188,7 +200,7 @@ impl FollowerAutomaton {
             if input.leaders[..need].iter().all(|l| l.is_some_and(|l| l.is_new)) {
                 self.fresh_ticks += 1;
             }
-            if self.fresh_ticks < params.failsafe.fresh_ticks {
+            if self.fresh_ticks < params.failsafe.fresh_ticks || self.budget.holds(params) {
                 return StepOutput::stopped(Mode::Failsafe, None, 0, None);
             }
             self.mode = Mode::Formation;
@@ -203,6 +215,7 @@ impl FollowerAutomaton {
         };
         let p = frame.offset_point(params.robot.a);
         let view = input.obstacle.map(|o| ObstacleView::new(o, p, frame.pose.theta));
+        let hold = self.budget.holds(params);
         let phase = next_phase(
             self.phase(),
             &mut self.memory,
@@ -212,6 +225,7 @@ impl FollowerAutomaton {
             params.obstacle.look_ahead * u_nom.norm().min(params.robot.max_point_speed),
             &params.obstacle,
             params.automaton,
+            hold,
         );
         self.mode = match phase {
             Phase::Nominal => Mode::Formation,

@@ -58,7 +58,8 @@ fn side_on_slide(view: &ObstacleView) -> f64 {
     if view.sigma_p >= 0.0 { 1.0 } else { -1.0 }
 }
 
-/// Evaluates the obstacle guards for one tick and returns the next phase.
+/// Evaluates the obstacle guards for one tick and returns the next phase; `hold` keeps the
+/// sliding automaton's phase this tick (its switch budget is spent).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn next_phase(
     phase: Phase,
@@ -69,6 +70,7 @@ pub(crate) fn next_phase(
     l_ahead: f64,
     params: &ObstacleParams,
     kind: AutomatonKind,
+    hold: bool,
 ) -> Phase {
     memory.dwell = memory.dwell.saturating_add(1);
     let Some(v) = view else {
@@ -82,8 +84,9 @@ pub(crate) fn next_phase(
     }
     // Minimum dwell (sliding automaton only): no obstacle transition within `min_dwell_ticks` of
     // the last one, so noise cannot make the modes chatter (the safety filter keeps the robot
-    // safe meanwhile).
-    if kind == AutomatonKind::Sliding && memory.dwell < params.min_dwell_ticks {
+    // safe meanwhile); nor while the switch budget is spent (`hold`, see
+    // [`super::SwitchBudget`]).
+    if kind == AutomatonKind::Sliding && (hold || memory.dwell < params.min_dwell_ticks) {
         return phase;
     }
     let next = guards(phase, memory, v, p, u_nom, l_ahead, params, kind);

@@ -1,7 +1,7 @@
 //! The leader automaton: IDLE, NAV, AVOID, SLIDE, ARRIVED, FAILSAFE (spec §7.2).
 
 use super::guard_table::{AvoidMemory, ObstacleView, Phase, next_phase};
-use super::{Mode, StepOutput, fresh, transition};
+use super::{Mode, StepOutput, SwitchBudget, fresh, transition};
 use crate::error::ControlError;
 use crate::kinematics::Pose;
 use crate::laws::nav::{advance_subgoal, nav_point_velocity};
@@ -34,6 +34,8 @@ pub struct LeaderAutomaton {
     progress: Progress,
     /// [`LeaderAutomaton::block`] was called: the next step goes to BLOCKED.
     block_requested: bool,
+    /// How many transitions the sliding automaton may still choose ([`SwitchBudget`]).
+    budget: SwitchBudget,
 }
 
 /// The closest the leader came to its current sub-goal, and the ticks since it last came
@@ -78,6 +80,7 @@ impl LeaderAutomaton {
             memory: AvoidMemory::default(),
             progress: Progress::NEW,
             block_requested: false,
+            budget: SwitchBudget::default(),
         }
     }
 
@@ -115,8 +118,18 @@ impl LeaderAutomaton {
         }
     }
 
-    /// One tick: guards in the priority order of spec §7.2, then the new mode's flow.
+    /// One tick: guards in the priority order of spec §7.2, then the new mode's flow; the
+    /// sliding automaton's chosen transitions (leaving FAILSAFE or IDLE, the obstacle guards,
+    /// arriving) within its [`SwitchBudget`].
     pub fn step(&mut self, input: &LeaderInput<'_>, params: &Params) -> StepOutput {
+        self.budget.tick();
+        let out = self.transit(input, params);
+        self.budget.note(&out);
+        out
+    }
+
+    /// [`LeaderAutomaton::step`] without the budget's bookkeeping.
+    fn transit(&mut self, input: &LeaderInput<'_>, params: &Params) -> StepOutput {
         let from = self.mode;
         let fault = validate(input);
         // L0: stale or invalid data.
@@ -128,7 +141,7 @@ impl LeaderAutomaton {
         // L1: recovery after N fresh ticks.
         if self.mode == Mode::Failsafe {
             self.fresh_ticks += 1;
-            if self.fresh_ticks < params.failsafe.fresh_ticks {
+            if self.fresh_ticks < params.failsafe.fresh_ticks || self.budget.holds(params) {
                 return StepOutput::stopped(Mode::Failsafe, None, self.subgoal, None);
             }
             self.mode = if input.goals.is_empty() { Mode::Idle } else { Mode::Navigate };
@@ -147,6 +160,9 @@ impl LeaderAutomaton {
             return StepOutput::stopped(self.mode, transition(from, self.mode), self.subgoal, None);
         }
         if self.mode == Mode::Idle {
+            if self.budget.holds(params) {
+                return StepOutput::stopped(Mode::Idle, None, self.subgoal, None);
+            }
             // Resuming (goals came back after a pause) keeps the progress; a new mission
             // restarts through `start_mission`.
             self.mode = Mode::Navigate;
@@ -163,8 +179,10 @@ impl LeaderAutomaton {
         let goal = input.goals[self.subgoal];
         let stalled = self.progress.update((goal - p).norm(), params.nav.progress_step, params.nav.stall_ticks);
         let last = self.subgoal + 1 == input.goals.len();
-        // L2: arrival at the last goal.
-        if last && (goal - p).norm() <= params.nav.arrive_tolerance {
+        // L2: arrival at the last goal (the budget may hold it back a little: the flow of the
+        // mode keeps driving to the goal meanwhile).
+        let hold = self.budget.holds(params);
+        if last && (goal - p).norm() <= params.nav.arrive_tolerance && !hold {
             self.mode = Mode::Arrived;
             return StepOutput::stopped(Mode::Arrived, transition(from, Mode::Arrived), self.subgoal, None);
         }
@@ -181,6 +199,7 @@ impl LeaderAutomaton {
             l_ahead,
             &params.obstacle,
             params.automaton,
+            hold,
         );
         self.mode = match phase {
             Phase::Nominal => Mode::Navigate,
