@@ -113,6 +113,8 @@ pub struct FleetController {
     views: Vec<Option<LeaderView>>,
     /// Per robot: its offset point and reach this tick, for the safety filter (None: no state).
     reaches: Vec<Option<Neighbour>>,
+    /// Per robot: its [`crate::safety::Reach::drift`] this tick, m (with its reach).
+    drifts: Vec<f64>,
     /// Per robot: its measured pose with its heading this tick (None: no usable pose).
     frames: Vec<Option<Frame>>,
     /// Per robot: the pace it keeps this tick ([`crate::pace`]; 1 but for leaders whose
@@ -170,6 +172,7 @@ impl FleetController {
         let views = vec![None; slots.len()];
         let grid = NeighbourGrid::new(slots.len(), GRID_CELL);
         let reaches = vec![None; slots.len()];
+        let drifts = vec![0.0; slots.len()];
         let frames = vec![None; slots.len()];
         let paces = vec![1.0; slots.len()];
         let slot_errors = vec![0.0; slots.len()];
@@ -180,6 +183,7 @@ impl FleetController {
             leaders,
             views,
             reaches,
+            drifts,
             frames,
             paces,
             slot_errors,
@@ -322,7 +326,9 @@ impl FleetController {
             self.reaches[i] = frame.filter(|_| self.any_filter).map(|frame| {
                 let w = slot.limiter.wheels();
                 let age = if ob.unhealthy { f64::INFINITY } else { now - ob.stamp };
-                let reach = slot.reach.reach(w, age, dt).total();
+                let parts = slot.reach.reach(w, age, dt);
+                self.drifts[i] = parts.drift;
+                let reach = parts.total();
                 self.fleet_reach = self.fleet_reach.max(reach);
                 let a = slot.params.robot.a;
                 let velocity = frame.offset_point_velocity(a, ob.twist);
@@ -381,7 +387,7 @@ impl FleetController {
         let world = Surroundings::of(
             &self.grid,
             &self.frames,
-            &self.reaches,
+            (&self.reaches, &self.drifts),
             &self.paces,
             (self.fleet_reach, self.fleet_speed),
             i,
@@ -392,7 +398,8 @@ impl FleetController {
     /// Where the others are, as robot `i`'s safety filter needs it.
     #[inline]
     fn world(&self, i: usize) -> Surroundings<'_> {
-        Surroundings::of(&self.grid, &self.frames, &self.reaches, &self.paces, (self.fleet_reach, self.fleet_speed), i)
+        let fleet = (self.fleet_reach, self.fleet_speed);
+        Surroundings::of(&self.grid, &self.frames, (&self.reaches, &self.drifts), &self.paces, fleet, i)
     }
 
     /// What [`FleetController::step_robot`] would return now (with the leader views of the
@@ -412,6 +419,8 @@ struct Surroundings<'a> {
     /// The robot's pose and heading as `begin_tick` saw it (None: no usable pose).
     frame: Option<Frame>,
     me: Option<Neighbour>,
+    /// Its [`crate::safety::Reach::drift`] this tick, m.
+    drift: f64,
     index: usize,
     fleet_reach: f64,
     fleet_speed: f64,
@@ -420,19 +429,19 @@ struct Surroundings<'a> {
 }
 
 impl<'a> Surroundings<'a> {
-    /// Robot `i`'s surroundings from the controller's per-tick data; `fleet` is the fleet's
-    /// largest reach and speed.
+    /// Robot `i`'s surroundings from the controller's per-tick data: `reaches` the robots'
+    /// points and reaches with their drifts, `fleet` the fleet's largest reach and speed.
     #[inline]
     fn of(
         grid: &'a NeighbourGrid,
         frames: &[Option<Frame>],
-        reaches: &[Option<Neighbour>],
+        reaches: (&[Option<Neighbour>], &[f64]),
         paces: &[f64],
         fleet: (f64, f64),
         i: usize,
     ) -> Self {
-        let (me, frame, pace) = (reaches[i], frames[i], paces[i]);
-        Self { grid, frame, me, index: i, fleet_reach: fleet.0, fleet_speed: fleet.1, pace }
+        let (me, drift, frame, pace) = (reaches.0[i], reaches.1[i], frames[i], paces[i]);
+        Self { grid, frame, me, drift, index: i, fleet_reach: fleet.0, fleet_speed: fleet.1, pace }
     }
 }
 
@@ -487,7 +496,7 @@ impl Slot {
                     me: world.index,
                     frame,
                     reach: me.reach,
-                    drift: self.reach.drift(self.limiter.wheels(), dt),
+                    drift: world.drift,
                     velocity: me.velocity,
                     boundaries: &ob.boundaries,
                     fleet_reach: world.fleet_reach,

@@ -288,9 +288,12 @@ impl FollowerAutomaton {
         let still = leaders
             .iter()
             .all(|l| l.is_some_and(|l| l.twist.v.abs() < REST_LEADER_SPEED && l.twist.omega.abs() < REST_LEADER_TURN));
-        let asked = q.norm();
-        let aligning = self.park.is_some_and(|park| !park.done());
-        self.resting = still && (asked < REST_ENTER || (self.resting && (aligning || asked < REST_LEAVE)));
+        // The norm only beside a still leader (a moving one ends every rest).
+        self.resting = still && {
+            let asked = q.norm();
+            let aligning = self.park.is_some_and(|park| !park.done());
+            asked < REST_ENTER || (self.resting && (aligning || asked < REST_LEAVE))
+        };
         if !self.resting {
             self.park = None;
         }

@@ -346,9 +346,6 @@ pub fn filter<S: NeighbourSource + ?Sized>(
         let shared = 0.5 * n.dot(&(input.velocity + nb.velocity));
         HalfPlane::new(n, 0.5 * rate * (dist - pair_reach - nb.reach) + shared)
     };
-    // Farther than this, a robot's barrier allows every command of at most vP_max.
-    let speeds = input.velocity.norm() + input.fleet_speed;
-    let relevance = pair_reach + input.fleet_reach + (2.0 * robot.max_point_speed + speeds) * inv_rate;
     // Pieces the sensor may have left out lie beyond its horizon (NaN counts as nothing known).
     let cap_obstacles = rate * (input.boundaries.horizon().max(0.0) - reach);
     // The fast path: is the nominal command inside every barrier? (The normals are unit
@@ -361,10 +358,11 @@ pub fn filter<S: NeighbourSource + ?Sized>(
         });
     if safe {
         // Only robots nearer than this can be in the way of the nominal command itself:
-        // `|2 q - v_i - v_j| <= |2 q - v_i| + fleet_speed`.
+        // `|2 q - v_i - v_j| <= |2 q - v_i| + fleet_speed` (within the relevance radius below
+        // for a command of at most vP_max).
         let near =
             pair_reach + input.fleet_reach + ((2.0 * q_nom - input.velocity).norm() + input.fleet_speed) * inv_rate;
-        others.for_each_within(input.me, p, near.min(relevance), |nb, d2| {
+        others.for_each_within(input.me, p, near, |nb, d2| {
             let w = nb.point - p;
             // n . q <= rate D / 2 + n . (v_i + v_j) / 2 times 2 |w|: `g <= rate (|w|^2 - rr |w|)`.
             let g = w.dot(&(2.0 * q_nom - input.velocity - nb.velocity));
@@ -376,6 +374,9 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     if safe {
         return (nominal, SafetyOutcome::Nominal);
     }
+    // Farther than this, a robot's barrier allows every command of at most vP_max.
+    let speeds = input.velocity.norm() + input.fleet_speed;
+    let relevance = pair_reach + input.fleet_reach + (2.0 * robot.max_point_speed + speeds) * inv_rate;
     let mut planes = PlaneSet::<MAX_PLANES>::new();
     for h in input.boundaries.as_slice().iter().filter_map(obstacle_plane) {
         planes.push(h);

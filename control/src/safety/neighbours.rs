@@ -137,10 +137,12 @@ impl NeighbourGrid {
         }
     }
 
-    /// The cell of a finite point (coordinates saturate far beyond any map).
+    /// The cell of a point: its coordinates over the cell side, rounded to the nearest integer
+    /// (clamped far beyond any map). Only monotony matters: a point within `r` of `p` lies in a
+    /// cell between those of `p - r` and `p + r`.
     #[inline]
     fn cell_of(&self, p: Vec2) -> (i64, i64) {
-        (floor_to_int(p.x * self.inv_cell), floor_to_int(p.y * self.inv_cell))
+        (round_to_int(p.x * self.inv_cell), round_to_int(p.y * self.inv_cell))
     }
 
     #[inline]
@@ -286,12 +288,20 @@ fn placeable(n: &Neighbour) -> bool {
     n.point.x.is_finite() && n.point.y.is_finite() && n.reach.is_finite()
 }
 
-/// `floor(x)` as an integer, saturating, without a call into libm (the baseline x86-64 target
-/// has no rounding instruction).
+/// Largest cell coordinate, in cells (2^40: 1e12 m at the default cell).
+const MAX_CELL: f64 = (1u64 << 40) as f64;
+
+/// `1.5 * 2^52`: adding it to a number of magnitude below 2^51 rounds that number to an integer,
+/// which the low bits of the sum then hold.
+const ROUNDER: f64 = 6_755_399_441_055_744.0;
+
+/// `x` rounded to the nearest integer (ties to even; NaN and infinities clamped), without a call
+/// into libm or the saturating conversion (the baseline x86-64 target has no rounding
+/// instruction): a clamp, an addition and an integer subtraction. Monotone in `x`.
 #[inline]
-fn floor_to_int(x: f64) -> i64 {
-    let t = x as i64;
-    if (t as f64) > x { t - 1 } else { t }
+fn round_to_int(x: f64) -> i64 {
+    let sum = x.clamp(-MAX_CELL, MAX_CELL) + ROUNDER;
+    sum.to_bits() as i64 - ROUNDER.to_bits() as i64
 }
 
 /// A cell with each coordinate wrapped to 32 bits (see [`Member::cell`]).
@@ -304,6 +314,26 @@ fn fold((cx, cy): (i64, i64)) -> (i32, i32) {
 mod tests {
     use super::*;
     use crate::test_support::{rng, uniform};
+
+    #[test]
+    fn cells_round_to_the_nearest_integer_and_keep_the_order() {
+        for (x, want) in
+            [(0.0, 0), (0.49, 0), (0.51, 1), (-0.51, -1), (2.5, 2), (3.5, 4), (-7.2, -7), (1e9 + 0.7, 1_000_000_001)]
+        {
+            assert_eq!(round_to_int(x), want, "{x}");
+        }
+        let big = MAX_CELL as i64;
+        assert_eq!((round_to_int(1e300), round_to_int(-1e300)), (big, -big));
+        assert_eq!((round_to_int(f64::INFINITY), round_to_int(f64::NEG_INFINITY)), (big, -big));
+        let mut g = rng(3);
+        let mut xs: Vec<f64> =
+            (0..20_000).map(|k| uniform(&mut g, -1e6, 1e6) * if k % 2 == 0 { 1e-5 } else { 1.0 }).collect();
+        xs.sort_by(f64::total_cmp);
+        for w in xs.windows(2) {
+            assert!(round_to_int(w[0]) <= round_to_int(w[1]), "{} {}", w[0], w[1]);
+            assert!((round_to_int(w[0]) as f64 - w[0]).abs() <= 0.5, "{}", w[0]);
+        }
+    }
 
     #[test]
     fn grid_finds_the_same_neighbours_as_brute_force() {
