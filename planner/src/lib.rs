@@ -67,6 +67,7 @@ mod roadmap;
 mod sampling;
 mod search;
 mod shortcut;
+mod visibility;
 mod voronoi;
 
 pub use config::RoadmapConfig;

@@ -73,6 +73,8 @@ impl Roadmap {
     /// shortest paths turn. It runs from the start, then from the goal for a path shorter than
     /// the first (the search fixes a node's parent when it first expands it, so the two
     /// directions can choose different corridors); both are shortened and the shorter is kept.
+    /// On a map of at most 200 corner points, A* over
+    /// their complete visibility graph adds a third candidate ([`crate::visibility`]).
     /// With a weight, A* finds the roadmap's least weighted cost.
     /// Line-of-sight shortcutting (at the same clearance) leaves the turning points, each turn
     /// slides back along the path to the earliest point that still sees its neighbours, and
@@ -116,6 +118,14 @@ impl Roadmap {
                 let (subgoals, length_m) = self.shorten(start, &backward);
                 if length_m < best.3 {
                     best = (length_cost(&backward), backward, subgoals, length_m);
+                }
+            }
+            // On a map with few corner points, the exact shortest path over them too (the
+            // any-angle search can miss a corridor, see [`crate::visibility`]).
+            if let Some(seen) = self.search_visibility(start, goal, raw) {
+                let (subgoals, length_m) = self.shorten(start, &seen);
+                if length_m < best.3 {
+                    best = (length_cost(&seen), seen, subgoals, length_m);
                 }
             }
             let (cost, path, subgoals, length_m) = best;

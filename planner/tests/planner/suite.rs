@@ -4,7 +4,7 @@
 
 use crate::common::*;
 use crate::reference::{median_and_worst, ratio, shortest_length};
-use formation_config::map::Map;
+use formation_config::map::{Map, Obstacle};
 use formation_control::vec2::Vec2;
 use formation_planner::{Roadmap, RoadmapConfig};
 use rand::SeedableRng;
@@ -178,4 +178,61 @@ fn the_length_does_not_grow_as_the_clearance_shrinks_beyond_the_planners_toleran
     }
     eprintln!("random fields: worst growth {worst_field:.2e}");
     assert!(worst_field < 0.01, "{worst_field}");
+}
+
+/// A site of three obstacles whose shortest path passes north of the disc at (22.5, 12.2): the
+/// any-angle search went south of it (1.95 % longer); the visibility graph of the corner points
+/// finds the north side.
+#[test]
+fn on_a_small_site_the_corridor_round_the_far_side_of_a_disc_is_found() {
+    let hexagon = Obstacle::Polygon {
+        vertices: [
+            (10.678470285898113, 4.7198750628404165),
+            (9.659848372523523, 4.778138010772512),
+            (9.100080222827664, 3.925117030904653),
+            (9.558933986506394, 3.013833103104698),
+            (10.577555899880984, 2.9555701551726026),
+            (11.137324049576844, 3.808591135040462),
+        ]
+        .map(|(x, y)| Vec2::new(x, y))
+        .to_vec(),
+    };
+    let m = map(
+        30.0,
+        20.0,
+        vec![
+            Obstacle::Circle { center: Vec2::new(19.23867046165297, 3.9299778250948214), radius: 2.4903686607878193 },
+            hexagon,
+            Obstacle::Circle { center: Vec2::new(22.483129697334558, 12.179993948407798), radius: 2.36220669629829 },
+        ],
+    );
+    let (c, start, goal) = (0.8689159894346603, Vec2::new(1.5, 4.778322109124016), Vec2::new(28.5, 14.91636913957809));
+    let (r, best) = ratio(&m, c, start, goal).expect("a path");
+    assert!((best - 29.6185).abs() < 1e-3, "the shortest is the north side: {best}");
+    assert!(r < 1.005, "{r}");
+}
+
+/// Random small sites (3 to 30 discs and polygons in 30 m x 20 m, clearances 0.2 to 1.2 m, ends
+/// on opposite sides): within 1 % of the shortest (measured on 127 such sites: median 1.00016,
+/// worst 1.00127; before the visibility search, worst 1.0195).
+#[test]
+fn on_small_random_sites_the_planner_is_within_1_percent_of_the_shortest() {
+    use rand::Rng;
+    let mut rng = ChaCha8Rng::seed_from_u64(991);
+    let mut ratios = Vec::new();
+    for _ in 0..60 {
+        let n = rng.random_range(3..30);
+        let m = map(30.0, 20.0, discs_and_polygons(&mut rng, n, 0.4..2.5, |_| 3.0..27.0, 20.0, 7));
+        let c = rng.random_range(0.2..1.2);
+        let s = free_near(&m, Vec2::new(1.5, rng.random_range(2.0..18.0)), c);
+        let g = free_near(&m, Vec2::new(28.5, rng.random_range(2.0..18.0)), c);
+        if let Some((r, _)) = ratio(&m, c, s, g) {
+            assert!(r >= 1.0 - 1e-9, "shorter than the shortest: {r}");
+            ratios.push(r);
+        }
+    }
+    assert!(ratios.len() >= 40, "most sites have a path: {}", ratios.len());
+    let (median, worst) = median_and_worst(ratios);
+    eprintln!("small random sites: median {median:.5}, worst {worst:.5}");
+    assert!(worst <= 1.01, "worst {worst}");
 }
