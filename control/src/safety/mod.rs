@@ -237,12 +237,6 @@ impl ReachModel {
         Reach { speed, braking, body: self.rest + drift, age, drift }
     }
 
-    /// The [`Reach::drift`] of a robot whose wheels last turned at `wheels`, for a period `dt`.
-    #[inline]
-    pub fn drift(&self, wheels: WheelSpeeds, dt: f64) -> f64 {
-        self.drift_at(wheels, self.reachable(wheels, dt).1, dt)
-    }
-
     /// The fastest wheel speed (rad/s) and P speed (m/s) reachable in one period.
     #[inline]
     fn reachable(&self, wheels: WheelSpeeds, dt: f64) -> (f64, f64) {
