@@ -159,7 +159,7 @@ fn safety_filter(c: &mut Criterion) {
         frame: &frame,
         reach: 0.35,
         // The drift only moves the half-planes' offsets; none keeps the QP's geometry here.
-        drift: 0.0,
+        turn_drift: 0.0,
         velocity: Vec2::zeros(),
         boundaries: &boundaries,
         fleet_reach: 0.35,

@@ -113,7 +113,7 @@ pub struct FleetController {
     views: Vec<Option<LeaderView>>,
     /// Per robot: its offset point and reach this tick, for the safety filter (None: no state).
     reaches: Vec<Option<Neighbour>>,
-    /// Per robot: its [`crate::safety::Reach::drift`] this tick, m (with its reach).
+    /// Per robot: its [`crate::safety::Reach::turn_drift`] this tick, m (with its reach).
     drifts: Vec<f64>,
     /// Per robot: its measured pose with its heading this tick (None: no usable pose).
     frames: Vec<Option<Frame>>,
@@ -327,7 +327,7 @@ impl FleetController {
                 let w = slot.limiter.wheels();
                 let age = if ob.unhealthy { f64::INFINITY } else { now - ob.stamp };
                 let parts = slot.reach.reach(w, age, dt);
-                self.drifts[i] = parts.drift;
+                self.drifts[i] = parts.turn_drift;
                 let reach = parts.total();
                 self.fleet_reach = self.fleet_reach.max(reach);
                 let a = slot.params.robot.a;
@@ -419,7 +419,7 @@ struct Surroundings<'a> {
     /// The robot's pose and heading as `begin_tick` saw it (None: no usable pose).
     frame: Option<Frame>,
     me: Option<Neighbour>,
-    /// Its [`crate::safety::Reach::drift`] this tick, m.
+    /// Its [`crate::safety::Reach::turn_drift`] this tick, m.
     drift: f64,
     index: usize,
     fleet_reach: f64,
@@ -496,7 +496,7 @@ impl Slot {
                     me: world.index,
                     frame,
                     reach: me.reach,
-                    drift: world.drift,
+                    turn_drift: world.drift,
                     velocity: me.velocity,
                     boundaries: &ob.boundaries,
                     fleet_reach: world.fleet_reach,

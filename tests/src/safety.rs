@@ -142,7 +142,7 @@ fn filter_and_crowded_fleet_tick_allocate_nothing() {
         me: 9,
         frame: &frame,
         reach: 0.34,
-        drift: 0.0,
+        turn_drift: 0.0,
         velocity: Vec2::zeros(),
         boundaries: &wall,
         fleet_reach: 0.35,
@@ -150,7 +150,7 @@ fn filter_and_crowded_fleet_tick_allocate_nothing() {
     };
     let mut outcomes = Vec::with_capacity(16);
     let before = crate::alloc_count::allocations();
-    for (v, wheels) in [(0.0, 0.0), (0.4, 2.0), (0.4, 8.0)] {
+    for (v, wheels) in [(0.0, 0.0), (0.4, 0.5), (0.4, 8.0)] {
         let limiter = DriveLimiter::with_wheels(WheelSpeeds { left: wheels, right: wheels });
         let nominal = limiter.limit(Twist::new(v, 0.0), &p.robot, 0.05);
         outcomes.push(filter(nominal, &limiter, &input, &others[..], &p.robot, &p.safety, 0.05).1);

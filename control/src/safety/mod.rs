@@ -12,13 +12,15 @@
 //! in this period, and the data's age times that speed.
 //!
 //! For each constraint with barrier `D >= 0` (distance minus reach) and unit normal `n` toward
-//! the danger, the filter asks `n . q dt <= gamma_d D - drift` with `gamma_d = min(1, gain dt)`:
-//! the discrete exponential barrier condition of Ames et al., in the form the Robotarium's
-//! barrier certificates use (Wang, Ames and Egerstedt 2017), less the drift ([`Reach::drift`]),
-//! the most P can stray from `q dt` within the period, so that `D` stays non-negative at the
-//! next tick whatever the wheels do while they ramp. An obstacle piece is convex (a circle, a
-//! polygon edge, a side of the map), so its tangent half-plane at the nearest point bounds it,
-//! and the condition keeps the true distance. A pair of robots splits the condition, each taking
+//! the danger, the filter asks `n . q_mean dt <= gamma_d D - turn_drift` with `gamma_d = min(1,
+//! gain dt)`: the discrete exponential barrier condition of Ames et al., in the form the
+//! Robotarium's barrier certificates use (Wang, Ames and Egerstedt 2017). `q_mean` is P's mean
+//! velocity over the period while the wheels ramp from their last speeds to the new ones (it
+//! lies between `(q_last + q) / 2` and `q`, so the condition is asked of both: one half-plane
+//! in `q`), and `turn_drift` ([`Reach::turn_drift`]) the most the arc of the turn makes P stray
+//! from that line, so that `D` stays non-negative at the next tick. An obstacle piece is convex
+//! (a circle, a polygon edge, a side of the map), so its tangent half-plane at the nearest
+//! point bounds it, and the condition keeps the true distance. A pair of robots splits the condition, each taking
 //! half (`n . q_i dt <= gamma_d D / 2`), so every robot's problem needs only its neighbours'
 //! positions and reaches.
 //!
@@ -35,7 +37,7 @@
 pub mod neighbours;
 pub mod qp;
 
-use crate::drive::{DriveCommand, DriveLimiter, WheelSpeeds};
+use crate::drive::{DriveCommand, DriveLimiter, WheelSpeeds, twist_from_wheels};
 use crate::kinematics::{Frame, Twist};
 use crate::params::{RobotParams, SafetyParams};
 use crate::vec2::Vec2;
@@ -167,6 +169,9 @@ pub struct Reach {
     /// How far P may stray in one period from the straight line `q dt` of its commanded
     /// velocity (the arc of its turn and the ramp of its wheels from their last speeds), m.
     pub drift: f64,
+    /// The part of `drift` that the turn makes (the arc), m: the filter takes the ramp itself
+    /// into account exactly ([`filter`]), the arc only through this bound.
+    pub turn_drift: f64,
     /// The data's age times `speed`, m.
     pub age: f64,
 }
@@ -232,9 +237,10 @@ impl ReachModel {
         let (wheel, speed) = self.reachable(wheels, dt);
         // Braking scales both wheels down linearly: P's speed falls linearly to zero.
         let braking = speed * wheel * self.inv_2_wheel_accel;
-        let drift = self.drift_at(wheels, speed, dt);
+        let (turn_drift, ramp_drift) = self.drift_at(wheels, speed, dt);
+        let drift = turn_drift + ramp_drift;
         let age = speed * age.clamp(0.0, self.max_age);
-        Reach { speed, braking, body: self.rest + drift, age, drift }
+        Reach { speed, braking, body: self.rest + drift, age, drift, turn_drift }
     }
 
     /// The fastest wheel speed (rad/s) and P speed (m/s) reachable in one period.
@@ -244,14 +250,15 @@ impl ReachModel {
         (wheel, (self.speed_per_wheel * wheel).min(self.max_point_speed))
     }
 
-    /// How far P strays from `q dt` in one period: the turn rotates q (`|q| |omega| dt^2 / 2`
-    /// at most, with the fastest turn the wheels reach in the period) and the wheels ramp from
-    /// their last speeds (`|q'| dt^2 / 2` at most).
+    /// How far P strays from `q dt` in one period, as (turn, ramp): the turn rotates q
+    /// (`|q| |omega| dt^2 / 2` at most, with the fastest turn the wheels reach in the period)
+    /// and the wheels ramp from their last speeds (`|q'| dt^2 / 2` at most).
     #[inline]
-    fn drift_at(&self, wheels: WheelSpeeds, speed: f64, dt: f64) -> f64 {
+    fn drift_at(&self, wheels: WheelSpeeds, speed: f64, dt: f64) -> (f64, f64) {
         let spread = (wheels.right - wheels.left).abs() + 2.0 * self.max_wheel_accel * dt;
         let turn = (self.turn_per_wheel * spread).min(self.max_turn);
-        0.5 * dt * dt * (speed * turn + self.max_accel)
+        let half_dt2 = 0.5 * dt * dt;
+        (half_dt2 * speed * turn, half_dt2 * self.max_accel)
     }
 }
 
@@ -286,8 +293,8 @@ pub struct SafetyInput<'a> {
     pub frame: &'a Frame,
     /// Its reach.
     pub reach: f64,
-    /// Its [`Reach::drift`] in this period, m.
-    pub drift: f64,
+    /// Its [`Reach::turn_drift`] in this period, m.
+    pub turn_drift: f64,
     /// The velocity of its P as last measured (what the others see of it), m/s.
     pub velocity: Vec2,
     /// The obstacle pieces its sensor reported, normals in the robot frame.
@@ -317,18 +324,28 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     let frame = input.frame;
     let p = frame.offset_point(robot.a);
     let q_nom = point_velocity(frame, robot.a, nominal.twist);
+    // P's velocity as the period starts: the last command's, which the wheels have reached
+    // (the limiter keeps every step within what they reach in one period).
+    let q_last = point_velocity(frame, robot.a, twist_from_wheels(limiter.wheels(), robot));
     let rate = (safety.gain * dt).min(1.0) / dt;
     let inv_rate = 1.0 / rate;
     let (c, s) = (frame.heading.x, frame.heading.y);
-    // P strays up to `drift` from `q dt` within the period; asking `n . q dt <= gamma_d D -
-    // drift` keeps the barrier itself, not only the body inside it. That is the barrier of a
-    // reach larger by `drift / gamma_d` (a pair: each robot adds its own twice, to its half).
-    let guard = input.drift * inv_rate / dt;
+    // The wheels ramp from their last speeds to the new ones along a straight line in wheel
+    // space (as the limiter commands and the simulator drives them), so P's mean velocity
+    // over the period lies between `(q_last + q) / 2` and `q`: a barrier `n . q <= b` holds
+    // over the period when it holds for both, `n . q <= b - max(0, n . q_last - b)`. A robot
+    // at rest is so held to its barrier only, not to a standing distance more.
+    let ramped = |n: Vec2, b: f64| b - (n.dot(&q_last) - b).max(0.0);
+    // The arc of the turn makes P stray up to `turn_drift` from that line; asking `n . q dt
+    // <= gamma_d D - turn_drift` keeps the barrier itself, not only the body inside it. That
+    // is the barrier of a reach larger by `turn_drift / gamma_d` (a pair: each robot adds its
+    // own twice, to its half).
+    let guard = input.turn_drift * inv_rate / dt;
     let reach = input.reach + guard;
     let pair_reach = input.reach + 2.0 * guard;
     let obstacle_plane = |b: &Boundary| {
         let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
-        HalfPlane::new(n, rate * (b.distance - reach))
+        HalfPlane::new(n, ramped(n, rate * (b.distance - reach)))
     };
     // Each robot of a pair takes half of the change that the pair's barrier asks of their
     // measured velocities (reciprocal, as ORCA splits it): `n . q_i <= rate D / 2 + n . (v_i +
@@ -338,29 +355,36 @@ pub fn filter<S: NeighbourSource + ?Sized>(
         // Coincident points: any direction is as good; this one is deterministic.
         let n = if dist > 1e-9 { (nb.point - p) / dist } else { Vec2::new(1.0, 0.0) };
         let shared = 0.5 * n.dot(&(input.velocity + nb.velocity));
-        HalfPlane::new(n, 0.5 * rate * (dist - pair_reach - nb.reach) + shared)
+        HalfPlane::new(n, ramped(n, 0.5 * rate * (dist - pair_reach - nb.reach) + shared))
     };
     // Pieces the sensor may have left out lie beyond its horizon (NaN counts as nothing known).
     let cap_obstacles = rate * (input.boundaries.horizon().max(0.0) - reach);
-    // The fast path: is the nominal command inside every barrier? (The normals are unit
-    // vectors: the half-planes need no normalising for this test.)
-    let mut safe = cap_obstacles >= 0.0
-        && q_nom.norm_squared() <= cap_obstacles * cap_obstacles
+    // The fast path: is the nominal command inside every barrier? With `m = (q_last + q) / 2`
+    // and `h = |q - q_last| / 2`, `n . m + h <= b` gives both `n . q <= b` and `n . m <= b`:
+    // each test below is the one without the ramp, for `m`, with `h` more taken off. (The
+    // normals are unit vectors: the half-planes need no normalising for this test.)
+    let mean = 0.5 * (q_nom + q_last);
+    let half_step = 0.5 * (q_nom - q_last).norm();
+    let fast_cap = cap_obstacles - half_step;
+    let mut safe = fast_cap >= 0.0
+        && mean.norm_squared() <= fast_cap * fast_cap
         && input.boundaries.as_slice().iter().all(|b| {
             let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
-            n.dot(&q_nom) <= rate * (b.distance - reach)
+            n.dot(&mean) + half_step <= rate * (b.distance - reach)
         });
     if safe {
+        // The pairs' test for `m` with `2 h / rate` more reach: `n . m + h <= rate (|w| - rr) /
+        // 2 + n . (v_i + v_j) / 2` is the test for `m` with `rr + 2 h / rate`.
+        let fast_reach = pair_reach + 2.0 * half_step * inv_rate;
         // Only robots nearer than this can be in the way of the nominal command itself:
-        // `|2 q - v_i - v_j| <= |2 q - v_i| + fleet_speed` (within the relevance radius below
-        // for a command of at most vP_max).
+        // `|2 m - v_i - v_j| <= |2 m - v_i| + fleet_speed`.
         let near =
-            pair_reach + input.fleet_reach + ((2.0 * q_nom - input.velocity).norm() + input.fleet_speed) * inv_rate;
+            fast_reach + input.fleet_reach + ((2.0 * mean - input.velocity).norm() + input.fleet_speed) * inv_rate;
         others.for_each_within(input.me, p, near, |nb, d2| {
             let w = nb.point - p;
-            // n . q <= rate D / 2 + n . (v_i + v_j) / 2 times 2 |w|: `g <= rate (|w|^2 - rr |w|)`.
-            let g = w.dot(&(2.0 * q_nom - input.velocity - nb.velocity));
-            let rr = pair_reach + nb.reach;
+            // n . m <= rate D / 2 + n . (v_i + v_j) / 2 times 2 |w|: `g <= rate (|w|^2 - rr |w|)`.
+            let g = w.dot(&(2.0 * mean - input.velocity - nb.velocity));
+            let rr = fast_reach + nb.reach;
             // rr |w| <= (rr^2 + |w|^2) / 2: a sufficient test without the root, then the exact one.
             safe &= d2 > 1e-18 && (g <= 0.5 * rate * (d2 - rr * rr) || g <= rate * (d2 - rr * d2.sqrt()));
         });
@@ -368,9 +392,12 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     if safe {
         return (nominal, SafetyOutcome::Nominal);
     }
-    // Farther than this, a robot's barrier allows every command of at most vP_max.
+    // Farther than this, a robot's barrier allows every command of at most vP_max (and, with
+    // the ramp, of at most the last speed).
     let speeds = input.velocity.norm() + input.fleet_speed;
-    let relevance = pair_reach + input.fleet_reach + (2.0 * robot.max_point_speed + speeds) * inv_rate;
+    let last_speed = q_last.norm();
+    let top = robot.max_point_speed.max(last_speed);
+    let relevance = pair_reach + input.fleet_reach + (2.0 * top + speeds) * inv_rate;
     let mut planes = PlaneSet::<MAX_PLANES>::new();
     for h in input.boundaries.as_slice().iter().filter_map(obstacle_plane) {
         planes.push(h);
@@ -386,7 +413,9 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     // Robots beyond the horizon (left out of a full list) bound the speed.
     let cap_robots = 0.5 * (rate * (horizon - pair_reach - input.fleet_reach) - speeds);
     push_drive_limits(&mut planes, frame, robot, limiter, dt);
-    let radius = cap_obstacles.min(cap_robots).clamp(0.0, robot.max_point_speed);
+    // Every direction held to `cap`, with the ramp (`|q| <= cap` and `|q + q_last| <= 2 cap`).
+    let cap = cap_obstacles.min(cap_robots);
+    let radius = (cap - (last_speed - cap).max(0.0)).clamp(0.0, robot.max_point_speed);
     match nearest_feasible(planes.as_slice(), radius, q_nom) {
         Some(q) => {
             let twist = frame.twist_for_offset_velocity(robot.a, q);

@@ -67,7 +67,7 @@ fn input<'a>(frame: &'a Frame, reach: &Reach, b: &'a BoundarySet) -> SafetyInput
         me: 0,
         frame,
         reach: reach.total(),
-        drift: reach.drift,
+        turn_drift: reach.turn_drift,
         velocity: Vec2::zeros(),
         boundaries: b,
         fleet_reach: reach.total(),
@@ -79,15 +79,11 @@ fn input<'a>(frame: &'a Frame, reach: &Reach, b: &'a BoundarySet) -> SafetyInput
 /// `seed` around a robot at heading `theta` whose wheels turn at `prev`, the law asking `raw`.
 fn obstacle_case(seed: u64, theta: f64, prev: WheelSpeeds, raw: Twist, dt: f64) -> Result<(), TestCaseError> {
     let robot = robot();
-    let safety = SafetyParams::default();
     let mut g = rng(seed);
     let pose = Pose::new(0.0, 0.0, theta);
-    let frame = Frame::new(pose);
-    let p = frame.offset_point(robot.a);
-    let reached = reach_of(&robot, prev, dt);
-    let reach = reached.total();
+    let p = Frame::new(pose).offset_point(robot.a);
+    let reach = reach_of(&robot, prev, dt).total();
     let mut pieces = Vec::new();
-    let mut set = BoundarySet::empty(3.0);
     for _ in 0..(seed % 12) {
         let c = Vec2::new(uniform(&mut g, -2.5, 2.5), uniform(&mut g, -2.5, 2.5));
         let piece = if uniform(&mut g, 0.0, 1.0) < 0.5 {
@@ -101,6 +97,24 @@ fn obstacle_case(seed: u64, theta: f64, prev: WheelSpeeds, raw: Twist, dt: f64) 
             continue;
         }
         pieces.push(piece);
+    }
+    pieces_case(pose, prev, raw, dt, &pieces)
+}
+
+/// The filter's command for a robot at `pose` whose wheels turn at `prev`, the law asking `raw`,
+/// among `pieces` (all beyond its reach): it is the nominal one when called so, the limiter's
+/// stop when braking, one the limiter passes otherwise; unless braking, every piece within the
+/// sensor's horizon is still beyond the reach after one period.
+fn pieces_case(pose: Pose, prev: WheelSpeeds, raw: Twist, dt: f64, pieces: &[Piece]) -> Result<(), TestCaseError> {
+    let robot = robot();
+    let safety = SafetyParams::default();
+    let theta = pose.theta;
+    let frame = Frame::new(pose);
+    let p = frame.offset_point(robot.a);
+    let reached = reach_of(&robot, prev, dt);
+    let reach = reached.total();
+    let mut set = BoundarySet::empty(3.0);
+    for piece in pieces {
         set.offer(piece.boundary(p));
     }
     let set = set.rotated(crate::vec2::e(-theta));
@@ -154,6 +168,26 @@ proptest! {
         v in -1.0f64..1.0, w in -6.0f64..6.0, dt_i in 0usize..3,
     ) {
         obstacle_case(seed, theta, prev, Twist::new(v, w), [0.001, 0.01, 0.05][dt_i])?;
+    }
+
+    /// A robot within 1 mm of its barrier, its wheels still turning in any direction (toward
+    /// the wall, too), keeps the barrier over the period whatever the law asks, unless it
+    /// brakes: the filter allows for the ramp of the wheels from their last speeds (a filter
+    /// that held only the new command to the barrier lets the mean velocity cross it).
+    #[test]
+    fn a_robot_on_its_barrier_keeps_it_while_its_wheels_ramp(
+        theta in -3.2f64..3.2, side in -3.2f64..3.2, slack in 0.0f64..1e-3, prev in wheels_strategy(),
+        v in -1.0f64..1.0, w in -6.0f64..6.0, dt_i in 0usize..3,
+    ) {
+        let dt = [0.001, 0.01, 0.05][dt_i];
+        let robot = robot();
+        let pose = Pose::new(0.0, 0.0, theta);
+        let p = Frame::new(pose).offset_point(robot.a);
+        let toward = crate::vec2::e(side);
+        let foot = p + toward * (reach_of(&robot, prev, dt).total() + slack);
+        let along = Vec2::new(-toward.y, toward.x) * 20.0;
+        let wall = Piece::Segment { a: foot - along, b: foot + along };
+        pieces_case(pose, prev, Twist::new(v, w), dt, &[wall])?;
     }
 
     /// Two robots that both run the filter, each taking half of their pair's barrier, keep it.
