@@ -140,10 +140,19 @@ pub fn formation_half_width(cfg: &Config) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Roadmaps of one map, built once: one that keeps the whole formation clear of obstacles and
-/// one that keeps only the leader clear (used when the first finds no way through).
+/// Roadmaps of one map, built once, tried in turn for each leg:
+///
+/// 1. one that keeps the whole formation clear of obstacles;
+/// 2. one that keeps only the leader clear, by the disc its safety filter keeps free around its
+///    offset point (`R + a + margin`) plus [`PLAN_MARGIN`], so that the leader can drive the
+///    path without the filter stopping it in a passage;
+/// 3. one that keeps only the leader's body clear (`R` plus [`PLAN_MARGIN`]): for a start or a
+///    goal nearer than that to an obstacle, or the only way through; the filter may stop the
+///    leader in a passage of it, which then ends BLOCKED.
 pub struct MissionPlanner {
     tiers: Vec<Roadmap>,
+    /// The clearance of roadmap 2, m.
+    filtered: f64,
 }
 
 impl std::fmt::Debug for MissionPlanner {
@@ -155,18 +164,30 @@ impl std::fmt::Debug for MissionPlanner {
 /// Safety margin of planned paths beyond the robot's own radius, m.
 const PLAN_MARGIN: f64 = 0.1;
 
+/// The radius around the offset point that leader `robot`'s safety filter keeps free of
+/// obstacles even at rest (`R + a`, plus the filter's margin when it runs), m.
+pub fn filter_body(robot: &RobotConfig) -> f64 {
+    let p = &robot.params;
+    p.robot.radius + p.robot.a + if p.safety.enabled { p.safety.margin } else { 0.0 }
+}
+
 impl MissionPlanner {
     /// Builds the roadmaps for leader `robot` of `cfg`.
     pub fn new(cfg: &Config, robot: &RobotConfig) -> Result<Self, PlanError> {
         let radius = robot.params.robot.radius;
-        let mut tiers = Vec::with_capacity(2);
+        let filtered = RoadmapConfig::for_robot(filter_body(robot), PLAN_MARGIN, 0.0);
         let formation = RoadmapConfig::for_robot(radius, PLAN_MARGIN, 2.0 * formation_half_width(cfg));
-        let alone = RoadmapConfig::for_robot(radius, PLAN_MARGIN, 0.0);
-        tiers.push(Roadmap::build(&cfg.map, &formation)?);
-        if formation.clearance > alone.clearance + 1e-9 {
-            tiers.push(Roadmap::build(&cfg.map, &alone)?);
+        let formation = if formation.clearance > filtered.clearance { formation } else { filtered };
+        let body = RoadmapConfig::for_robot(radius, PLAN_MARGIN, 0.0);
+        let mut tiers = Vec::with_capacity(3);
+        let mut last = f64::INFINITY;
+        for c in [formation, filtered, body] {
+            if c.clearance < last - 1e-9 {
+                tiers.push(Roadmap::build(&cfg.map, &c)?);
+                last = c.clearance;
+            }
         }
-        Ok(Self { tiers })
+        Ok(Self { tiers, filtered: filtered.clearance })
     }
 
     /// The roadmap that keeps the formation clear.
@@ -174,13 +195,29 @@ impl MissionPlanner {
         &self.tiers[0]
     }
 
-    /// One leg: the formation-wide roadmap first, the leader-only one if that finds nothing.
+    /// One leg: the widest roadmap that has a way (see [`MissionPlanner`]). A start nearer than
+    /// a roadmap's clearance to an obstacle is first left by a straight step ([`escape`]).
     fn leg(&self, from: Vec2, to: Vec2) -> Result<Vec<Vec2>, PlanError> {
         let mut last = None;
         for (k, r) in self.tiers.iter().enumerate() {
-            match r.plan(from, to) {
+            let planned = match r.plan(from, to) {
+                Err(e @ PlanError::StartBlocked { .. }) => match escape(r, from, to) {
+                    Some(step) => r.plan(step, to).map(|mut plan| {
+                        plan.subgoals.insert(0, step);
+                        plan
+                    }),
+                    None => Err(e),
+                },
+                other => other,
+            };
+            match planned {
                 Ok(plan) => {
-                    if k > 0 {
+                    if r.config().clearance < self.filtered - 1e-9 {
+                        tracing::warn!(
+                            clearance = r.config().clearance,
+                            "only a path that keeps the leader's body clear: its safety filter may stop it in a passage"
+                        );
+                    } else if k > 0 {
                         tracing::warn!(
                             "no path keeps the whole formation clear; planned for the leader alone (followers avoid on the way)"
                         );
@@ -192,7 +229,42 @@ impl MissionPlanner {
         }
         Err(last.expect("at least one roadmap"))
     }
+}
 
+/// Longest straight step that [`escape`] takes from a start too near an obstacle, m.
+const ESCAPE_MAX: f64 = 1.0;
+/// Directions [`escape`] tries at each step length.
+const ESCAPE_DIRECTIONS: usize = 16;
+
+/// Where a start nearer than `roadmap`'s clearance to an obstacle (a leader stopped beside one,
+/// replanning) can step to first: the shortest straight step (at most [`ESCAPE_MAX`]) to a
+/// point that keeps the clearance, along which nothing comes nearer than it is now, and of the
+/// steps of that length the one ending nearest to `to`. None for a start that keeps the
+/// clearance, lies inside an obstacle, or has no such step.
+pub fn escape(roadmap: &Roadmap, from: Vec2, to: Vec2) -> Option<Vec2> {
+    let need = roadmap.config().clearance;
+    let here = roadmap.clearance_at(from);
+    if !(here > 0.0 && here < need) {
+        return None;
+    }
+    let mut step = need - here + 0.02;
+    while step <= ESCAPE_MAX {
+        let best = (0..ESCAPE_DIRECTIONS)
+            .map(|k| {
+                let angle = std::f64::consts::TAU * k as f64 / ESCAPE_DIRECTIONS as f64;
+                from + Vec2::new(angle.cos(), angle.sin()) * step
+            })
+            .filter(|&p| roadmap.clearance_at(p) >= need && roadmap.segment_clearance(from, p) >= here - 1e-9)
+            .min_by(|a, b| (a - to).norm().total_cmp(&(b - to).norm()));
+        if best.is_some() {
+            return best;
+        }
+        step += 0.1;
+    }
+    None
+}
+
+impl MissionPlanner {
     /// Sub-goals from `start` through `goals`, and for each goal the index of its sub-goal.
     pub fn plan_legs(&self, start: Vec2, goals: &[Vec2]) -> Result<(Vec<Vec2>, Vec<usize>), MissionError> {
         let mut subgoals = Vec::new();
@@ -256,4 +328,71 @@ pub fn mission_subgoals(cfg: &Config, robot: &RobotConfig) -> Result<Vec<Vec2>, 
         };
     };
     plan_legs(cfg, &geometry, robot, planner.as_ref(), start.origin(), &cfg.mission.goals).map(|(s, _)| s)
+}
+
+/// Most replans of one mission after stalls before the leader is BLOCKED.
+pub const MAX_REPLANS: usize = 5;
+
+/// A leader that stalls again within this distance of where its last replan started it is
+/// BLOCKED at once, m: the planner is deterministic, so planning again from the same place gives
+/// the way it has just failed on.
+pub const SAME_PLACE: f64 = 1.0;
+
+/// One mission's replans after stalls, and when one more cannot help: after [`MAX_REPLANS`],
+/// or when the leader stalls again within [`SAME_PLACE`] of where the last replan started.
+///
+/// A stuck leader is so BLOCKED two stall times after it got stuck (the first stall replans,
+/// the second finds it where the replan started), not six.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StallReplans {
+    count: usize,
+    /// Where the last replan started, m.
+    last_from: Option<Vec2>,
+}
+
+impl StallReplans {
+    /// Replans so far (0 for a mission as commanded).
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// The leader stalled at `at` after no progress for `stall_time` s: the replan to make
+    /// (counted, from `at`), or why none can help (a short reason for the status, the log and
+    /// STATUSTEXT).
+    pub fn next(&self, at: Vec2, stall_time: f64) -> Result<StallReplans, String> {
+        if self.count >= MAX_REPLANS {
+            return Err(format!("no progress for {stall_time:.0} s after {MAX_REPLANS} replans"));
+        }
+        if let Some(from) = self.last_from.filter(|f| (at - f).norm() < SAME_PLACE) {
+            return Err(format!("no progress for {stall_time:.0} s, twice at ({:.1}, {:.1})", from.x, from.y));
+        }
+        Ok(StallReplans { count: self.count + 1, last_from: Some(at) })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_second_stall_where_the_last_replan_started_blocks_at_once() {
+        let first = StallReplans::default().next(Vec2::new(10.0, 5.0), 20.0).unwrap();
+        assert_eq!(first.count(), 1);
+        // Half a metre on: the same place, the same way again.
+        let why = first.next(Vec2::new(10.3, 5.4), 20.0).unwrap_err();
+        assert_eq!(why, "no progress for 20 s, twice at (10.0, 5.0)");
+        // Elsewhere: a replan from there may find another way.
+        assert_eq!(first.next(Vec2::new(11.2, 5.0), 20.0).unwrap().count(), 2);
+    }
+
+    #[test]
+    fn replans_from_new_places_end_after_the_budget() {
+        let mut r = StallReplans::default();
+        for k in 0..MAX_REPLANS {
+            r = r.next(Vec2::new(3.0 * k as f64, 0.0), 12.0).unwrap();
+        }
+        assert_eq!(r.count(), MAX_REPLANS);
+        let why = r.next(Vec2::new(100.0, 0.0), 12.0).unwrap_err();
+        assert_eq!(why, format!("no progress for 12 s after {MAX_REPLANS} replans"));
+    }
 }

@@ -49,7 +49,7 @@ pub mod params;
 pub mod pending;
 pub mod transport;
 
-use crate::planning::{MissionError, MissionPlanner, check_goals, plan_legs};
+use crate::planning::{MissionError, MissionPlanner, StallReplans, check_goals, plan_legs};
 use crate::rt::events::LoopEvent;
 use crate::rt::goal_port::{
     GoalList, LoopReport, LoopRequest, Outcome, REQUEST_CAPACITY, Reason, RobotReport, ServerSide, Ticketed,
@@ -132,7 +132,7 @@ pub struct GoalServer {
     denials_in_window: u32,
     denials_suppressed: u32,
     /// Replans of the running mission after stalls.
-    replans: usize,
+    replans: StallReplans,
     /// The mission as uploaded (downloads, AUTO).
     stored: StoredMission,
     /// The fleet's mode.
@@ -160,9 +160,6 @@ const QUEUE_WAIT: Duration = Duration::from_millis(250);
 const SAME_TARGET: f64 = 0.05;
 /// A moving position target is planned again at most this often.
 const REPLAN_INTERVAL: Duration = Duration::from_millis(500);
-
-/// Most replans of one mission after stalls before the leader is BLOCKED.
-const MAX_REPLANS: usize = 5;
 
 impl std::fmt::Debug for GoalServer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -274,7 +271,7 @@ impl GoalServer {
             denial_window: now,
             denials_in_window: 0,
             denials_suppressed: 0,
-            replans: 0,
+            replans: StallReplans::default(),
             // The configured mission runs from the start, as an AUTO mission.
             mode,
             running: FleetMode::Auto,
@@ -591,7 +588,7 @@ impl GoalServer {
                 self.replans = replans;
                 self.set_mode(mode);
                 self.running = mode;
-                self.stats.goals_accepted += u64::from(replans == 0);
+                self.stats.goals_accepted += u64::from(replans.count() == 0);
                 if let Some(t) = text {
                     self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, &t);
                 }
@@ -747,7 +744,7 @@ impl GoalServer {
         &mut self,
         items: Vec<Vec2>,
         first: usize,
-        replans: usize,
+        replans: StallReplans,
         text: Option<String>,
         mode: FleetMode,
         answer: Answer,
@@ -865,7 +862,7 @@ impl GoalServer {
     /// Plans and drives position target `goal` (from a SET_POSITION_TARGET_LOCAL_NED of `from`).
     fn drive_target(&mut self, goal: Vec2, from: SocketAddr) {
         let text = format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y);
-        match self.drive(vec![goal], 0, 0, Some(text), FleetMode::Guided, Answer::Nobody) {
+        match self.drive(vec![goal], 0, StallReplans::default(), Some(text), FleetMode::Guided, Answer::Nobody) {
             Ok(true) => self.target_planned = Some((goal, Instant::now())),
             Ok(false) => {}
             Err(e) => self.deny(&e, Some(from)),
@@ -926,7 +923,7 @@ impl GoalServer {
                 }
                 Ok(goal) => {
                     let text = format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y);
-                    match self.drive(vec![goal], 0, 0, Some(text), FleetMode::Guided, later) {
+                    match self.drive(vec![goal], 0, StallReplans::default(), Some(text), FleetMode::Guided, later) {
                         Ok(_) => None,
                         Err(e) => {
                             self.deny(&e, Some(asker.addr));
@@ -983,7 +980,7 @@ impl GoalServer {
         }
         let first = first.clamp(driven, self.stored.items.len() - 1);
         let later_addr = answer_addr(&later);
-        match self.drive(self.stored.items.clone(), first, 0, None, FleetMode::Auto, later) {
+        match self.drive(self.stored.items.clone(), first, StallReplans::default(), None, FleetMode::Auto, later) {
             Ok(_) => None,
             Err(e) => {
                 self.deny(&e, later_addr);
@@ -1004,7 +1001,7 @@ impl GoalServer {
         }
         let text = format!("RTL: returning to ({:.1}, {:.1})", home.x, home.y);
         let later_addr = answer_addr(&later);
-        match self.drive(vec![home], 0, 0, Some(text), FleetMode::Rtl, later) {
+        match self.drive(vec![home], 0, StallReplans::default(), Some(text), FleetMode::Rtl, later) {
             Ok(_) => None,
             Err(e) => {
                 self.deny(&e, later_addr);
@@ -1249,7 +1246,14 @@ impl GoalServer {
     fn start_mission(&mut self, first: usize, asker: Asker) {
         let first = first.max(usize::from(self.stored.home_item));
         let items = self.stored.items.clone();
-        if let Err(e) = self.drive(items, first, 0, None, FleetMode::Auto, Answer::Current(asker, first as u16)) {
+        if let Err(e) = self.drive(
+            items,
+            first,
+            StallReplans::default(),
+            None,
+            FleetMode::Auto,
+            Answer::Current(asker, first as u16),
+        ) {
             self.deny(&e, Some(asker.addr));
         }
     }
@@ -1356,23 +1360,26 @@ impl GoalServer {
     }
 
     /// A leader made no progress for the stall time: replan the running mission from where it
-    /// stands (at most [`MAX_REPLANS`] times per mission), or stop it in BLOCKED with the reason.
+    /// stands, or stop it in BLOCKED with the reason (after [`crate::planning::MAX_REPLANS`]
+    /// replans, or at a second stall where the last replan started: [`StallReplans::next`]).
     fn on_stall(&mut self, robot: usize) {
         let id = self.cfg.robots.get(robot).map_or("?", |r| r.id.as_str()).to_string();
         let active = robot == self.leader && self.mission.started && !self.mission.complete;
         let why = if !active {
             Err("no progress, and no mission of the goal server to replan".to_string())
-        } else if self.replans >= MAX_REPLANS {
-            Err(format!("no progress after {MAX_REPLANS} replans"))
         } else {
-            let replans = self.replans + 1;
-            let subgoal = self.reports[robot].map_or(0, |r| r.subgoal);
-            let item = self.mission.current_item(subgoal);
-            let items = self.mission.items.clone();
-            let text = format!("{id} no progress: replanned");
-            self.drive(items, item, replans, Some(text), self.running, Answer::Nobody)
-                .map(|_| replans)
-                .map_err(|e| format!("no progress, no path: {e}"))
+            let stall_time = self.cfg.robots[robot].params.nav.stall_ticks as f64 / self.cfg.control.rate_hz;
+            self.leader_position().map_err(|e| e.to_string()).and_then(|at| self.replans.next(at, stall_time)).and_then(
+                |replans| {
+                    let subgoal = self.reports[robot].map_or(0, |r| r.subgoal);
+                    let item = self.mission.current_item(subgoal);
+                    let items = self.mission.items.clone();
+                    let text = format!("{id} no progress: replanned");
+                    self.drive(items, item, replans, Some(text), self.running, Answer::Nobody)
+                        .map(|_| replans.count())
+                        .map_err(|e| format!("no progress, no path: {e}"))
+                },
+            )
         };
         match why {
             Ok(n) => {

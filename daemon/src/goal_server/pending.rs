@@ -5,6 +5,7 @@
 use super::autopilot::FleetMode;
 use super::mission::ActiveMission;
 use super::params::ParamTable;
+use crate::planning::StallReplans;
 use mavlink::dialects::ardupilotmega as apm;
 use std::net::SocketAddr;
 
@@ -30,8 +31,8 @@ pub enum Followup {
     Mission {
         /// The mission.
         mission: ActiveMission,
-        /// Replans after stalls so far (0 for a new mission).
-        replans: usize,
+        /// Replans after stalls so far (none for a new mission).
+        replans: StallReplans,
         /// STATUSTEXT to announce.
         text: Option<String>,
         /// The fleet's mode once it runs (GUIDED for goals, AUTO for missions, RTL).

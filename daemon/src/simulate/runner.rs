@@ -1,7 +1,7 @@
 //! Lock-step simulation of a scenario.
 
 use super::metrics::{ContactCounts, Metrics, RobotMetrics, formation_error};
-use crate::planning::{self, MissionPlanner};
+use crate::planning::{self, MissionPlanner, StallReplans};
 use crate::record::live::RecordTap;
 use crate::rt::goal_port::GoalList;
 use formation_config::geometry::MapGeometry;
@@ -124,9 +124,6 @@ pub struct RunResult {
     pub period: f64,
 }
 
-/// Most replans of one leader in one run before a stall means BLOCKED.
-const MAX_REPLANS: usize = 5;
-
 /// A leader's mission and its roadmap, for replanning from where it stands when it stalls.
 struct Replanner {
     planner: MissionPlanner,
@@ -138,7 +135,8 @@ struct Replanner {
     /// Index in the mission's goals of the current plan's first goal (a replan plans only the
     /// goals not yet reached).
     first_goal: usize,
-    replans: usize,
+    /// The replans so far, and whether one more can help.
+    replans: StallReplans,
 }
 
 impl Replanner {
@@ -151,18 +149,15 @@ impl Replanner {
         let start = r.start.ok_or_else(|| RunError::Plan(format!("robot `{}` has no start", r.id)))?;
         let (subgoals, ends) = planning::plan_legs(cfg, &geometry, r, used, start.origin(), &cfg.mission.goals)
             .map_err(|e| RunError::Plan(e.to_string()))?;
-        Ok(Self { planner, geometry, robot, subgoals, ends, first_goal: 0, replans: 0 })
+        Ok(Self { planner, geometry, robot, subgoals, ends, first_goal: 0, replans: StallReplans::default() })
     }
 
     /// Replans from `from` (the leader's P) through the goals not yet reached at sub-goal
     /// index `subgoal`, on the roadmap (also for a reactive mission: its stall falls back to
-    /// the planner). An error is the reason to block.
+    /// the planner). An error is the reason to block ([`StallReplans::next`]).
     fn replan(&mut self, cfg: &Config, from: Vec2, subgoal: usize) -> Result<(), String> {
         let stall = cfg.robots[self.robot].params.nav.stall_ticks as f64 / cfg.control.rate_hz;
-        if self.replans >= MAX_REPLANS {
-            return Err(format!("no progress for {stall:.0} s after {MAX_REPLANS} replans"));
-        }
-        self.replans += 1;
+        self.replans = self.replans.next(from, stall)?;
         // The current plan's goal at `subgoal`, as an index into the whole mission.
         let leg = self.ends.iter().position(|&e| e >= subgoal).unwrap_or(self.ends.len().saturating_sub(1));
         let first_goal = (self.first_goal + leg).min(cfg.mission.goals.len());
@@ -174,7 +169,7 @@ impl Replanner {
             })?;
         tracing::info!(
             robot = r.id,
-            replans = self.replans,
+            replans = self.replans.count(),
             "no progress for {stall:.0} s: replanned from ({:.2}, {:.2})",
             from.x,
             from.y
@@ -418,6 +413,7 @@ pub fn run_watched(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::planning::MAX_REPLANS;
 
     /// A leader alone on an open site with three goals.
     const THREE_GOALS: &str = r#"
@@ -449,16 +445,28 @@ plan = true
         let last = *cfg.mission.goals.last().unwrap();
         // Stalls on the way to the third goal, again and again: each replan keeps to that goal
         // (an earlier replanner went back through the first two from the second replan on).
+        // Each stall is somewhere else (a stall where the last replan started blocks at once).
         for k in 1..=MAX_REPLANS {
             let subgoal = *r.ends.last().unwrap();
-            r.replan(&cfg, Vec2::new(22.0, 9.0), subgoal).unwrap();
+            r.replan(&cfg, Vec2::new(17.0 + 1.5 * k as f64, 9.0), subgoal).unwrap();
             assert_eq!(r.ends.len(), 1, "replan {k}: {:?}", r.subgoals);
             assert_eq!(*r.subgoals.last().unwrap(), last, "replan {k}");
             assert_eq!(r.first_goal, 2, "replan {k}");
         }
         let subgoal = *r.ends.last().unwrap();
-        let why = r.replan(&cfg, Vec2::new(22.0, 9.0), subgoal).unwrap_err();
+        let why = r.replan(&cfg, Vec2::new(22.0, 12.0), subgoal).unwrap_err();
         assert!(why.contains("after 5 replans"), "{why}");
+    }
+
+    #[test]
+    fn a_stall_where_the_last_replan_started_blocks() {
+        let cfg = formation_config::load_str(THREE_GOALS, "replan.toml", None).unwrap();
+        let mut r = Replanner::new(&cfg, 0).unwrap();
+        let subgoal = *r.ends.last().unwrap();
+        r.replan(&cfg, Vec2::new(22.0, 9.0), subgoal).unwrap();
+        let subgoal = *r.ends.last().unwrap();
+        let why = r.replan(&cfg, Vec2::new(22.4, 9.3), subgoal).unwrap_err();
+        assert_eq!(why, "no progress for 20 s, twice at (22.0, 9.0)");
     }
 
     #[test]

@@ -50,7 +50,8 @@
 //!   [`GOAL_BOUNDS_CLEARANCE`] inside the bounds;
 //! * every obstacle lies inside the bounds; obstacles may overlap each other;
 //! * the roadmap planner finds a way from each leader's start through every goal (the formation's
-//!   roadmap or, failing that, the leader's own), whether or not the scenario plans.
+//!   roadmap or, failing that, one of the leader's own: `planning::MissionPlanner`), whether or
+//!   not the scenario plans.
 //!
 //! # `--base FILE`
 //!
