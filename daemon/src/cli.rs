@@ -97,7 +97,8 @@ pub enum Command {
         #[arg(long, value_enum, default_value_t = crate::sweep::generator::NoiseMode::Mixed)]
         noise: crate::sweep::generator::NoiseMode,
         /// Save the TOML of every run with a contact, a Zeno burst or a goal neither reached
-        /// nor BLOCKED in OUT/failures/ (re-run one with `formationd simulate --scenario`).
+        /// nor BLOCKED in OUT/failures/, and of every other BLOCKED run in OUT/blocked/ (re-run
+        /// one with `formationd simulate --scenario`).
         #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
         save_failures: bool,
     },

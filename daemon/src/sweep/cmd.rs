@@ -56,10 +56,13 @@ pub fn run(options: &SweepOptions, out: &Path) -> Result<ExitCode> {
         .with_context(|| format!("writing {}", json.display()))?;
     // Files first: the table may go to a pipe that closes early (`| head`).
     let failures = out.join("failures");
+    let blocked = out.join("blocked");
     let saved = if options.save_failures {
         let n = report::save_failures(&failures, &sweep.runs)
             .with_context(|| format!("writing failures to {}", failures.display()))?;
-        Some(n)
+        let b = report::save_blocked(&blocked, &sweep.runs)
+            .with_context(|| format!("writing BLOCKED runs to {}", blocked.display()))?;
+        Some((n, b))
     } else {
         None
     };
@@ -68,7 +71,12 @@ pub fn run(options: &SweepOptions, out: &Path) -> Result<ExitCode> {
         println!("{p}");
     }
     match saved {
-        Some(n) => println!("wrote {}; {n} failure scenarios in {}", json.display(), failures.display()),
+        Some((n, b)) => println!(
+            "wrote {}; {n} failure scenarios in {}, {b} BLOCKED ones in {}",
+            json.display(),
+            failures.display(),
+            blocked.display()
+        ),
         None => println!("wrote {}", json.display()),
     }
     let contacts = totals.runs_with_contacts > 0;

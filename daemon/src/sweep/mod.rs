@@ -353,6 +353,9 @@ mod tests {
             assert!(text.starts_with("# saved by formationd sweep: "));
             formation_config::load_str(&text, "saved.toml", None).unwrap();
         }
+        let blocked = dir.join("blocked");
+        let b = report::save_blocked(&blocked, &sweep.runs).unwrap();
+        assert_eq!(b, sweep.runs.iter().filter(|r| r.outcome == Outcome::Blocked && !r.is_failure()).count());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -368,6 +368,9 @@ fn failure_note(r: &RunSummary) -> String {
     match r.outcome {
         Outcome::Timeout => why.push(format!("goal neither reached nor BLOCKED in {:.0} s", r.time_limit_s)),
         Outcome::Rejected => why.push(format!("did not run: {}", r.rejected.as_deref().unwrap_or(""))),
+        Outcome::Blocked => {
+            why.push(format!("BLOCKED after {:.1} s: {}", r.sim_time_s, r.blocked.as_deref().unwrap_or("")))
+        }
         _ => {}
     }
     format!("# saved by formationd sweep: {}\n", why.join("; "))
@@ -376,6 +379,18 @@ fn failure_note(r: &RunSummary) -> String {
 /// Writes the TOML of every failure ([`RunSummary::is_failure`]) to `dir/<name>.toml`, after
 /// removing the `sweep-*.toml` files of an earlier sweep there. Returns the number written.
 pub fn save_failures(dir: &Path, runs: &[RunSummary]) -> std::io::Result<usize> {
+    save_runs(dir, runs, RunSummary::is_failure)
+}
+
+/// Writes the TOML of every BLOCKED run (without contacts or Zeno bursts: those are failures)
+/// to `dir/<name>.toml`, so that a user can re-run the missions that ended stuck; as
+/// [`save_failures`] otherwise.
+pub fn save_blocked(dir: &Path, runs: &[RunSummary]) -> std::io::Result<usize> {
+    save_runs(dir, runs, |r| r.outcome == Outcome::Blocked && !r.is_failure())
+}
+
+/// Writes the TOML of every run that `keep` picks, with a comment line saying what happened.
+fn save_runs(dir: &Path, runs: &[RunSummary], keep: impl Fn(&RunSummary) -> bool) -> std::io::Result<usize> {
     if dir.is_dir() {
         for entry in std::fs::read_dir(dir)? {
             let p = entry?.path();
@@ -386,7 +401,7 @@ pub fn save_failures(dir: &Path, runs: &[RunSummary]) -> std::io::Result<usize> 
         }
     }
     let mut n = 0;
-    for r in runs.iter().filter(|r| r.is_failure()) {
+    for r in runs.iter().filter(|r| keep(r)) {
         let Some(toml) = &r.toml else { continue };
         std::fs::create_dir_all(dir)?;
         std::fs::write(dir.join(format!("{}.toml", r.name)), format!("{}{toml}", failure_note(r)))?;
