@@ -333,21 +333,33 @@ pub fn mission_subgoals(cfg: &Config, robot: &RobotConfig) -> Result<Vec<Vec2>, 
 /// Most replans of one mission after stalls before the leader is BLOCKED.
 pub const MAX_REPLANS: usize = 5;
 
-/// A leader that stalls again within this distance of where its last replan started it is
-/// BLOCKED at once, m: the planner is deterministic, so planning again from the same place gives
-/// the way it has just failed on.
+/// A robot nearer than this to where it stood at a replan has stood still since, m.
 pub const SAME_PLACE: f64 = 1.0;
 
+/// Stalls in a row that find the whole fleet standing where a replan found it (every robot
+/// within [`SAME_PLACE`]) before the leader is BLOCKED. The planner is deterministic, so such a
+/// replan gives the way the leader has just failed on; one is still allowed, because a replan
+/// also restarts the leader's automaton, which can end a standoff (sweeps of the demo fleet
+/// found leaders that arrived after one).
+pub const STILL_REPLANS: usize = 2;
+
 /// One mission's replans after stalls, and when one more cannot help: after [`MAX_REPLANS`],
-/// or when the leader stalls again within [`SAME_PLACE`] of where the last replan started.
+/// or after [`STILL_REPLANS`] stalls in a row with the whole fleet where it stood at the replan
+/// before them.
 ///
-/// A stuck leader is so BLOCKED two stall times after it got stuck (the first stall replans,
-/// the second finds it where the replan started), not six.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// A leader stuck with its fleet (in a dead end, its followers behind it) is so BLOCKED three
+/// stall times after it got stuck, not six; while its followers still move (clearing the
+/// way), it keeps its replans.
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct StallReplans {
     count: usize,
-    /// Where the last replan started, m.
-    last_from: Option<Vec2>,
+    /// Replans in a row that found the fleet where the one before had found it.
+    still: usize,
+    /// Where the fleet's robots stood at the last replan (the leader's entry is where the
+    /// replan started), m.
+    last_fleet: Vec<Vec2>,
+    /// Index of the leader in `last_fleet`.
+    leader: usize,
 }
 
 impl StallReplans {
@@ -356,17 +368,28 @@ impl StallReplans {
         self.count
     }
 
-    /// The leader stalled at `at` after no progress for `stall_time` s: the replan to make
-    /// (counted, from `at`), or why none can help (a short reason for the status, the log and
-    /// STATUSTEXT).
-    pub fn next(&self, at: Vec2, stall_time: f64) -> Result<StallReplans, String> {
+    /// The leader (`fleet[leader]`) stalled after no progress for `stall_time` s, the fleet's
+    /// robots standing at `fleet` (in one order from stall to stall): the replan to make
+    /// (counted, from the leader's place), or why none can help (a short reason for the status,
+    /// the log and STATUSTEXT).
+    pub fn next(&self, fleet: &[Vec2], leader: usize, stall_time: f64) -> Result<StallReplans, String> {
         if self.count >= MAX_REPLANS {
             return Err(format!("no progress for {stall_time:.0} s after {MAX_REPLANS} replans"));
         }
-        if let Some(from) = self.last_from.filter(|f| (at - f).norm() < SAME_PLACE) {
-            return Err(format!("no progress for {stall_time:.0} s, twice at ({:.1}, {:.1})", from.x, from.y));
+        let unmoved = self.count > 0
+            && self.last_fleet.len() == fleet.len()
+            && self.leader == leader
+            && fleet.iter().zip(&self.last_fleet).all(|(now, then)| (now - then).norm() < SAME_PLACE);
+        let still = if unmoved { self.still + 1 } else { 0 };
+        if let (true, Some(from)) = (still >= STILL_REPLANS, self.last_fleet.get(leader)) {
+            return Err(format!(
+                "no progress for {stall_time:.0} s; the fleet stood still since the replan at ({:.1}, {:.1})",
+                from.x, from.y
+            ));
         }
-        Ok(StallReplans { count: self.count + 1, last_from: Some(at) })
+        // The place of the first replan of a still series is kept: the series is measured from it.
+        let last_fleet = if unmoved { self.last_fleet.clone() } else { fleet.to_vec() };
+        Ok(StallReplans { count: self.count + 1, still, last_fleet, leader })
     }
 }
 
@@ -374,25 +397,108 @@ impl StallReplans {
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_second_stall_where_the_last_replan_started_blocks_at_once() {
-        let first = StallReplans::default().next(Vec2::new(10.0, 5.0), 20.0).unwrap();
-        assert_eq!(first.count(), 1);
-        // Half a metre on: the same place, the same way again.
-        let why = first.next(Vec2::new(10.3, 5.4), 20.0).unwrap_err();
-        assert_eq!(why, "no progress for 20 s, twice at (10.0, 5.0)");
-        // Elsewhere: a replan from there may find another way.
-        assert_eq!(first.next(Vec2::new(11.2, 5.0), 20.0).unwrap().count(), 2);
+    fn fleet(points: &[(f64, f64)]) -> Vec<Vec2> {
+        points.iter().map(|&(x, y)| Vec2::new(x, y)).collect()
     }
 
     #[test]
-    fn replans_from_new_places_end_after_the_budget() {
+    fn stalls_with_the_fleet_where_it_stood_block_after_one_more_replan() {
+        let at_first = fleet(&[(10.0, 5.0), (9.0, 5.0), (8.0, 5.5)]);
+        let first = StallReplans::default().next(&at_first, 0, 20.0).unwrap();
+        assert_eq!(first.count(), 1);
+        // Everyone within half a metre of where they were: nothing changed. One more replan
+        // (it restarts the automaton), then BLOCKED.
+        let still = fleet(&[(10.3, 5.4), (9.2, 4.9), (8.0, 5.9)]);
+        let second = first.next(&still, 0, 20.0).unwrap();
+        assert_eq!(second.count(), 2);
+        let why = second.next(&still, 0, 20.0).unwrap_err();
+        assert_eq!(why, "no progress for 20 s; the fleet stood still since the replan at (10.0, 5.0)");
+        // The leader elsewhere, or a follower that moved out of the way: a replan may help.
+        let leader_moved = fleet(&[(11.2, 5.0), (9.0, 5.0), (8.0, 5.5)]);
+        assert_eq!(first.next(&leader_moved, 0, 20.0).unwrap().count(), 2);
+        let follower_moved = fleet(&[(10.0, 5.0), (9.0, 3.8), (8.0, 5.5)]);
+        assert_eq!(first.next(&follower_moved, 0, 20.0).unwrap().count(), 2);
+        // A move between still stalls starts the series again.
+        let moved = second.next(&follower_moved, 0, 20.0).unwrap();
+        assert!(moved.next(&follower_moved, 0, 20.0).is_ok());
+    }
+
+    /// A wall across the site with a 0.7 m gap in it (R 0.2, a 0.1, margin 0.03: the filter
+    /// keeps 0.33 m free round P) and a 2 m passage at its northern end.
+    const GAP: &str = r#"
+[fleet]
+name = "gap"
+
+[[robots]]
+id = "leader"
+role = "leader"
+start = [2.0, 5.0, 0.0]
+
+[map.bounds]
+min = [0.0, 0.0]
+max = [20.0, 10.0]
+
+[[map.obstacles]]
+polygon = [[9.0, 0.0], [11.0, 0.0], [11.0, 4.65], [9.0, 4.65]]
+
+[[map.obstacles]]
+polygon = [[9.0, 5.35], [11.0, 5.35], [11.0, 8.0], [9.0, 8.0]]
+
+[mission]
+goals = [[18.0, 5.0]]
+plan = true
+"#;
+
+    /// The smallest clearance along `from` and the sub-goals.
+    fn path_clearance(cfg: &Config, from: Vec2, subgoals: &[Vec2]) -> f64 {
+        let geometry = MapGeometry::new(&cfg.map);
+        let mut points = vec![from];
+        points.extend_from_slice(subgoals);
+        points.windows(2).map(|w| geometry.segment_clearance(w[0], w[1])).fold(f64::INFINITY, f64::min)
+    }
+
+    /// The site of [`GAP`] and its leader's planner.
+    fn gap_site() -> (Config, MissionPlanner) {
+        let cfg = formation_config::load_str(GAP, "gap.toml", None).unwrap();
+        let planner = MissionPlanner::new(&cfg, &cfg.robots[0]).unwrap();
+        (cfg, planner)
+    }
+
+    #[test]
+    fn the_leader_is_planned_round_a_gap_its_filter_would_stop_it_in() {
+        let (cfg, planner) = gap_site();
+        let leader = &cfg.robots[0];
+        let start = Vec2::new(2.0, 5.0);
+        let (subgoals, _) = planner.plan_legs(start, &cfg.mission.goals).unwrap();
+        // The gap's half-width 0.35 m fits the body (0.3 m) but not the filter's 0.43 m.
+        assert!(subgoals.iter().any(|p| p.y > 7.9), "through the gap: {subgoals:?}");
+        assert!(path_clearance(&cfg, start, &subgoals) >= filter_body(leader) + PLAN_MARGIN - 1e-6);
+    }
+
+    #[test]
+    fn a_start_beside_an_obstacle_steps_away_first() {
+        let (cfg, planner) = gap_site();
+        let leader = &cfg.robots[0];
+        // 0.35 m from the wall: the body's roadmap would take it through the gap, the filter's
+        // roadmap (0.43 m) only after a step back.
+        let start = Vec2::new(8.65, 2.0);
+        let (subgoals, _) = planner.plan_legs(start, &cfg.mission.goals).unwrap();
+        let step = subgoals[0];
+        assert!((step - start).norm() <= 0.2 && step.x < start.x, "step {step:?}");
+        assert!(subgoals.iter().any(|p| p.y > 7.9), "through the gap: {subgoals:?}");
+        assert!(path_clearance(&cfg, step, &subgoals[1..]) >= filter_body(leader) + PLAN_MARGIN - 1e-6);
+        // Inside the wall there is no step to take.
+        assert_eq!(escape(planner.roadmap(), Vec2::new(10.0, 2.0), Vec2::new(18.0, 5.0)), None);
+    }
+
+    #[test]
+    fn replans_while_the_fleet_moves_end_after_the_budget() {
         let mut r = StallReplans::default();
         for k in 0..MAX_REPLANS {
-            r = r.next(Vec2::new(3.0 * k as f64, 0.0), 12.0).unwrap();
+            r = r.next(&fleet(&[(3.0 * k as f64, 0.0)]), 0, 12.0).unwrap();
         }
         assert_eq!(r.count(), MAX_REPLANS);
-        let why = r.next(Vec2::new(100.0, 0.0), 12.0).unwrap_err();
+        let why = r.next(&fleet(&[(100.0, 0.0)]), 0, 12.0).unwrap_err();
         assert_eq!(why, format!("no progress for 12 s after {MAX_REPLANS} replans"));
     }
 }

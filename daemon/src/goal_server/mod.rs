@@ -585,10 +585,10 @@ impl GoalServer {
             Followup::Nothing | Followup::Blocked => {}
             Followup::Mission { mission, replans, text, mode } => {
                 self.mission = mission;
+                self.stats.goals_accepted += u64::from(replans.count() == 0);
                 self.replans = replans;
                 self.set_mode(mode);
                 self.running = mode;
-                self.stats.goals_accepted += u64::from(replans.count() == 0);
                 if let Some(t) = text {
                     self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, &t);
                 }
@@ -1361,7 +1361,8 @@ impl GoalServer {
 
     /// A leader made no progress for the stall time: replan the running mission from where it
     /// stands, or stop it in BLOCKED with the reason (after [`crate::planning::MAX_REPLANS`]
-    /// replans, or at a second stall where the last replan started: [`StallReplans::next`]).
+    /// replans, or at a stall that finds the fleet where the last replan found it:
+    /// [`StallReplans::next`]).
     fn on_stall(&mut self, robot: usize) {
         let id = self.cfg.robots.get(robot).map_or("?", |r| r.id.as_str()).to_string();
         let active = robot == self.leader && self.mission.started && !self.mission.complete;
@@ -1369,17 +1370,29 @@ impl GoalServer {
             Err("no progress, and no mission of the goal server to replan".to_string())
         } else {
             let stall_time = self.cfg.robots[robot].params.nav.stall_ticks as f64 / self.cfg.control.rate_hz;
-            self.leader_position().map_err(|e| e.to_string()).and_then(|at| self.replans.next(at, stall_time)).and_then(
-                |replans| {
+            self.leader_position()
+                .map_err(|e| e.to_string())
+                .and_then(|at| {
+                    // A robot without a state counts as moved (NaN is never near).
+                    let fleet: Vec<Vec2> = (0..self.reports.len())
+                        .map(|k| match self.reports[k].filter(|r| r.valid) {
+                            _ if k == robot => at,
+                            Some(r) => r.pose.origin(),
+                            None => Vec2::repeat(f64::NAN),
+                        })
+                        .collect();
+                    self.replans.next(&fleet, robot, stall_time)
+                })
+                .and_then(|replans| {
+                    let n = replans.count();
                     let subgoal = self.reports[robot].map_or(0, |r| r.subgoal);
                     let item = self.mission.current_item(subgoal);
                     let items = self.mission.items.clone();
                     let text = format!("{id} no progress: replanned");
                     self.drive(items, item, replans, Some(text), self.running, Answer::Nobody)
-                        .map(|_| replans.count())
+                        .map(|_| n)
                         .map_err(|e| format!("no progress, no path: {e}"))
-                },
-            )
+                })
         };
         match why {
             Ok(n) => {

@@ -152,12 +152,14 @@ impl Replanner {
         Ok(Self { planner, geometry, robot, subgoals, ends, first_goal: 0, replans: StallReplans::default() })
     }
 
-    /// Replans from `from` (the leader's P) through the goals not yet reached at sub-goal
-    /// index `subgoal`, on the roadmap (also for a reactive mission: its stall falls back to
-    /// the planner). An error is the reason to block ([`StallReplans::next`]).
-    fn replan(&mut self, cfg: &Config, from: Vec2, subgoal: usize) -> Result<(), String> {
+    /// Replans from where the leader's P stands (`fleet[leader]`, with every robot's P in
+    /// `fleet`) through the goals not yet reached at sub-goal index `subgoal`, on the roadmap
+    /// (also for a reactive mission: its stall falls back to the planner). An error is the
+    /// reason to block ([`StallReplans::next`]).
+    fn replan(&mut self, cfg: &Config, fleet: &[Vec2], subgoal: usize) -> Result<(), String> {
         let stall = cfg.robots[self.robot].params.nav.stall_ticks as f64 / cfg.control.rate_hz;
-        self.replans = self.replans.next(from, stall)?;
+        self.replans = self.replans.next(fleet, self.robot, stall)?;
+        let from = fleet[self.robot];
         // The current plan's goal at `subgoal`, as an index into the whole mission.
         let leg = self.ends.iter().position(|&e| e >= subgoal).unwrap_or(self.ends.len().saturating_sub(1));
         let first_goal = (self.first_goal + leg).min(cfg.mission.goals.len());
@@ -276,8 +278,9 @@ pub fn run_watched(
         controller.tick(now, dt, &obs, &goals, &mut cmds);
         for (i, c) in cmds.iter().enumerate() {
             if let (Some(step), Some(r)) = (c.step.filter(|s| s.stalled), replanners[i].as_mut()) {
-                let from = obs[i].pose.offset_point(cfg.robots[i].params.robot.a);
-                match r.replan(&cfg, from, step.subgoal) {
+                let fleet: Vec<Vec2> =
+                    obs.iter().zip(&cfg.robots).map(|(o, rc)| o.pose.offset_point(rc.params.robot.a)).collect();
+                match r.replan(&cfg, &fleet, step.subgoal) {
                     Ok(()) => {
                         goals[i].clone_from(&r.subgoals);
                         controller.restart_leader(i);
@@ -445,28 +448,30 @@ plan = true
         let last = *cfg.mission.goals.last().unwrap();
         // Stalls on the way to the third goal, again and again: each replan keeps to that goal
         // (an earlier replanner went back through the first two from the second replan on).
-        // Each stall is somewhere else (a stall where the last replan started blocks at once).
+        // Each stall is somewhere else (a stall where the last replan found the fleet blocks).
         for k in 1..=MAX_REPLANS {
             let subgoal = *r.ends.last().unwrap();
-            r.replan(&cfg, Vec2::new(17.0 + 1.5 * k as f64, 9.0), subgoal).unwrap();
+            r.replan(&cfg, &[Vec2::new(17.0 + 1.5 * k as f64, 9.0)], subgoal).unwrap();
             assert_eq!(r.ends.len(), 1, "replan {k}: {:?}", r.subgoals);
             assert_eq!(*r.subgoals.last().unwrap(), last, "replan {k}");
             assert_eq!(r.first_goal, 2, "replan {k}");
         }
         let subgoal = *r.ends.last().unwrap();
-        let why = r.replan(&cfg, Vec2::new(22.0, 12.0), subgoal).unwrap_err();
+        let why = r.replan(&cfg, &[Vec2::new(22.0, 12.0)], subgoal).unwrap_err();
         assert!(why.contains("after 5 replans"), "{why}");
     }
 
     #[test]
-    fn a_stall_where_the_last_replan_started_blocks() {
+    fn stalls_with_the_fleet_where_a_replan_found_it_block() {
         let cfg = formation_config::load_str(THREE_GOALS, "replan.toml", None).unwrap();
         let mut r = Replanner::new(&cfg, 0).unwrap();
         let subgoal = *r.ends.last().unwrap();
-        r.replan(&cfg, Vec2::new(22.0, 9.0), subgoal).unwrap();
+        r.replan(&cfg, &[Vec2::new(22.0, 9.0)], subgoal).unwrap();
         let subgoal = *r.ends.last().unwrap();
-        let why = r.replan(&cfg, Vec2::new(22.4, 9.3), subgoal).unwrap_err();
-        assert_eq!(why, "no progress for 20 s, twice at (22.0, 9.0)");
+        r.replan(&cfg, &[Vec2::new(22.4, 9.3)], subgoal).unwrap();
+        let subgoal = *r.ends.last().unwrap();
+        let why = r.replan(&cfg, &[Vec2::new(21.9, 8.8)], subgoal).unwrap_err();
+        assert_eq!(why, "no progress for 20 s; the fleet stood still since the replan at (22.0, 9.0)");
     }
 
     #[test]
@@ -475,12 +480,12 @@ plan = true
         let mut r = Replanner::new(&cfg, 0).unwrap();
         // Stalled before the second goal: the plan goes through goals 2 and 3.
         let subgoal = r.ends[0] + 1;
-        r.replan(&cfg, Vec2::new(12.0, 5.0), subgoal).unwrap();
+        r.replan(&cfg, &[Vec2::new(12.0, 5.0)], subgoal).unwrap();
         assert_eq!((r.first_goal, r.ends.len()), (1, 2));
         assert_eq!(r.subgoals[r.ends[0]], cfg.mission.goals[1]);
         // Then stalled before the third: only goal 3 is left.
         let subgoal = r.ends[1];
-        r.replan(&cfg, Vec2::new(21.0, 8.0), subgoal).unwrap();
+        r.replan(&cfg, &[Vec2::new(21.0, 8.0)], subgoal).unwrap();
         assert_eq!((r.first_goal, r.ends.len()), (2, 1));
     }
 }
