@@ -197,43 +197,69 @@ proptest! {
         w1 in wheels_strategy(), w2 in wheels_strategy(), dt_i in 0usize..3,
     ) {
         let dt = [0.001, 0.01, 0.05][dt_i];
-        let robot = robot();
-        let safety = SafetyParams::default();
         let mut g = rng(seed);
         let poses = [Pose::new(0.0, 0.0, t1), Pose::new(uniform(&mut g, -2.0, 2.0), uniform(&mut g, -2.0, 2.0), t2)];
-        let wheels = [w1, w2];
-        let frames = poses.map(Frame::new);
-        let pts = frames.map(|f| f.offset_point(robot.a));
-        let reached = [reach_of(&robot, w1, dt), reach_of(&robot, w2, dt)];
-        let reach = reached.map(|r| r.total());
-        let gap = (pts[1] - pts[0]).norm() - reach[0] - reach[1];
-        prop_assume!(gap >= 0.0);
-        let empty = BoundarySet::empty(3.0);
-        let mut next = [Vec2::zeros(); 2];
-        let mut braked = false;
-        // Both robots see the same measured velocities (those of their wheels now).
-        let vel = [0, 1].map(|k| frames[k].offset_point_velocity(robot.a, twist_from_wheels(wheels[k], &robot)));
-        for k in 0..2 {
-            let other = [Neighbour { point: pts[1 - k], reach: reach[1 - k], velocity: vel[1 - k] }];
-            let limiter = DriveLimiter::with_wheels(wheels[k]);
-            // Nominal: straight at the other robot, fast.
-            let toward = pts[1 - k] - pts[k];
-            let nominal = limiter.limit(frames[k].twist_for_offset_velocity(robot.a, toward * 10.0), &robot, dt);
-            let fleet = SafetyInput {
-                fleet_reach: reach[0].max(reach[1]),
-                velocity: vel[k],
-                fleet_speed: vel[0].norm().max(vel[1].norm()),
-                ..input(&frames[k], &reached[k], &empty)
-            };
-            let (out, outcome) = filter(nominal, &limiter, &fleet, &other[..], &robot, &safety, dt);
-            braked |= outcome == SafetyOutcome::Braked;
-            next[k] = drive(poses[k], wheels[k], out.wheels, &robot, dt).0.offset_point(robot.a);
-        }
-        let gap1 = (next[1] - next[0]).norm() - reach[0] - reach[1];
-        // A braking robot leaves its half undone: the braking distances in the reaches cover
-        // that over the following periods (tested in closed loop), not within this one.
-        prop_assert!(braked || gap1 >= -1e-9, "gap {gap} -> {gap1}");
+        let reach = [w1, w2].map(|w| reach_of(&robot(), w, dt).total());
+        let points = poses.map(|pose| Frame::new(pose).offset_point(robot().a));
+        prop_assume!((points[1] - points[0]).norm() - reach[0] - reach[1] >= 0.0);
+        pair_case(poses, [w1, w2], dt)?;
     }
+
+    /// Two robots within 1 mm of their pair's barrier, their wheels still turning in any
+    /// direction (toward each other, too), both driving straight at the other: each keeps its
+    /// half over the period unless one brakes (each allows for the ramp of its own wheels).
+    #[test]
+    fn a_pair_on_its_barrier_keeps_it_while_their_wheels_ramp(
+        t1 in -3.2f64..3.2, t2 in -3.2f64..3.2, side in -3.2f64..3.2, slack in 0.0f64..1e-3,
+        w1 in wheels_strategy(), w2 in wheels_strategy(), dt_i in 0usize..3,
+    ) {
+        let dt = [0.001, 0.01, 0.05][dt_i];
+        let a = robot().a;
+        let reach = [w1, w2].map(|w| reach_of(&robot(), w, dt).total());
+        let first = Pose::new(0.0, 0.0, t1);
+        let other_point = Frame::new(first).offset_point(a) + crate::vec2::e(side) * (reach[0] + reach[1] + slack);
+        let axle = other_point - crate::vec2::e(t2) * a;
+        pair_case([first, Pose::new(axle.x, axle.y, t2)], [w1, w2], dt)?;
+    }
+}
+
+/// Two robots at `poses` whose wheels turn at `wheels` (their pair's barrier holding), each
+/// filtering a command straight at the other: after one period the barrier still holds, unless
+/// one of them braked.
+fn pair_case(poses: [Pose; 2], wheels: [WheelSpeeds; 2], dt: f64) -> Result<(), TestCaseError> {
+    let robot = robot();
+    let safety = SafetyParams::default();
+    let frames = poses.map(Frame::new);
+    let pts = frames.map(|f| f.offset_point(robot.a));
+    let reached = wheels.map(|w| reach_of(&robot, w, dt));
+    let reach = reached.map(|r| r.total());
+    let gap = (pts[1] - pts[0]).norm() - reach[0] - reach[1];
+    let empty = BoundarySet::empty(3.0);
+    let mut next = [Vec2::zeros(); 2];
+    let mut braked = false;
+    // Both robots see the same measured velocities (those of their wheels now).
+    let vel = [0, 1].map(|k| frames[k].offset_point_velocity(robot.a, twist_from_wheels(wheels[k], &robot)));
+    for k in 0..2 {
+        let other = [Neighbour { point: pts[1 - k], reach: reach[1 - k], velocity: vel[1 - k] }];
+        let limiter = DriveLimiter::with_wheels(wheels[k]);
+        // Nominal: straight at the other robot, fast.
+        let toward = pts[1 - k] - pts[k];
+        let nominal = limiter.limit(frames[k].twist_for_offset_velocity(robot.a, toward * 10.0), &robot, dt);
+        let fleet = SafetyInput {
+            fleet_reach: reach[0].max(reach[1]),
+            velocity: vel[k],
+            fleet_speed: vel[0].norm().max(vel[1].norm()),
+            ..input(&frames[k], &reached[k], &empty)
+        };
+        let (out, outcome) = filter(nominal, &limiter, &fleet, &other[..], &robot, &safety, dt);
+        braked |= outcome == SafetyOutcome::Braked;
+        next[k] = drive(poses[k], wheels[k], out.wheels, &robot, dt).0.offset_point(robot.a);
+    }
+    let gap1 = (next[1] - next[0]).norm() - reach[0] - reach[1];
+    // A braking robot leaves its half undone: the braking distances in the reaches cover
+    // that over the following periods (tested in closed loop), not within this one.
+    prop_assert!(braked || gap1 >= -1e-9, "gap {gap} -> {gap1}");
+    Ok(())
 }
 
 /// A robot ordered at full speed into a wall, at every rate, head-on or oblique, never touches
