@@ -83,7 +83,7 @@ pub enum Command {
         /// and draw random obstacles and goals around it.
         #[arg(long)]
         base: Option<PathBuf>,
-        /// Output directory: sweep.json, and failures/ (whose earlier sweep-*.toml are removed).
+        /// Output directory: sweep.json, failures/ and blocked/ (whose earlier sweep-*.toml are removed).
         #[arg(long, default_value = "sweep-out")]
         out: PathBuf,
         /// Worker threads (default: every available core).

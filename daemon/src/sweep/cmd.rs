@@ -10,7 +10,8 @@ use std::io::IsTerminal;
 use std::path::Path;
 use std::process::ExitCode;
 
-/// Runs a sweep with `options`, writes `out/sweep.json` (and `out/failures/`), prints the table.
+/// Runs a sweep with `options`, writes `out/sweep.json` (and `out/failures/`, `out/blocked/`),
+/// prints the table.
 /// Exit code: 0 without contacts, 1 with a contact or a scenario that did not run, 2 for a bad
 /// base configuration.
 pub fn run(options: &SweepOptions, out: &Path) -> Result<ExitCode> {
