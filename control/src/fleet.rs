@@ -96,6 +96,8 @@ struct Slot {
     params: Params,
     /// The parameter-only part of the robot's reach.
     reach: ReachModel,
+    /// Its vehicle lags its set-points (`params.vehicle` is not ideal).
+    lags: bool,
     automaton: Automaton,
     limiter: DriveLimiter,
     /// What the safety filter did to its last command.
@@ -148,6 +150,7 @@ impl FleetController {
             .map(|s| Slot {
                 params: s.params,
                 reach: ReachModel::new(&s.params.robot, &s.params.safety),
+                lags: !s.params.vehicle.is_ideal(),
                 automaton: match s.role {
                     RobotRole::Leader => Automaton::Leader(LeaderAutomaton::new()),
                     RobotRole::Follower { spec, leaders } => {
@@ -259,6 +262,7 @@ impl FleetController {
     pub fn set_params(&mut self, i: usize, params: Params) {
         self.slots[i].params = params;
         self.slots[i].reach = ReachModel::new(&params.robot, &params.safety);
+        self.slots[i].lags = !params.vehicle.is_ideal();
         self.any_filter = self.slots.iter().any(|s| s.params.safety.enabled);
     }
 
@@ -497,6 +501,7 @@ impl Slot {
                     frame,
                     reach: me.reach,
                     turn_drift: world.drift,
+                    lagging_ramp: self.lags.then(|| self.reach.ramp_drift(dt)),
                     velocity: me.velocity,
                     boundaries: &ob.boundaries,
                     fleet_reach: world.fleet_reach,

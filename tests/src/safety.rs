@@ -143,6 +143,7 @@ fn filter_and_crowded_fleet_tick_allocate_nothing() {
         frame: &frame,
         reach: 0.34,
         turn_drift: 0.0,
+        lagging_ramp: None,
         velocity: Vec2::zeros(),
         boundaries: &wall,
         fleet_reach: 0.35,

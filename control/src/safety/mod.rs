@@ -243,6 +243,13 @@ impl ReachModel {
         Reach { speed, braking, body: self.rest + drift, age, drift, turn_drift }
     }
 
+    /// The part of the drift that the ramp of the wheels makes in a period `dt`, bounded in
+    /// every direction (`|q'| dt^2 / 2`), m: what a vehicle that lags its set-points is held to.
+    #[inline]
+    pub fn ramp_drift(&self, dt: f64) -> f64 {
+        0.5 * dt * dt * self.max_accel
+    }
+
     /// The fastest wheel speed (rad/s) and P speed (m/s) reachable in one period.
     #[inline]
     fn reachable(&self, wheels: WheelSpeeds, dt: f64) -> (f64, f64) {
@@ -257,8 +264,7 @@ impl ReachModel {
     fn drift_at(&self, wheels: WheelSpeeds, speed: f64, dt: f64) -> (f64, f64) {
         let spread = (wheels.right - wheels.left).abs() + 2.0 * self.max_wheel_accel * dt;
         let turn = (self.turn_per_wheel * spread).min(self.max_turn);
-        let half_dt2 = 0.5 * dt * dt;
-        (half_dt2 * speed * turn, half_dt2 * self.max_accel)
+        (0.5 * dt * dt * speed * turn, self.ramp_drift(dt))
     }
 }
 
@@ -295,6 +301,11 @@ pub struct SafetyInput<'a> {
     pub reach: f64,
     /// Its [`Reach::turn_drift`] in this period, m.
     pub turn_drift: f64,
+    /// Its wheels follow the limiter's commands (an ideal vehicle: each command reached within
+    /// its period, along a straight ramp), so the filter takes the ramp into account exactly;
+    /// None for a vehicle that lags its set-points (`[vehicle]`): then the ramp is bounded by
+    /// this drift, m ([`Reach::drift`] less the turn's part), in every direction.
+    pub lagging_ramp: Option<f64>,
     /// The velocity of its P as last measured (what the others see of it), m/s.
     pub velocity: Vec2,
     /// The obstacle pieces its sensor reported, normals in the robot frame.
@@ -326,7 +337,13 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     let q_nom = point_velocity(frame, robot.a, nominal.twist);
     // P's velocity as the period starts: the last command's, which the wheels have reached
     // (the limiter keeps every step within what they reach in one period).
-    let q_last = point_velocity(frame, robot.a, twist_from_wheels(limiter.wheels(), robot));
+    // A vehicle that lags its set-points is not at its last command: its ramp is bounded by
+    // its drift in every direction instead (`last` stays zero, and the terms below vanish).
+    let q_last = match input.lagging_ramp {
+        None => point_velocity(frame, robot.a, twist_from_wheels(limiter.wheels(), robot)),
+        Some(_) => Vec2::zeros(),
+    };
+    let follows = input.lagging_ramp.is_none();
     let rate = (safety.gain * dt).min(1.0) / dt;
     let inv_rate = 1.0 / rate;
     let (c, s) = (frame.heading.x, frame.heading.y);
@@ -335,12 +352,12 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     // over the period lies between `(q_last + q) / 2` and `q`: a barrier `n . q <= b` holds
     // over the period when it holds for both, `n . q <= b - max(0, n . q_last - b)`. A robot
     // at rest is so held to its barrier only, not to a standing distance more.
-    let ramped = |n: Vec2, b: f64| b - (n.dot(&q_last) - b).max(0.0);
+    let ramped = |n: Vec2, b: f64| if follows { b - (n.dot(&q_last) - b).max(0.0) } else { b };
     // The arc of the turn makes P stray up to `turn_drift` from that line; asking `n . q dt
     // <= gamma_d D - turn_drift` keeps the barrier itself, not only the body inside it. That
     // is the barrier of a reach larger by `turn_drift / gamma_d` (a pair: each robot adds its
     // own twice, to its half).
-    let guard = input.turn_drift * inv_rate / dt;
+    let guard = (input.turn_drift + input.lagging_ramp.unwrap_or(0.0)) * inv_rate / dt;
     let reach = input.reach + guard;
     let pair_reach = input.reach + 2.0 * guard;
     let obstacle_plane = |b: &Boundary| {
@@ -363,8 +380,8 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     // and `h = |q - q_last| / 2`, `n . m + h <= b` gives both `n . q <= b` and `n . m <= b`:
     // each test below is the one without the ramp, for `m`, with `h` more taken off. (The
     // normals are unit vectors: the half-planes need no normalising for this test.)
-    let mean = 0.5 * (q_nom + q_last);
-    let half_step = 0.5 * (q_nom - q_last).norm();
+    let (mean, half_step) =
+        if follows { (0.5 * (q_nom + q_last), 0.5 * (q_nom - q_last).norm()) } else { (q_nom, 0.0) };
     let fast_cap = cap_obstacles - half_step;
     let mut safe = fast_cap >= 0.0
         && mean.norm_squared() <= fast_cap * fast_cap
@@ -416,6 +433,12 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     // Every direction held to `cap`, with the ramp (`|q| <= cap` and `|q + q_last| <= 2 cap`).
     let cap = cap_obstacles.min(cap_robots);
     let radius = (cap - (last_speed - cap).max(0.0)).clamp(0.0, robot.max_point_speed);
+    // The nominal command may be inside every half-plane although the fast path's sufficient
+    // test could not tell (a command that changes much within the period): then it passes bit
+    // for bit.
+    if q_nom.norm_squared() <= radius * radius && planes.as_slice().iter().all(|h| h.violation(q_nom) <= 0.0) {
+        return (nominal, SafetyOutcome::Nominal);
+    }
     match nearest_feasible(planes.as_slice(), radius, q_nom) {
         Some(q) => {
             let twist = frame.twist_for_offset_velocity(robot.a, q);

@@ -68,6 +68,7 @@ fn input<'a>(frame: &'a Frame, reach: &Reach, b: &'a BoundarySet) -> SafetyInput
         frame,
         reach: reach.total(),
         turn_drift: reach.turn_drift,
+        lagging_ramp: None,
         velocity: Vec2::zeros(),
         boundaries: b,
         fleet_reach: reach.total(),
@@ -349,4 +350,32 @@ fn boundary_set_keeps_the_nearest_sorted() {
 fn a_robot_on_its_barrier_does_not_cross_it_while_its_wheels_ramp() {
     let prev = WheelSpeeds { left: -2.92766138811402, right: 2.0022235534594324 };
     obstacle_case(809660, 2.6996399029579154, prev, Twist::ZERO, 0.01).unwrap();
+}
+
+/// Next to a wall, inside the distance that a bound on the ramp in every direction would
+/// keep, a robot at rest may drive along the wall when its wheels follow the limiter (their
+/// ramp is known), but is pushed away from it when its vehicle lags its set-points (the ramp
+/// bounded by the drift, as for every vehicle before the ramp was taken exactly).
+#[test]
+fn a_lagging_vehicle_keeps_the_ramp_drift_from_a_wall_a_following_one_need_not() {
+    let (robot, safety, dt) = (robot(), SafetyParams::default(), 0.05);
+    let frame = Frame::new(Pose::new(0.0, 0.0, 0.0));
+    let rest = WheelSpeeds::default();
+    let reach = reach_of(&robot, rest, dt);
+    let ramp = reach.drift - reach.turn_drift;
+    // The wall to the left (+y), 5 mm beyond the reach: less than ramp / gamma_d (22 mm).
+    assert!(0.005 < ramp / (safety.gain * dt));
+    let mut wall = BoundarySet::empty(3.0);
+    wall.offer(Boundary { distance: reach.total() + 0.005, normal: Vec2::new(0.0, 1.0) });
+    let limiter = DriveLimiter::with_wheels(rest);
+    let nominal = limiter.limit(Twist::new(0.05, 0.0), &robot, dt);
+    let run = |lagging_ramp| {
+        let input = SafetyInput { lagging_ramp, ..input(&frame, &reach, &wall) };
+        filter(nominal, &limiter, &input, &NOBODY[..], &robot, &safety, dt)
+    };
+    assert_eq!(run(None), (nominal, SafetyOutcome::Nominal));
+    let (lagging, outcome) = run(Some(ramp));
+    assert_eq!(outcome, SafetyOutcome::Modified);
+    let q = point_velocity(&frame, robot.a, lagging.twist);
+    assert!(q.y < 0.0, "not pushed from the wall: {q:?}");
 }
