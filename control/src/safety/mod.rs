@@ -20,9 +20,9 @@
 //! in `q`), and `turn_drift` ([`Reach::turn_drift`]) the most the arc of the turn makes P stray
 //! from that line, so that `D` stays non-negative at the next tick. An obstacle piece is convex
 //! (a circle, a polygon edge, a side of the map), so its tangent half-plane at the nearest
-//! point bounds it, and the condition keeps the true distance. A pair of robots splits the condition, each taking
-//! half (`n . q_i dt <= gamma_d D / 2`), so every robot's problem needs only its neighbours'
-//! positions and reaches.
+//! point bounds it, and the condition keeps the true distance. A pair of robots splits the
+//! condition, each taking half (`n . q_i dt <= gamma_d D / 2`), so every robot's problem needs
+//! only its neighbours' positions and reaches.
 //!
 //! The problem is the quadratic program of [`qp`]: the point nearest to the nominal `q` inside
 //! the barrier half-planes, the drive limits of this period (the wheel-speed limit and the
@@ -338,7 +338,8 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     // P's velocity as the period starts: the last command's, which the wheels have reached
     // (the limiter keeps every step within what they reach in one period).
     // A vehicle that lags its set-points is not at its last command: its ramp is bounded by
-    // its drift in every direction instead (`last` stays zero, and the terms below vanish).
+    // its drift in every direction instead (`q_last` stays zero and the ramp terms below are
+    // left out).
     let q_last = match input.lagging_ramp {
         None => point_velocity(frame, robot.a, twist_from_wheels(limiter.wheels(), robot)),
         Some(_) => Vec2::zeros(),

@@ -572,6 +572,10 @@ impl GoalServer {
                     if matches!(p.followup, Followup::Param(_)) {
                         self.params_staged = self.params.clone();
                     }
+                    // A refused mission drives nothing: a position target is planned again.
+                    if matches!(p.followup, Followup::Mission { .. }) {
+                        self.target_planned = None;
+                    }
                     tracing::warn!("the control loop refused a request: {}", why.as_str());
                     self.refused(p.answer, why.as_str());
                 }
@@ -845,8 +849,10 @@ impl GoalServer {
         }
         let goal = geo::from_local_ned(d.x as f64, d.y as f64);
         // A stream of set-points is one target that moves: the same point is not planned
-        // again, a moved one at most every REPLAN_INTERVAL (the newest wins).
-        if let Some((last, at)) = self.target_planned.filter(|_| self.mode == FleetMode::Guided) {
+        // again, a moved one at most every REPLAN_INTERVAL (the newest wins). The target is
+        // tracked from its plan on, also while the loop has yet to apply it (leaving GUIDED or
+        // a refusal forgets it).
+        if let Some((last, at)) = self.target_planned {
             if (goal - last).norm() < SAME_TARGET {
                 self.target_next = None;
                 return;
@@ -1047,6 +1053,11 @@ impl GoalServer {
         if mode != self.mode {
             self.mode = mode;
             tracing::info!(mode = mode.name(), "fleet mode");
+        }
+        // A position target is tracked only while GUIDED drives it.
+        if mode != FleetMode::Guided {
+            self.target_planned = None;
+            self.target_next = None;
         }
     }
 
