@@ -116,7 +116,7 @@ pub struct FleetController {
     /// Per robot: its offset point and reach this tick, for the safety filter (None: no state).
     reaches: Vec<Option<Neighbour>>,
     /// Per robot: its [`crate::safety::Reach::turn_drift`] this tick, m (with its reach).
-    drifts: Vec<f64>,
+    turn_drifts: Vec<f64>,
     /// Per robot: its measured pose with its heading this tick (None: no usable pose).
     frames: Vec<Option<Frame>>,
     /// Per robot: the pace it keeps this tick ([`crate::pace`]; 1 but for leaders whose
@@ -175,7 +175,7 @@ impl FleetController {
         let views = vec![None; slots.len()];
         let grid = NeighbourGrid::new(slots.len(), GRID_CELL);
         let reaches = vec![None; slots.len()];
-        let drifts = vec![0.0; slots.len()];
+        let turn_drifts = vec![0.0; slots.len()];
         let frames = vec![None; slots.len()];
         let paces = vec![1.0; slots.len()];
         let slot_errors = vec![0.0; slots.len()];
@@ -186,7 +186,7 @@ impl FleetController {
             leaders,
             views,
             reaches,
-            drifts,
+            turn_drifts,
             frames,
             paces,
             slot_errors,
@@ -331,7 +331,7 @@ impl FleetController {
                 let w = slot.limiter.wheels();
                 let age = if ob.unhealthy { f64::INFINITY } else { now - ob.stamp };
                 let parts = slot.reach.reach(w, age, dt);
-                self.drifts[i] = parts.turn_drift;
+                self.turn_drifts[i] = parts.turn_drift;
                 let reach = parts.total();
                 self.fleet_reach = self.fleet_reach.max(reach);
                 let a = slot.params.robot.a;
@@ -391,7 +391,7 @@ impl FleetController {
         let world = Surroundings::of(
             &self.grid,
             &self.frames,
-            (&self.reaches, &self.drifts),
+            (&self.reaches, &self.turn_drifts),
             &self.paces,
             (self.fleet_reach, self.fleet_speed),
             i,
@@ -403,7 +403,7 @@ impl FleetController {
     #[inline]
     fn world(&self, i: usize) -> Surroundings<'_> {
         let fleet = (self.fleet_reach, self.fleet_speed);
-        Surroundings::of(&self.grid, &self.frames, (&self.reaches, &self.drifts), &self.paces, fleet, i)
+        Surroundings::of(&self.grid, &self.frames, (&self.reaches, &self.turn_drifts), &self.paces, fleet, i)
     }
 
     /// What [`FleetController::step_robot`] would return now (with the leader views of the
@@ -424,7 +424,7 @@ struct Surroundings<'a> {
     frame: Option<Frame>,
     me: Option<Neighbour>,
     /// Its [`crate::safety::Reach::turn_drift`] this tick, m.
-    drift: f64,
+    turn_drift: f64,
     index: usize,
     fleet_reach: f64,
     fleet_speed: f64,
@@ -434,7 +434,7 @@ struct Surroundings<'a> {
 
 impl<'a> Surroundings<'a> {
     /// Robot `i`'s surroundings from the controller's per-tick data: `reaches` the robots'
-    /// points and reaches with their drifts, `fleet` the fleet's largest reach and speed.
+    /// points and reaches with their turn drifts, `fleet` the fleet's largest reach and speed.
     #[inline]
     fn of(
         grid: &'a NeighbourGrid,
@@ -444,8 +444,8 @@ impl<'a> Surroundings<'a> {
         fleet: (f64, f64),
         i: usize,
     ) -> Self {
-        let (me, drift, frame, pace) = (reaches.0[i], reaches.1[i], frames[i], paces[i]);
-        Self { grid, frame, me, drift, index: i, fleet_reach: fleet.0, fleet_speed: fleet.1, pace }
+        let (me, turn_drift, frame, pace) = (reaches.0[i], reaches.1[i], frames[i], paces[i]);
+        Self { grid, frame, me, turn_drift, index: i, fleet_reach: fleet.0, fleet_speed: fleet.1, pace }
     }
 }
 
@@ -500,7 +500,7 @@ impl Slot {
                     me: world.index,
                     frame,
                     reach: me.reach,
-                    turn_drift: world.drift,
+                    turn_drift: world.turn_drift,
                     lagging_ramp: self.lags.then(|| self.reach.ramp_drift(dt)),
                     velocity: me.velocity,
                     boundaries: &ob.boundaries,
