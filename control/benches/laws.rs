@@ -160,7 +160,7 @@ fn safety_filter(c: &mut Criterion) {
         reach: 0.35,
         // The drift only moves the half-planes' offsets; none keeps the QP's geometry here.
         turn_drift: 0.0,
-        lagging_ramp: None,
+        lagging: None,
         velocity: Vec2::zeros(),
         boundaries: &boundaries,
         fleet_reach: 0.35,

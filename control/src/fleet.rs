@@ -13,7 +13,7 @@ use crate::laws::obstacle::ObstacleObs;
 use crate::pace::pace;
 use crate::params::Params;
 use crate::safety::neighbours::NeighbourGrid;
-use crate::safety::{BoundarySet, Neighbour, ReachModel, SafetyInput, SafetyOutcome, filter};
+use crate::safety::{BoundarySet, Lagging, Neighbour, ReachModel, SafetyInput, SafetyOutcome, filter};
 use crate::vec2::Vec2;
 
 /// Side of the neighbour grid's cells, m: somewhat less than the distance within which another
@@ -91,13 +91,19 @@ enum Automaton {
     Follower { automaton: FollowerAutomaton, leaders: [Option<usize>; 2] },
 }
 
+/// The response time of a robot's vehicle when it lags its set-points (None: it follows them).
+fn lag_of(params: &Params) -> Option<f64> {
+    (!params.vehicle.is_ideal()).then(|| params.vehicle.response_time())
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Slot {
     params: Params,
     /// The parameter-only part of the robot's reach.
     reach: ReachModel,
-    /// Its vehicle lags its set-points (`params.vehicle` is not ideal).
-    lags: bool,
+    /// Its vehicle lags its set-points (`params.vehicle` is not ideal): its
+    /// [`crate::vehicle::VehicleModel::response_time`], s.
+    lag: Option<f64>,
     automaton: Automaton,
     limiter: DriveLimiter,
     /// What the safety filter did to its last command.
@@ -149,8 +155,8 @@ impl FleetController {
             .iter()
             .map(|s| Slot {
                 params: s.params,
-                reach: ReachModel::new(&s.params.robot, &s.params.safety),
-                lags: !s.params.vehicle.is_ideal(),
+                reach: ReachModel::new(&s.params.robot, &s.params.safety, &s.params.vehicle),
+                lag: lag_of(&s.params),
                 automaton: match s.role {
                     RobotRole::Leader => Automaton::Leader(LeaderAutomaton::new()),
                     RobotRole::Follower { spec, leaders } => {
@@ -261,8 +267,8 @@ impl FleetController {
     /// Replaces the parameters of robot `i` (validated by the caller).
     pub fn set_params(&mut self, i: usize, params: Params) {
         self.slots[i].params = params;
-        self.slots[i].reach = ReachModel::new(&params.robot, &params.safety);
-        self.slots[i].lags = !params.vehicle.is_ideal();
+        self.slots[i].reach = ReachModel::new(&params.robot, &params.safety, &params.vehicle);
+        self.slots[i].lag = lag_of(&params);
         self.any_filter = self.slots.iter().any(|s| s.params.safety.enabled);
     }
 
@@ -330,12 +336,15 @@ impl FleetController {
             self.reaches[i] = frame.filter(|_| self.any_filter).map(|frame| {
                 let w = slot.limiter.wheels();
                 let age = if ob.unhealthy { f64::INFINITY } else { now - ob.stamp };
-                let parts = slot.reach.reach(w, age, dt);
+                let a = slot.params.robot.a;
+                let velocity = frame.offset_point_velocity(a, ob.twist);
+                let parts = match slot.lag {
+                    None => slot.reach.reach(w, age, dt),
+                    Some(_) => slot.reach.reach_lagging(w, velocity.norm(), age, dt),
+                };
                 self.turn_drifts[i] = parts.turn_drift;
                 let reach = parts.total();
                 self.fleet_reach = self.fleet_reach.max(reach);
-                let a = slot.params.robot.a;
-                let velocity = frame.offset_point_velocity(a, ob.twist);
                 self.fleet_speed = self.fleet_speed.max(velocity.norm_squared());
                 Neighbour { point: frame.offset_point(a), reach, velocity }
             });
@@ -501,7 +510,7 @@ impl Slot {
                     frame,
                     reach: me.reach,
                     turn_drift: world.turn_drift,
-                    lagging_ramp: self.lags.then(|| self.reach.ramp_drift(dt)),
+                    lagging: self.lag.map(|response_time| Lagging { ramp: self.reach.ramp_drift(dt), response_time }),
                     velocity: me.velocity,
                     boundaries: &ob.boundaries,
                     fleet_reach: world.fleet_reach,

@@ -53,6 +53,17 @@ impl VehicleModel {
         if lag > 0.0 { 0.5 / lag } else { f64::INFINITY }
     }
 
+    /// How long this vehicle keeps moving after a stop command, as a multiple of its speed, s:
+    /// the transport delay plus the larger of the forward speed's time constant and the yaw
+    /// rate's `2 zeta T_w` (the area under a lag's decay from 1 to 0 is its time constant, and
+    /// `2 zeta / wn` for the second-order response). The safety filter holds such a vehicle
+    /// farther from its barriers by this time its measured approach speed; 0 for the ideal
+    /// vehicle.
+    pub fn response_time(&self) -> f64 {
+        let turn = 2.0 * self.turn_damping.max(0.0) * self.turn_time_constant;
+        self.delay + self.speed_time_constant.max(turn)
+    }
+
     /// The command a law's `twist` becomes so that this vehicle can follow it, for a robot whose
     /// offset point is `a` ahead of its axle and may move at most `max_point_speed`.
     ///
@@ -144,6 +155,42 @@ mod tests {
         assert_eq!(rover.followable(Twist::new(0.1, 1.0), 0.1, 0.4), Twist::new(0.1, 1.0));
         assert_eq!(rover.followable(Twist::new(0.0, 3.0), 0.1, 0.4).omega, 2.06);
         assert_eq!(rover.followable(Twist::new(0.0, -3.0), 0.1, 0.4).omega, -2.06);
+    }
+
+    #[test]
+    fn the_response_time_is_the_delay_and_the_slower_loop_s_decay_area() {
+        assert_eq!(VehicleModel::IDEAL.response_time(), 0.0);
+        let rover = VehicleModel {
+            delay: 0.05,
+            speed_time_constant: 0.6,
+            turn_time_constant: 0.12,
+            turn_damping: 0.6,
+            ..VehicleModel::IDEAL
+        };
+        assert!((rover.response_time() - 0.65).abs() < 1e-12);
+        let fast_speed = VehicleModel { speed_time_constant: 0.1, turn_time_constant: 0.2, turn_damping: 0.8, ..rover };
+        assert!((fast_speed.response_time() - (0.05 + 0.32)).abs() < 1e-12);
+    }
+
+    /// The distance a vehicle covers after its set-point drops from `v0` to 0, m.
+    fn coast(model: &VehicleModel, v0: f64) -> f64 {
+        let mut s = VehicleState { v: v0, ..VehicleState::default() };
+        let (mut d, mut t) = (v0 * model.delay, 0.0);
+        while t < 20.0 {
+            d += s.step(model, Twist::ZERO, H).v * H;
+            t += H;
+        }
+        d
+    }
+
+    #[test]
+    fn a_vehicle_coasts_at_most_its_response_time_its_speed_and_its_acceleration_cap_s_stop() {
+        let rover = VehicleModel { delay: 0.05, speed_time_constant: 0.6, max_accel: 1.0, ..VehicleModel::IDEAL };
+        for v0 in [0.1, 0.4, 1.0, 2.0] {
+            let bound = rover.response_time() * v0 + v0 * v0 / (2.0 * rover.max_accel);
+            let d = coast(&rover, v0);
+            assert!(d <= bound && d >= 0.9 * rover.response_time() * v0, "{v0}: {d} vs {bound}");
+        }
     }
 
     const H: f64 = 0.001;

@@ -4,6 +4,24 @@ use formation_config::{Config, HalConfig, Role, map::Obstacle};
 use formation_control::automaton::FormationSpec;
 use std::fmt::Write;
 
+/// What a validated configuration leaves to chance, one line each: a MAVLink robot without a
+/// `[vehicle]` model is taken to reach every command within one period, which no real rover
+/// does; its safety filter then leaves out how far it coasts after a stop command.
+pub fn warnings(cfg: &Config) -> Vec<String> {
+    cfg.robots
+        .iter()
+        .filter(|r| matches!(r.hal, HalConfig::Mavlink(_)) && r.params.vehicle.is_ideal())
+        .map(|r| {
+            format!(
+                "robot `{}` drives a MAVLink vehicle with the ideal vehicle model: the safety filter takes it to \
+                 reach each command within one period and leaves out how far it coasts after a stop; fit its \
+                 response (`formationd run --record-response`, `formationd identify`) and give it a [vehicle]",
+                r.id
+            )
+        })
+        .collect()
+}
+
 /// A short human-readable summary of a validated configuration.
 pub fn summary(cfg: &Config) -> String {
     let mut s = String::new();
@@ -81,4 +99,26 @@ pub fn summary(cfg: &Config) -> String {
     );
     let _ = write!(s, "goal server: {} (system id {})", cfg.goal_server.url, cfg.goal_server.system_id);
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_mavlink_robot_without_a_vehicle_model_is_warned_of() {
+        let rovers = formation_config::load_file(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/examples/ardupilot-rovers.toml"
+        )))
+        .unwrap();
+        assert!(warnings(&rovers).is_empty(), "{:?}", warnings(&rovers));
+        let mut ideal = rovers.clone();
+        ideal.robots[1].params.vehicle = formation_control::vehicle::VehicleModel::IDEAL;
+        let w = warnings(&ideal);
+        assert_eq!(w.len(), 1);
+        assert!(w[0].contains("`wing`") && w[0].contains("[vehicle]"), "{w:?}");
+        let demo = formation_config::embedded_default().unwrap();
+        assert!(warnings(&demo).is_empty(), "simulated robots are what their model says");
+    }
 }

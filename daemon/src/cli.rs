@@ -380,6 +380,9 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                     return not_startable(&e);
                 }
                 println!("{}", check_config::summary(&cfg));
+                for w in check_config::warnings(&cfg) {
+                    println!("warning: {w}");
+                }
                 Ok(ExitCode::SUCCESS)
             }
             Err(e) => bad_config(&e),

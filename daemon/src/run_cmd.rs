@@ -168,6 +168,9 @@ pub struct RunOutcome {
 /// Runs the control loop until a signal (or the demo's end).
 pub fn run(cfg: &Config, args: RunArgs) -> Result<RunOutcome> {
     let all: Vec<usize> = (0..cfg.robots.len()).collect();
+    for w in crate::check_config::warnings(cfg) {
+        tracing::warn!("{w}");
+    }
     let goals = crate::simulate::runner_subgoals(cfg).context("planning the mission")?;
     let term = termination_flag()?;
     let pid = std::process::id();

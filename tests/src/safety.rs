@@ -13,10 +13,17 @@ fn out_dir(name: &str) -> PathBuf {
 
 /// Runs `formationd sweep` and returns its `sweep.json`.
 fn sweep(seed: u64, count: usize, followers: &str, noise: &str) -> serde_json::Value {
+    sweep_with(seed, count, &["--followers", followers, "--noise", noise])
+}
+
+/// Runs `formationd sweep` with more arguments and returns its `sweep.json`.
+fn sweep_with(seed: u64, count: usize, args: &[&str]) -> serde_json::Value {
     let out = out_dir(&format!("sweep-{seed}"));
     let (c, s) = (count.to_string(), seed.to_string());
     let run = Command::new(formationd())
-        .args(["sweep", "--count", &c, "--seed", &s, "--followers", followers, "--noise", noise, "--out"])
+        .args(["sweep", "--count", &c, "--seed", &s])
+        .args(args)
+        .arg("--out")
         .arg(&out)
         .output()
         .expect("running formationd sweep");
@@ -70,6 +77,26 @@ fn sweep_mixed_laws_without_noise_is_safe() {
 #[test]
 fn sweep_mixed_laws_with_noise_is_safe() {
     assert_safe("mixed, noise", &sweep(104, 80, "mixed", "on"));
+}
+
+/// The demo fleet (a leader and three followers) on the ArduPilot example's vehicles, which lag
+/// their set-points (0.6 s speed lag, 50 ms delay): random obstacles and goals round it, with
+/// and without noise. Before the filter held lagging vehicles off by their response time, one
+/// of these 120 runs ended in a contact (a robot coasting into an obstacle), and 8 of 800 runs
+/// of seeds 1 and 2 (robots into each other, too).
+#[test]
+fn sweep_on_lagging_vehicles_is_safe() {
+    let dir = out_dir("lagging-base");
+    std::fs::create_dir_all(&dir).unwrap();
+    let examples = workspace().join("config/examples");
+    let demo = std::fs::read_to_string(examples.join("demo.toml")).unwrap();
+    let rovers = std::fs::read_to_string(examples.join("ardupilot-rovers.toml")).unwrap();
+    let start = rovers.find("[vehicle]").expect("the ArduPilot example has a [vehicle]");
+    let vehicle = &rovers[start..start + rovers[start..].find("\n\n").unwrap()];
+    let base = dir.join("lagging-demo.toml");
+    std::fs::write(&base, format!("{demo}\n{vehicle}\n")).unwrap();
+    let j = sweep_with(1, 120, &["--base", base.to_str().unwrap()]);
+    assert_safe("demo fleet on lagging vehicles", &j);
 }
 
 fn repro_dir() -> PathBuf {
@@ -143,7 +170,7 @@ fn filter_and_crowded_fleet_tick_allocate_nothing() {
         frame: &frame,
         reach: 0.34,
         turn_drift: 0.0,
-        lagging_ramp: None,
+        lagging: None,
         velocity: Vec2::zeros(),
         boundaries: &wall,
         fleet_reach: 0.35,

@@ -41,6 +41,7 @@ use crate::drive::{DriveCommand, DriveLimiter, WheelSpeeds, twist_from_wheels};
 use crate::kinematics::{Frame, Twist};
 use crate::params::{RobotParams, SafetyParams};
 use crate::vec2::Vec2;
+use crate::vehicle::VehicleModel;
 use neighbours::{NeighbourList, NeighbourSource};
 use qp::{HalfPlane, PlaneSet, nearest_feasible};
 
@@ -162,7 +163,8 @@ pub struct Neighbour {
 pub struct Reach {
     /// Fastest P speed reachable in this period, m/s.
     pub speed: f64,
-    /// Distance P covers while braking at the wheel-acceleration limit from that speed, m.
+    /// Distance P covers while braking from that speed at the wheel-acceleration limit, or at
+    /// the vehicle's own acceleration cap when that is lower, m.
     pub braking: f64,
     /// `R + a + margin` plus the one-period drift, m.
     pub body: f64,
@@ -180,7 +182,7 @@ impl Reach {
     /// The reach of a robot whose wheels last turned at `wheels`, with data `age` s old, for a
     /// period `dt`.
     pub fn new(robot: &RobotParams, safety: &SafetyParams, wheels: WheelSpeeds, age: f64, dt: f64) -> Self {
-        ReachModel::new(robot, safety).reach(wheels, age, dt)
+        ReachModel::new(robot, safety, &VehicleModel::IDEAL).reach(wheels, age, dt)
     }
 
     /// The whole reach, m.
@@ -198,6 +200,8 @@ pub struct ReachModel {
     max_wheel_speed: f64,
     max_wheel_accel: f64,
     inv_2_wheel_accel: f64,
+    /// `1 / (2 a_v)` for the vehicle's acceleration cap `a_v` (0 for none), s^2/m.
+    inv_2_vehicle_accel: f64,
     max_point_speed: f64,
     /// Fastest turn at full wheel speed, rad/s.
     max_turn: f64,
@@ -211,8 +215,8 @@ pub struct ReachModel {
 }
 
 impl ReachModel {
-    /// The model of a robot with these parameters.
-    pub fn new(robot: &RobotParams, safety: &SafetyParams) -> Self {
+    /// The model of a robot with these parameters, on this vehicle.
+    pub fn new(robot: &RobotParams, safety: &SafetyParams, vehicle: &VehicleModel) -> Self {
         let r = robot.wheel_radius;
         // |q| <= r m sqrt(1 + (2a/b)^2) for wheel speeds of at most m.
         let speed_per_wheel = r * (1.0 + (2.0 * robot.a / robot.track_width).powi(2)).sqrt();
@@ -221,6 +225,7 @@ impl ReachModel {
             max_wheel_speed: robot.max_wheel_speed,
             max_wheel_accel: robot.max_wheel_accel,
             inv_2_wheel_accel: 1.0 / (2.0 * robot.max_wheel_accel),
+            inv_2_vehicle_accel: if vehicle.max_accel.is_finite() { 0.5 / vehicle.max_accel } else { 0.0 },
             max_point_speed: robot.max_point_speed,
             max_turn: 2.0 * r * robot.max_wheel_speed / robot.track_width,
             turn_per_wheel: r / robot.track_width,
@@ -236,7 +241,24 @@ impl ReachModel {
     pub fn reach(&self, wheels: WheelSpeeds, age: f64, dt: f64) -> Reach {
         let (wheel, speed) = self.reachable(wheels, dt);
         // Braking scales both wheels down linearly: P's speed falls linearly to zero.
-        let braking = speed * wheel * self.inv_2_wheel_accel;
+        self.reach_with(speed, speed * wheel * self.inv_2_wheel_accel, wheels, age, dt)
+    }
+
+    /// The reach of a vehicle that lags its set-points, whose P was last measured moving at
+    /// `measured_speed` (m/s): it may be faster than its commands (slowing down behind them),
+    /// so it is taken at least that fast.
+    #[inline]
+    pub fn reach_lagging(&self, wheels: WheelSpeeds, measured_speed: f64, age: f64, dt: f64) -> Reach {
+        let (wheel, speed) = self.reachable(wheels, dt);
+        let speed = if measured_speed.is_finite() { speed.max(measured_speed) } else { self.max_point_speed };
+        // The wheels' braking, no faster than the vehicle's own cap allows.
+        let braking = (speed * wheel * self.inv_2_wheel_accel).max(speed * speed * self.inv_2_vehicle_accel);
+        self.reach_with(speed, braking, wheels, age, dt)
+    }
+
+    /// The reach of P at `speed` with this braking distance.
+    #[inline]
+    fn reach_with(&self, speed: f64, braking: f64, wheels: WheelSpeeds, age: f64, dt: f64) -> Reach {
         let (turn_drift, ramp_drift) = self.drift_at(wheels, speed, dt);
         let drift = turn_drift + ramp_drift;
         let age = speed * age.clamp(0.0, self.max_age);
@@ -301,11 +323,10 @@ pub struct SafetyInput<'a> {
     pub reach: f64,
     /// Its [`Reach::turn_drift`] in this period, m.
     pub turn_drift: f64,
-    /// Its wheels follow the limiter's commands (an ideal vehicle: each command reached within
-    /// its period, along a straight ramp), so the filter takes the ramp into account exactly;
-    /// None for a vehicle that lags its set-points (`[vehicle]`): then the ramp is bounded by
-    /// this drift, m ([`Reach::drift`] less the turn's part), in every direction.
-    pub lagging_ramp: Option<f64>,
+    /// None when its wheels follow the limiter's commands (an ideal vehicle: each command
+    /// reached within its period, along a straight ramp): the filter then takes the ramp into
+    /// account exactly. Some for a vehicle that lags its set-points (`[vehicle]`).
+    pub lagging: Option<Lagging>,
     /// The velocity of its P as last measured (what the others see of it), m/s.
     pub velocity: Vec2,
     /// The obstacle pieces its sensor reported, normals in the robot frame.
@@ -314,6 +335,19 @@ pub struct SafetyInput<'a> {
     pub fleet_reach: f64,
     /// The largest measured P speed of any robot of the fleet, m/s.
     pub fleet_speed: f64,
+}
+
+/// How the filter holds a vehicle that lags its set-points: it is not at its last command when
+/// a period starts, and it keeps moving after a stop command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lagging {
+    /// The ramp's drift, bounded in every direction ([`ReachModel::ramp_drift`]), m.
+    pub ramp: f64,
+    /// [`VehicleModel::response_time`], s: each barrier is held this long times the measured
+    /// approach speed farther off, as a barrier on `D - T max(0, n . v)` asks (with a first-order
+    /// response `v' = (u - v) / T`, `d/dt (D - T n . v) = -n . u`: the condition on the command
+    /// is the ideal vehicle's for the smaller barrier).
+    pub response_time: f64,
 }
 
 /// The filtered command of one robot and what the filter did.
@@ -332,6 +366,24 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     safety: &SafetyParams,
     dt: f64,
 ) -> (DriveCommand, SafetyOutcome) {
+    // Two copies: the ideal vehicle's carries none of the lagging vehicle's terms.
+    match input.lagging {
+        None => filter_as::<false, S>(nominal, limiter, input, others, robot, safety, dt),
+        Some(_) => filter_as::<true, S>(nominal, limiter, input, others, robot, safety, dt),
+    }
+}
+
+/// [`filter`] for a vehicle that follows its commands (`LAGS = false`, `input.lagging` None) or
+/// lags them (`LAGS = true`, `input.lagging` Some).
+fn filter_as<const LAGS: bool, S: NeighbourSource + ?Sized>(
+    nominal: DriveCommand,
+    limiter: &DriveLimiter,
+    input: &SafetyInput<'_>,
+    others: &S,
+    robot: &RobotParams,
+    safety: &SafetyParams,
+    dt: f64,
+) -> (DriveCommand, SafetyOutcome) {
     let frame = input.frame;
     let p = frame.offset_point(robot.a);
     let q_nom = point_velocity(frame, robot.a, nominal.twist);
@@ -340,11 +392,20 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     // A vehicle that lags its set-points is not at its last command: its ramp is bounded by
     // its drift in every direction instead (`q_last` stays zero and the ramp terms below are
     // left out).
-    let q_last = match input.lagging_ramp {
-        None => point_velocity(frame, robot.a, twist_from_wheels(limiter.wheels(), robot)),
-        Some(_) => Vec2::zeros(),
+    let q_last =
+        if LAGS { Vec2::zeros() } else { point_velocity(frame, robot.a, twist_from_wheels(limiter.wheels(), robot)) };
+    let follows = !LAGS;
+    // A lagging vehicle keeps moving for about `lag` times its speed after a stop command: a
+    // barrier with normal `n` is held `lag max(0, n . v)` farther off (v: P's measured
+    // velocity), at most `lag |v|` in any direction.
+    let (lag, ramp) = match input.lagging {
+        Some(l) if LAGS => (l.response_time, l.ramp),
+        _ => (0.0, 0.0),
     };
-    let follows = input.lagging_ramp.is_none();
+    let v_me = input.velocity;
+    // `x` less `k` coasts along `n` (the ideal vehicle's `x` as it is).
+    let coasted = |x: f64, n: Vec2, k: f64| if LAGS { x - k * lag * n.dot(&v_me).max(0.0) } else { x };
+    let coast_any = if LAGS { lag * v_me.norm() } else { 0.0 };
     let rate = (safety.gain * dt).min(1.0) / dt;
     let inv_rate = 1.0 / rate;
     let (c, s) = (frame.heading.x, frame.heading.y);
@@ -358,25 +419,30 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     // <= gamma_d D - turn_drift` keeps the barrier itself, not only the body inside it. That
     // is the barrier of a reach larger by `turn_drift / gamma_d` (a pair: each robot adds its
     // own twice, to its half).
-    let guard = (input.turn_drift + input.lagging_ramp.unwrap_or(0.0)) * inv_rate / dt;
+    let guard = if LAGS { (input.turn_drift + ramp) * inv_rate / dt } else { input.turn_drift * inv_rate / dt };
     let reach = input.reach + guard;
     let pair_reach = input.reach + 2.0 * guard;
     let obstacle_plane = |b: &Boundary| {
         let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
-        HalfPlane::new(n, ramped(n, rate * (b.distance - reach)))
+        HalfPlane::new(n, ramped(n, rate * coasted(b.distance - reach, n, 1.0)))
     };
     // Each robot of a pair takes half of the change that the pair's barrier asks of their
     // measured velocities (reciprocal, as ORCA splits it): `n . q_i <= rate D / 2 + n . (v_i +
     // v_j) / 2`. The two halves add up to `n . (q_i - q_j) <= rate D`; two robots that keep
-    // their distance (a column at one speed) are left alone.
+    // their distance (a column at one speed) are left alone. A lagging vehicle takes its own
+    // coast off its half in full (so the sum keeps both robots' coasts without knowing the
+    // other's vehicle).
     let robot_plane = |nb: &Neighbour, dist: f64| {
         // Coincident points: any direction is as good; this one is deterministic.
         let n = if dist > 1e-9 { (nb.point - p) / dist } else { Vec2::new(1.0, 0.0) };
         let shared = 0.5 * n.dot(&(input.velocity + nb.velocity));
-        HalfPlane::new(n, ramped(n, 0.5 * rate * (dist - pair_reach - nb.reach) + shared))
+        HalfPlane::new(n, ramped(n, 0.5 * rate * coasted(dist - pair_reach - nb.reach, n, 2.0) + shared))
     };
     // Pieces the sensor may have left out lie beyond its horizon (NaN counts as nothing known).
-    let cap_obstacles = rate * (input.boundaries.horizon().max(0.0) - reach);
+    let mut cap_obstacles = rate * (input.boundaries.horizon().max(0.0) - reach);
+    if LAGS {
+        cap_obstacles -= rate * coast_any;
+    }
     // The fast path: is the nominal command inside every barrier? With `m = (q_last + q) / 2`
     // and `h = |q - q_last| / 2`, `n . m + h <= b` gives both `n . q <= b` and `n . m <= b`:
     // each test below is the one without the ramp, for `m`, with `h` more taken off. (The
@@ -388,20 +454,28 @@ pub fn filter<S: NeighbourSource + ?Sized>(
         && mean.norm_squared() <= fast_cap * fast_cap
         && input.boundaries.as_slice().iter().all(|b| {
             let n = Vec2::new(c * b.normal.x - s * b.normal.y, s * b.normal.x + c * b.normal.y);
-            n.dot(&mean) + half_step <= rate * (b.distance - reach)
+            n.dot(&mean) + half_step <= rate * coasted(b.distance - reach, n, 1.0)
         });
     if safe {
         // The pairs' test for `m` with `2 h / rate` more reach: `n . m + h <= rate (|w| - rr) /
         // 2 + n . (v_i + v_j) / 2` is the test for `m` with `rr + 2 h / rate`.
         let fast_reach = pair_reach + 2.0 * half_step * inv_rate;
         // Only robots nearer than this can be in the way of the nominal command itself:
-        // `|2 m - v_i - v_j| <= |2 m - v_i| + fleet_speed`.
-        let near =
+        // `|2 m - v_i - v_j| <= |2 m - v_i| + fleet_speed` (and the coast, twice: it is off a
+        // half).
+        let mut near =
             fast_reach + input.fleet_reach + ((2.0 * mean - input.velocity).norm() + input.fleet_speed) * inv_rate;
+        if LAGS {
+            near += 2.0 * coast_any;
+        }
         others.for_each_within(input.me, p, near, |nb, d2| {
             let w = nb.point - p;
-            // n . m <= rate D / 2 + n . (v_i + v_j) / 2 times 2 |w|: `g <= rate (|w|^2 - rr |w|)`.
-            let g = w.dot(&(2.0 * mean - input.velocity - nb.velocity));
+            // n . m <= rate (D / 2 - coast) + n . (v_i + v_j) / 2 times 2 |w|: `g <= rate
+            // (|w|^2 - rr |w|)` (a coast of 0 but for a lagging vehicle).
+            let mut g = w.dot(&(2.0 * mean - input.velocity - nb.velocity));
+            if LAGS {
+                g += 2.0 * rate * lag * w.dot(&v_me).max(0.0);
+            }
             let rr = fast_reach + nb.reach;
             // rr |w| <= (rr^2 + |w|^2) / 2: a sufficient test without the root, then the exact one.
             safe &= d2 > 1e-18 && (g <= 0.5 * rate * (d2 - rr * rr) || g <= rate * (d2 - rr * d2.sqrt()));
@@ -415,7 +489,10 @@ pub fn filter<S: NeighbourSource + ?Sized>(
     let speeds = input.velocity.norm() + input.fleet_speed;
     let last_speed = q_last.norm();
     let top = robot.max_point_speed.max(last_speed);
-    let relevance = pair_reach + input.fleet_reach + (2.0 * top + speeds) * inv_rate;
+    let mut relevance = pair_reach + input.fleet_reach + (2.0 * top + speeds) * inv_rate;
+    if LAGS {
+        relevance += 2.0 * coast_any;
+    }
     let mut planes = PlaneSet::<MAX_PLANES>::new();
     for h in input.boundaries.as_slice().iter().filter_map(obstacle_plane) {
         planes.push(h);
@@ -429,7 +506,10 @@ pub fn filter<S: NeighbourSource + ?Sized>(
         }
     }
     // Robots beyond the horizon (left out of a full list) bound the speed.
-    let cap_robots = 0.5 * (rate * (horizon - pair_reach - input.fleet_reach) - speeds);
+    let mut cap_robots = 0.5 * (rate * (horizon - pair_reach - input.fleet_reach) - speeds);
+    if LAGS {
+        cap_robots -= rate * coast_any;
+    }
     push_drive_limits(&mut planes, frame, robot, limiter, dt);
     // Every direction held to `cap`, with the ramp (`|q| <= cap` and `|q + q_last| <= 2 cap`).
     let cap = cap_obstacles.min(cap_robots);

@@ -4,6 +4,7 @@ use super::*;
 use crate::drive::{WheelSpeeds, limit_wheel_accel, twist_from_wheels};
 use crate::kinematics::{Pose, integrate};
 use crate::test_support::{rng, uniform};
+use crate::vehicle::VehicleModel;
 use proptest::prelude::*;
 
 /// A convex obstacle piece of the test world.
@@ -68,7 +69,7 @@ fn input<'a>(frame: &'a Frame, reach: &Reach, b: &'a BoundarySet) -> SafetyInput
         frame,
         reach: reach.total(),
         turn_drift: reach.turn_drift,
-        lagging_ramp: None,
+        lagging: None,
         velocity: Vec2::zeros(),
         boundaries: b,
         fleet_reach: reach.total(),
@@ -369,13 +370,108 @@ fn a_lagging_vehicle_keeps_the_ramp_drift_from_a_wall_a_following_one_need_not()
     wall.offer(Boundary { distance: reach.total() + 0.005, normal: Vec2::new(0.0, 1.0) });
     let limiter = DriveLimiter::with_wheels(rest);
     let nominal = limiter.limit(Twist::new(0.05, 0.0), &robot, dt);
-    let run = |lagging_ramp| {
-        let input = SafetyInput { lagging_ramp, ..input(&frame, &reach, &wall) };
+    let run = |lagging| {
+        let input = SafetyInput { lagging, ..input(&frame, &reach, &wall) };
         filter(nominal, &limiter, &input, &NOBODY[..], &robot, &safety, dt)
     };
     assert_eq!(run(None), (nominal, SafetyOutcome::Nominal));
-    let (lagging, outcome) = run(Some(ramp));
+    let (lagging, outcome) = run(Some(Lagging { ramp, response_time: 0.65 }));
     assert_eq!(outcome, SafetyOutcome::Modified);
     let q = point_velocity(&frame, robot.a, lagging.twist);
     assert!(q.y < 0.0, "not pushed from the wall: {q:?}");
+}
+
+/// The ArduPilot example's vehicle (`config/examples/ardupilot-rovers.toml`): 50 ms of delay,
+/// a 0.6 s speed lag within 1 m/s^2, an underdamped 0.12 s turn-rate loop.
+const LAGGING_ROVER: VehicleModel = VehicleModel {
+    delay: 0.05,
+    speed_time_constant: 0.6,
+    turn_time_constant: 0.12,
+    turn_damping: 0.6,
+    max_turn_rate: 2.06,
+    max_accel: 1.0,
+    max_turn_accel: 3.0,
+};
+
+/// The closed loop of one robot on `vehicle` whose law asks `raw` all along, in front of a wall
+/// at `x = 2` (from 3.5 m, beyond the sensor's 3 m), the filter told `lagging` (None: the
+/// ideal vehicle's filter): the vehicle answers the delayed set-points in 1 ms steps. Returns
+/// the body's least clearance from the wall and P's distance to it at the end, m.
+fn lagging_run(vehicle: &VehicleModel, lagging: Option<f64>, heading: f64, raw: Twist, dt: f64) -> (f64, f64) {
+    let robot = robot();
+    let safety = SafetyParams::default();
+    let model = ReachModel::new(&robot, &safety, vehicle);
+    let wall = Piece::Segment { a: Vec2::new(2.0, -10.0), b: Vec2::new(2.0, 10.0) };
+    let mut pose = Pose::new(-1.5, 0.3, heading);
+    let mut limiter = DriveLimiter::new();
+    let mut state = crate::vehicle::VehicleState::default();
+    let h = 0.001;
+    let steps = (dt / h).round() as usize;
+    // Set-points in flight: (time it takes effect, twist).
+    let mut flight: std::collections::VecDeque<(f64, Twist)> = std::collections::VecDeque::new();
+    let mut applied = Twist::ZERO;
+    let (mut t, mut min_gap) = (0.0, f64::INFINITY);
+    for _ in 0..(25.0 / dt) as usize {
+        let frame = Frame::new(pose);
+        let p = frame.offset_point(robot.a);
+        let velocity = frame.offset_point_velocity(robot.a, Twist::new(state.v, state.omega));
+        let reach = match lagging {
+            Some(_) => model.reach_lagging(limiter.wheels(), velocity.norm(), 0.0, dt),
+            None => model.reach(limiter.wheels(), 0.0, dt),
+        };
+        let mut set = BoundarySet::empty(3.0);
+        if wall.distance(p) <= 3.0 {
+            set.offer(wall.boundary(p));
+        }
+        let set = set.rotated(crate::vec2::e(-pose.theta));
+        let input = SafetyInput {
+            lagging: lagging.map(|response_time| Lagging { ramp: model.ramp_drift(dt), response_time }),
+            velocity,
+            ..input(&frame, &reach, &set)
+        };
+        let wanted = vehicle.followable(raw, robot.a, robot.max_point_speed);
+        let nominal = limiter.limit(wanted, &robot, dt);
+        let (out, _) = filter(nominal, &limiter, &input, &NOBODY[..], &robot, &safety, dt);
+        limiter.commit(&out);
+        flight.push_back((t + vehicle.delay, out.twist));
+        for _ in 0..steps {
+            while flight.front().is_some_and(|&(at, _)| at <= t + 1e-9) {
+                applied = flight.pop_front().unwrap().1;
+            }
+            let twist = state.step(vehicle, applied, h);
+            pose = integrate(&pose, twist, h);
+            t += h;
+            min_gap = min_gap.min(2.0 - pose.x - robot.radius);
+        }
+    }
+    (min_gap, 2.0 - pose.offset_point(robot.a).x)
+}
+
+/// A vehicle that lags its set-points (0.65 s of response time), ordered at full speed into a
+/// wall forward, obliquely and in reverse (turning, too), never touches it and ends near it, at
+/// 50 and 20 Hz: its filter holds every barrier farther off by the response time times the
+/// measured approach speed. Without that, the same filter lets it coast into the wall in
+/// reverse (checked below, so that the case is one the lag decides): backing up, its axle
+/// leads and the disc round P has no slack behind the body.
+#[test]
+fn a_lagging_vehicle_ordered_into_a_wall_stops_short() {
+    let lag = LAGGING_ROVER.response_time();
+    let pi = std::f64::consts::PI;
+    for dt in [0.02, 0.05] {
+        for (heading, raw) in [
+            (0.0, Twist::new(2.0, 0.0)),
+            (0.4, Twist::new(2.0, 0.0)),
+            (pi, Twist::new(-2.0, 0.0)),
+            (2.8, Twist::new(-2.0, 0.0)),
+            (pi, Twist::new(-2.0, -1.0)),
+            (1.6, Twist::new(-2.0, 1.0)),
+        ] {
+            let (min_gap, end) = lagging_run(&LAGGING_ROVER, Some(lag), heading, raw, dt);
+            assert!(min_gap > 0.0, "dt {dt}, heading {heading}, {raw:?}: body reached the wall ({min_gap})");
+            // It stands within 30 cm of its reach (R + a + margin = 0.33 m), or slides along.
+            assert!(end < 0.65, "dt {dt}, heading {heading}, {raw:?}: held {end} m off the wall");
+        }
+        let (unaware, _) = lagging_run(&LAGGING_ROVER, Some(0.0), pi, Twist::new(-2.0, 0.0), dt);
+        assert!(unaware < 0.0, "dt {dt}: without the response time the rover stops short too ({unaware})");
+    }
 }
