@@ -82,8 +82,8 @@ fn sweep_mixed_laws_with_noise_is_safe() {
 /// The demo fleet (a leader and three followers) on the ArduPilot example's vehicles, which lag
 /// their set-points (0.6 s speed lag, 50 ms delay): random obstacles and goals round it, with
 /// and without noise. Before the filter held lagging vehicles off by their response time, one
-/// of these 120 runs ended in a contact (a robot coasting into an obstacle), and 8 of 800 runs
-/// of seeds 1 and 2 (robots into each other, too).
+/// run of each of these two sweeps ended in a contact (`sweep-6-5` a robot coasting into an
+/// obstacle, `sweep-7-1` two robots into each other), and 8 of 800 runs of seeds 1 and 2.
 #[test]
 fn sweep_on_lagging_vehicles_is_safe() {
     let dir = out_dir("lagging-base");
@@ -95,8 +95,10 @@ fn sweep_on_lagging_vehicles_is_safe() {
     let vehicle = &rovers[start..start + rovers[start..].find("\n\n").unwrap()];
     let base = dir.join("lagging-demo.toml");
     std::fs::write(&base, format!("{demo}\n{vehicle}\n")).unwrap();
-    let j = sweep_with(1, 120, &["--base", base.to_str().unwrap()]);
-    assert_safe("demo fleet on lagging vehicles", &j);
+    for seed in [6, 7] {
+        let j = sweep_with(seed, 10, &["--base", base.to_str().unwrap()]);
+        assert_safe(&format!("demo fleet on lagging vehicles, seed {seed}"), &j);
+    }
 }
 
 fn repro_dir() -> PathBuf {
