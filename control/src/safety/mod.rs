@@ -346,7 +346,8 @@ pub struct Lagging {
     /// [`VehicleModel::response_time`], s: each barrier is held this long times the measured
     /// approach speed farther off, as a barrier on `D - T max(0, n . v)` asks (with a first-order
     /// response `v' = (u - v) / T`, `d/dt (D - T n . v) = -n . u`: the condition on the command
-    /// is the ideal vehicle's for the smaller barrier).
+    /// is the ideal vehicle's for the smaller barrier). Without a finite measured velocity
+    /// the coast is unknown and the robot brakes.
     pub response_time: f64,
 }
 
@@ -403,6 +404,10 @@ fn filter_as<const LAGS: bool, S: NeighbourSource + ?Sized>(
         _ => (0.0, 0.0),
     };
     let v_me = input.velocity;
+    if LAGS && !(v_me.x.is_finite() && v_me.y.is_finite()) {
+        // How far it coasts is unknown: stop.
+        return (limiter.limit(Twist::ZERO, robot, dt), SafetyOutcome::Braked);
+    }
     // `x` less `k` coasts along `n` (the ideal vehicle's `x` as it is).
     let coasted = |x: f64, n: Vec2, k: f64| if LAGS { x - k * lag * n.dot(&v_me).max(0.0) } else { x };
     let coast_any = if LAGS { lag * v_me.norm() } else { 0.0 };

@@ -381,6 +381,25 @@ fn a_lagging_vehicle_keeps_the_ramp_drift_from_a_wall_a_following_one_need_not()
     assert!(q.y < 0.0, "not pushed from the wall: {q:?}");
 }
 
+/// A lagging vehicle whose measured velocity is not a number brakes: how far it would coast is
+/// unknown.
+#[test]
+fn a_lagging_vehicle_without_a_measured_velocity_brakes() {
+    let (robot, safety, dt) = (robot(), SafetyParams::default(), 0.05);
+    let frame = Frame::new(Pose::new(0.0, 0.0, 0.0));
+    let wheels = WheelSpeeds { left: 4.0, right: 4.0 };
+    let reach = reach_of(&robot, wheels, dt);
+    let empty = BoundarySet::empty(3.0);
+    let limiter = DriveLimiter::with_wheels(wheels);
+    let nominal = limiter.limit(Twist::new(0.2, 0.0), &robot, dt);
+    let lagging = Some(Lagging { ramp: reach.drift - reach.turn_drift, response_time: 0.65 });
+    let input = SafetyInput { lagging, velocity: Vec2::new(f64::NAN, 0.0), ..input(&frame, &reach, &empty) };
+    let out = filter(nominal, &limiter, &input, &NOBODY[..], &robot, &safety, dt);
+    assert_eq!(out, (limiter.limit(Twist::ZERO, &robot, dt), SafetyOutcome::Braked));
+    let known = SafetyInput { velocity: Vec2::new(0.2, 0.0), ..input };
+    assert_eq!(filter(nominal, &limiter, &known, &NOBODY[..], &robot, &safety, dt), (nominal, SafetyOutcome::Nominal));
+}
+
 /// The ArduPilot example's vehicle (`config/examples/ardupilot-rovers.toml`): 50 ms of delay,
 /// a 0.6 s speed lag within 1 m/s^2, an underdamped 0.12 s turn-rate loop.
 const LAGGING_ROVER: VehicleModel = VehicleModel {
