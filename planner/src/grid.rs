@@ -70,14 +70,17 @@ impl Grid {
         (self.nx, self.ny)
     }
 
+    /// Column of `x`, clamped into the grid. The conversion truncates towards zero and takes
+    /// NaN and negatives to 0, which is the floor clamped at 0 without a call to `floor` (the
+    /// baseline x86-64 target has no rounding instruction: that call was 7 % of a 1000-obstacle
+    /// build).
     fn ix(&self, x: f64) -> usize {
-        let f = ((x - self.origin.x) / self.cell).floor();
-        if f.is_nan() || f < 0.0 { 0 } else { (f as usize).min(self.nx - 1) }
+        (((x - self.origin.x) / self.cell) as usize).min(self.nx - 1)
     }
 
+    /// Row of `y`, clamped into the grid (see [`Grid::ix`]).
     fn iy(&self, y: f64) -> usize {
-        let f = ((y - self.origin.y) / self.cell).floor();
-        if f.is_nan() || f < 0.0 { 0 } else { (f as usize).min(self.ny - 1) }
+        (((y - self.origin.y) / self.cell) as usize).min(self.ny - 1)
     }
 
     /// Cell of a point (clamped into the grid).
@@ -180,5 +183,27 @@ mod tests {
         seen.sort();
         seen.dedup();
         assert_eq!(seen, vec![0, 2]);
+    }
+
+    #[test]
+    fn cells_are_the_clamped_floor_of_the_coordinates() {
+        let g = Grid::build(Vec2::new(-2.0, 3.0), Vec2::new(8.0, 13.0), 1.0, &[]);
+        for x in
+            [-1e300, -3.0, -2.5, -2.0 - 1e-12, -2.0, -1.5, -1e-12, 0.0, 0.999_999, 1.0, 5.5, 7.999, 8.0, 9.0, 1e300]
+        {
+            let floor = ((x + 2.0) / 1.0_f64).floor().clamp(0.0, 9.0) as usize;
+            assert_eq!(g.cell_of(Vec2::new(x, 3.0)).0, floor, "x = {x}");
+            assert_eq!(
+                g.cell_of(Vec2::new(-2.0, x + 5.0)).1,
+                ((x + 2.0).floor().clamp(0.0, 9.0)) as usize,
+                "y = {}",
+                x + 5.0
+            );
+        }
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let (ix, iy) = g.cell_of(Vec2::new(bad, bad));
+            assert!(ix <= 9 && iy <= 9, "{bad}: ({ix}, {iy})");
+        }
+        assert_eq!(g.cell_of(Vec2::new(f64::INFINITY, f64::NEG_INFINITY)), (9, 0));
     }
 }

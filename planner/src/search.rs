@@ -172,10 +172,11 @@ impl Roadmap {
     }
 
     /// Straight-line distance to the goal in µm, rounded down with a little slack for rounding:
-    /// never above the remaining cost, so A* stays optimal.
+    /// never above the remaining cost, so A* stays optimal. (The conversion of a non-negative
+    /// number truncates: the floor, without a call to `floor`.)
     fn heuristic(&self, q: &Query, n: u32) -> u64 {
         let d = (self.position(q, n) - q.goal).norm() * COST_SCALE;
-        ((d * (1.0 - 1e-9)).floor() as u64).min(MAX_HEURISTIC)
+        ((d * (1.0 - 1e-9)) as u64).min(MAX_HEURISTIC)
     }
 
     fn found(&self, q: &Query, ids: Vec<u32>, cost: u64) -> Found {
