@@ -1,4 +1,4 @@
-//! A visibility-graph search over the corner points, for maps with few of them.
+//! A visibility-graph search over the corner points, for maps with up to a few thousand.
 //!
 //! The any-angle search ([`crate::anyangle`]) may only take as a parent the parent of the node
 //! it expands from, so it can miss a corridor whose shortest path turns at corner points its
@@ -9,46 +9,72 @@
 //! an edge. The corner points lie on polygons circumscribed about the arcs that shortest paths
 //! follow round the obstacles grown by the clearance, so this graph holds a path in the
 //! shortest path's corridor, whatever the roadmap's shape.
+//!
+//! It is also what keeps the length from growing as the clearance shrinks: on random fields
+//! of 30 to 300 obstacles at clearances 1.3 m down to 0.2 m, no step grew with it, while the
+//! any-angle searches alone grew by up to 0.6 % (they can settle in another corridor).
 
 use crate::roadmap::Roadmap;
 use formation_control::vec2::Vec2;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-/// Most corner points for which a plan also searches their visibility graph (A* relaxes up to
-/// this many edges per expansion, each tested for a clear segment only when it would improve a
-/// path shorter than the bound): about 50 random obstacles, where it costs about 0.1 ms; 100
-/// have about 700 points, and their query keeps within its 0.5 ms without it.
-pub(crate) const MAX_VISIBILITY_POINTS: usize = 400;
+/// Most corner points for which a plan also searches their visibility graph: about 350
+/// random obstacles. A* relaxes up to this many edges per expansion, each tested for a clear
+/// segment only when it would improve a path shorter than the bound. Measured (single plans,
+/// release build): 0.1 ms more at 100 obstacles (699 points), 9 ms more at 300 (1952 points);
+/// 1000 obstacles (5566 points) would need about 310 000 line-of-sight tests, 130 ms.
+pub(crate) const MAX_VISIBILITY_POINTS: usize = 2500;
+
+/// Most line-of-sight tests of one visibility search (about 40 ms): beyond them it gives up and
+/// the plan keeps the any-angle searches' path, so that a map whose corner points all lie in
+/// the search's ellipse (a maze, a long detour) cannot make a query slow.
+pub(crate) const MAX_VISIBILITY_CHECKS: usize = 100_000;
 
 impl Roadmap {
     /// The shortest path from `start` to `goal` in the visibility graph of the corner points,
     /// if it is shorter than `bound` (m); None when the map has more than
-    /// [`MAX_VISIBILITY_POINTS`] corner points or no such path exists. Every segment of the path
-    /// has been tested at the roadmap's clearance.
+    /// [`MAX_VISIBILITY_POINTS`] corner points, when no such path exists, or when the search
+    /// would take more than [`MAX_VISIBILITY_CHECKS`] line-of-sight tests. Every segment of the
+    /// path has been tested at the roadmap's clearance.
+    ///
+    /// Only the corner points inside the ellipse `|start - p| + |p - goal| < bound` can lie on
+    /// such a path (a path through `p` is at least that long), so the search runs over them
+    /// alone: the same path as over all of them, at a fraction of the cost when the bound is
+    /// near the straight line.
     pub(crate) fn search_visibility(&self, start: Vec2, goal: Vec2, bound: f64) -> Option<Vec<Vec2>> {
-        let points = &self.corners.points;
-        let n = points.len();
-        if n > MAX_VISIBILITY_POINTS {
+        self.search_visibility_within(start, goal, bound, MAX_VISIBILITY_CHECKS)
+    }
+
+    /// [`Roadmap::search_visibility`] with at most `max_checks` line-of-sight tests.
+    fn search_visibility_within(&self, start: Vec2, goal: Vec2, bound: f64, max_checks: usize) -> Option<Vec<Vec2>> {
+        let all = &self.corners.points;
+        if all.len() > MAX_VISIBILITY_POINTS {
             return None;
         }
-        // Ids: the corner points, then the start (n) and the goal (n + 1).
+        // The nodes: the corner points in the ellipse, then the start and the goal; with each
+        // its distance to the goal (the heuristic).
+        let mut points: Vec<(Vec2, f64)> = all
+            .iter()
+            .filter_map(|&p| {
+                let to_goal = (p - goal).norm();
+                ((p - start).norm() + to_goal < bound).then_some((p, to_goal))
+            })
+            .collect();
+        let n = points.len();
+        points.push((start, (start - goal).norm()));
+        points.push((goal, 0.0));
         let (s, t) = (n, n + 1);
-        let at = |i: usize| match i {
-            _ if i < n => points[i],
-            _ if i == s => start,
-            _ => goal,
-        };
-        let h = |i: usize| (at(i) - goal).norm();
         let mut g = vec![f64::INFINITY; n + 2];
         let mut parent = vec![usize::MAX; n + 2];
         let mut closed = vec![false; n + 2];
         let mut open = BinaryHeap::new();
+        let mut checks = 0usize;
         g[s] = 0.0;
         // Non-negative f64 order as their bit patterns.
-        open.push(Reverse((h(s).to_bits(), s)));
+        open.push(Reverse((points[s].1.to_bits(), s)));
         while let Some(Reverse((key, u))) = open.pop() {
-            if closed[u] || (g[u] + h(u)).to_bits() != key {
+            if closed[u] || (g[u] + points[u].1).to_bits() != key {
                 continue;
             }
             if u == t {
@@ -56,26 +82,80 @@ impl Roadmap {
                 let mut k = t;
                 while k != s {
                     k = parent[k];
-                    path.push(at(k));
+                    path.push(points[k].0);
                 }
                 path.reverse();
                 return Some(path);
             }
             closed[u] = true;
-            let pu = at(u);
+            let pu = points[u].0;
             for v in 0..n + 2 {
                 if closed[v] || v == s {
                     continue;
                 }
-                let gv = g[u] + (at(v) - pu).norm();
-                if gv >= g[v] || gv + h(v) >= bound || !self.segment_is_clear(pu, at(v)) {
+                let (pv, hv) = points[v];
+                let gv = g[u] + (pv - pu).norm();
+                if gv >= g[v] || gv + hv >= bound {
+                    continue;
+                }
+                checks += 1;
+                if checks > max_checks {
+                    return None;
+                }
+                if !self.segment_is_clear(pu, pv) {
                     continue;
                 }
                 g[v] = gv;
                 parent[v] = u;
-                open.push(Reverse(((gv + h(v)).to_bits(), v)));
+                open.push(Reverse(((gv + hv).to_bits(), v)));
             }
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::RoadmapConfig;
+    use formation_config::map::{Bounds, Map, Obstacle};
+
+    /// A wall across the middle with a door at its north end: the shortest path turns twice at
+    /// the door's corner points.
+    fn wall_map() -> Map {
+        let wall = |x0: f64, y0: f64, x1: f64, y1: f64| Obstacle::Polygon {
+            vertices: vec![Vec2::new(x0, y0), Vec2::new(x1, y0), Vec2::new(x1, y1), Vec2::new(x0, y1)],
+        };
+        Map {
+            bounds: Bounds { min: Vec2::new(0.0, 0.0), max: Vec2::new(20.0, 10.0) },
+            obstacles: vec![wall(9.5, 0.0, 10.5, 7.0), Obstacle::Circle { center: Vec2::new(5.0, 8.5), radius: 0.5 }],
+        }
+    }
+
+    #[test]
+    fn the_search_goes_through_the_door_and_gives_up_beyond_its_budget() {
+        let cfg = RoadmapConfig { clearance: 0.5, ..RoadmapConfig::default() };
+        let roadmap = Roadmap::build(&wall_map(), &cfg).unwrap();
+        let (start, goal) = (Vec2::new(2.0, 2.0), Vec2::new(18.0, 2.0));
+        let path = roadmap.search_visibility(start, goal, f64::INFINITY).expect("a path through the door");
+        assert_eq!((path[0], *path.last().unwrap()), (start, goal));
+        // Over the wall's top (7 m) with the clearance, every segment clear.
+        assert!(path.iter().any(|p| p.y > 7.5), "{path:?}");
+        assert!(path.windows(2).all(|w| roadmap.segment_is_clear(w[0], w[1])));
+        let length: f64 = path.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+        // Longer than the path over the wall's bare top corners (no path is shorter); at most
+        // the path through the points 0.5 m above them (one that keeps the clearance) and what
+        // the corner points add over the arcs: 2 r tan(d/2) - r d = 2.2 cm for each of the four
+        // pieces of d = 45 degrees round the two corners.
+        let over_corners = 2.0 * (Vec2::new(9.5, 7.0) - start).norm() + 1.0;
+        let above_corners = 2.0 * (Vec2::new(9.5, 7.5) - start).norm() + 1.0;
+        let excess = 4.0 * 0.5 * (2.0 * (std::f64::consts::PI / 8.0).tan() - std::f64::consts::PI / 4.0);
+        assert!(length > over_corners && length <= above_corners + excess, "{length}: {over_corners}, {above_corners}");
+        // Nothing shorter than a bound below any path, and nothing within a budget of one
+        // line-of-sight test.
+        assert!(roadmap.search_visibility(start, goal, over_corners).is_none());
+        assert!(roadmap.search_visibility_within(start, goal, f64::INFINITY, 1).is_none());
+        // The plan still finds its way with the any-angle searches alone.
+        assert!(roadmap.plan(start, goal).is_ok());
     }
 }

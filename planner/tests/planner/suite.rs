@@ -142,42 +142,44 @@ fn on_every_map_of_the_suite_the_planner_is_within_2_percent_of_the_shortest() {
     assert!(misses.is_empty(), "more than 2 % longer than the shortest: {misses:?}");
 }
 
-/// Length against clearance on the suite's maps (but the largest two, for time), from 0.2 m up
-/// in steps of 0.1 m until no path is left. The exact shortest never grows as the clearance
-/// shrinks. The planner's does not on the maze, the narrow gap, the spiral and the
-/// serpentines; on random fields it can, by at most what separates it from the shortest (it
-/// may choose another corridor at the smaller clearance): under 1 %.
+/// Length against clearance on the suite's maps (but the 1000-obstacle field, for time), from
+/// 0.2 m up in steps of 0.1 m until no path is left. The exact shortest never grows as the
+/// clearance shrinks, nor does the planner's: on maps of at most
+/// `MAX_VISIBILITY_POINTS` (2500) corner points, as all of these have, a plan also searches
+/// the visibility graph of the corner points, and that choice of corridor does not change
+/// with the clearance as the any-angle searches' can (they alone grew by up to 0.3 % on the
+/// 100-obstacle field of seed 5).
 #[test]
-fn the_length_does_not_grow_as_the_clearance_shrinks_beyond_the_planners_tolerance() {
-    let mut worst_field: f64 = 0.0;
-    for case in cases().into_iter().filter(|c| c.map.obstacles.len() <= 100) {
-        let structured = !case.name.contains("obstacles");
+fn the_length_does_not_grow_as_the_clearance_shrinks() {
+    for case in cases().into_iter().filter(|c| c.map.obstacles.len() <= 300) {
         let mut longer: Option<f64> = None;
         let mut worst: f64 = 0.0;
         // From the largest clearance down.
-        let lengths: Vec<f64> = (0..12)
+        let plans: Vec<(f64, usize)> = (0..12)
             .map(|k| 0.2 + 0.1 * k as f64)
             .map_while(|c| {
                 let cfg = RoadmapConfig { clearance: c, ..RoadmapConfig::default() };
-                Roadmap::build(&case.map, &cfg).unwrap().plan(case.start, case.goal).ok().map(|p| p.length_m)
+                let roadmap = Roadmap::build(&case.map, &cfg).unwrap();
+                roadmap.plan(case.start, case.goal).ok().map(|p| (p.length_m, roadmap.stats().corners))
             })
             .collect();
-        assert!(lengths.len() >= 4, "{}: a path at 0.2 to 0.5 m at least", case.name);
+        assert!(plans.len() >= 4, "{}: a path at 0.2 to 0.5 m at least", case.name);
+        let corners = plans.iter().map(|p| p.1).max().unwrap_or(0);
+        assert!(corners <= 2500, "{}: {corners} corner points, beyond the visibility search", case.name);
+        let lengths: Vec<f64> = plans.iter().map(|p| p.0).collect();
         for &l in lengths.iter().rev() {
             if let Some(prev) = longer {
                 worst = worst.max(l / prev - 1.0);
             }
             longer = Some(l);
         }
-        eprintln!("{:>24}: worst growth {worst:.2e} over {} clearances", case.name, lengths.len());
-        if structured {
-            assert!(worst <= 1e-12, "{}: the length grew by {worst} as the clearance shrank: {lengths:?}", case.name);
-        } else {
-            worst_field = worst_field.max(worst);
-        }
+        eprintln!(
+            "{:>24}: worst growth {worst:.2e} over {} clearances, {corners} corner points",
+            case.name,
+            lengths.len()
+        );
+        assert!(worst <= 1e-12, "{}: the length grew by {worst} as the clearance shrank: {lengths:?}", case.name);
     }
-    eprintln!("random fields: worst growth {worst_field:.2e}");
-    assert!(worst_field < 0.01, "{worst_field}");
 }
 
 /// A site of three obstacles whose shortest path passes north of the disc at (22.5, 12.2): the
