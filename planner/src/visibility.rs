@@ -23,7 +23,7 @@ use std::collections::BinaryHeap;
 /// random obstacles. A* relaxes up to this many edges per expansion, each tested for a clear
 /// segment only when it would improve a path shorter than the bound. Measured (single plans,
 /// release build): 0.1 ms more at 100 obstacles (699 points), 9 ms more at 300 (1952 points);
-/// 1000 obstacles (5566 points) would need about 310 000 line-of-sight tests, 130 ms.
+/// 1000 obstacles (5566 points) would need about 310 000 line-of-sight tests, 140 to 160 ms.
 pub(crate) const MAX_VISIBILITY_POINTS: usize = 2500;
 
 /// Most line-of-sight tests of one visibility search (about 40 ms): beyond them it gives up and
