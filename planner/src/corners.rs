@@ -38,11 +38,51 @@ const STANDOFF: f64 = 1e-6;
 /// Smallest standoff, m.
 const MIN_STANDOFF: f64 = 1e-7;
 
+/// The cone of directions from a corner point that run into the disc it was placed round: the
+/// point lies outside the disc (of radius `c` round a polygon's vertex, or the grown disc), on
+/// the two tangents to it at the ends of its piece of arc, and every ray from the point strictly
+/// between those tangents enters the disc.
+///
+/// A shortest path among obstacles made of such pieces bends at a corner point only along a line
+/// that supports the cone there (the cone lies on one side of it): the tangent-graph condition.
+/// The segments along the circumscribed polygon, from one corner point to the next of its arc,
+/// run along the tangents themselves and support both cones.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Wedge {
+    /// Unit direction along the tangent at the piece's first end (toward its touching point).
+    first: Vec2,
+    /// Unit direction along the tangent at the piece's last end (toward its touching point).
+    last: Vec2,
+}
+
+/// Relative slack of [`Wedge::supports`]: a line along a tangent itself, as from one corner
+/// point to the next of its arc, reads as supporting whatever the rounding of its direction.
+const SUPPORT_SLACK: f64 = 1e-9;
+
+impl Wedge {
+    /// The cone of the piece of arc from direction `e1` to direction `e2` (unit vectors from the
+    /// centre, `e2` counter-clockwise of `e1` by less than pi).
+    fn between(e1: Vec2, e2: Vec2) -> Wedge {
+        Wedge { first: Vec2::new(e1.y, -e1.x), last: Vec2::new(-e2.y, e2.x) }
+    }
+
+    /// True when the line through the corner point with direction `w` supports the cone: both of
+    /// its tangents lie on one side of the line (or on it, within [`SUPPORT_SLACK`]).
+    #[inline]
+    pub(crate) fn supports(&self, w: Vec2) -> bool {
+        let (a, b) = (w.x * self.first.y - w.y * self.first.x, w.x * self.last.y - w.y * self.last.x);
+        let slack = SUPPORT_SLACK * (w.x.abs() + w.y.abs());
+        (a >= -slack && b >= -slack) || (a <= slack && b <= slack)
+    }
+}
+
 /// The corner points of a map and their links, built with the roadmap.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Corners {
     /// The points, each with at least the clearance.
     pub points: Vec<Vec2>,
+    /// The cone of each point (same order as `points`).
+    pub wedges: Vec<Wedge>,
     /// `links[links_start[k]..links_start[k + 1]]`: the roadmap nodes near point `k`, and its
     /// neighbours on the same arc (as corner ids: node count plus the point's index).
     links_start: Vec<u32>,
@@ -69,35 +109,51 @@ fn unit(a: f64) -> Vec2 {
     Vec2::new(a.cos(), a.sin())
 }
 
+/// Corner points with their cones, in the order they were placed.
+#[derive(Debug, Default)]
+struct Placed {
+    points: Vec<Vec2>,
+    wedges: Vec<Wedge>,
+}
+
 /// Pushes the vertices of the polygon circumscribed about the arc of radius `r` round `center`
-/// from angle `from` through `sweep` (> 0), in pieces of at most [`MAX_PIECE`], standing off by
-/// `standoff`; returns how many.
-fn arc_points(out: &mut Vec<Vec2>, center: Vec2, r: f64, from: f64, sweep: f64, pieces: usize, standoff: f64) -> usize {
+/// from angle `from` through `sweep` (> 0), in `pieces` equal pieces, standing off by
+/// `standoff`, with their cones. The directions of the pieces' ends and middles are rotated on
+/// from the first (two sines and cosines per arc rather than per point; a rounding error of a
+/// few 1e-16 per piece).
+fn arc_points(out: &mut Placed, center: Vec2, r: f64, from: f64, sweep: f64, pieces: usize, standoff: f64) {
     let d = sweep / pieces as f64;
     let radius = (r + standoff) / (0.5 * d).cos();
-    for j in 0..pieces {
-        out.push(center + unit(from + (j as f64 + 0.5) * d) * radius);
+    let half = unit(0.5 * d);
+    let rotate = |v: Vec2| Vec2::new(v.x * half.x - v.y * half.y, v.x * half.y + v.y * half.x);
+    // The direction of the current piece's first end.
+    let mut end = unit(from);
+    for _ in 0..pieces {
+        let middle = rotate(end);
+        let next = rotate(middle);
+        out.points.push(center + middle * radius);
+        out.wedges.push(Wedge::between(end, next));
+        end = next;
     }
-    pieces
 }
 
 /// Every corner point of `map` at clearance `c`, with the runs of points that follow one arc (so
 /// that consecutive points of a run are neighbours), the last run closed (a disc) or not.
-fn points(map: &Map, c: f64) -> (Vec<Vec2>, Vec<(usize, usize, bool)>) {
+fn points(map: &Map, c: f64) -> (Placed, Vec<(usize, usize, bool)>) {
     let standoff = (c * STANDOFF).max(MIN_STANDOFF);
-    let mut out = Vec::new();
+    let mut out = Placed::default();
     let mut runs = Vec::new();
     for o in &map.obstacles {
         match o {
             Obstacle::Circle { center, radius } => {
-                let start = out.len();
+                let start = out.points.len();
                 arc_points(&mut out, *center, radius + c, 0.0, TAU, DISC_POINTS, standoff);
-                runs.push((start, out.len(), true));
+                runs.push((start, out.points.len(), true));
             }
             Obstacle::Polygon { vertices } => {
                 let s = orientation(vertices);
                 let n = vertices.len();
-                let start = out.len();
+                let start = out.points.len();
                 for i in 0..n {
                     let (prev, v, next) = (vertices[(i + n - 1) % n], vertices[i], vertices[(i + 1) % n]);
                     let (d1, d2) = (v - prev, next - v);
@@ -118,7 +174,7 @@ fn points(map: &Map, c: f64) -> (Vec<Vec2>, Vec<(usize, usize, bool)>) {
                     let first = if s > 0.0 { from } else { from - sweep };
                     arc_points(&mut out, v, c, first, sweep, pieces, standoff);
                 }
-                runs.push((start, out.len(), true));
+                runs.push((start, out.points.len(), true));
             }
         }
     }
@@ -133,12 +189,13 @@ impl Corners {
         let (all, runs) = points(map, c);
         let n_nodes = nodes.len() as u32;
         // Kept points get consecutive ids.
-        let mut id = vec![u32::MAX; all.len()];
-        let mut points = Vec::new();
-        for (k, p) in all.iter().enumerate() {
+        let mut id = vec![u32::MAX; all.points.len()];
+        let (mut points, mut wedges) = (Vec::new(), Vec::new());
+        for (k, (p, w)) in all.points.iter().zip(&all.wedges).enumerate() {
             if index.segment_is_clear(*p, *p, c) {
                 id[k] = points.len() as u32;
                 points.push(*p);
+                wedges.push(*w);
             }
         }
         // (corner index, linked id) and (node, corner id) pairs, then one array each.
@@ -178,7 +235,7 @@ impl Corners {
         }
         let (links_start, links) = compress(points.len(), &links);
         let (of_node_start, of_node) = compress(nodes.len(), &of_node);
-        Corners { points, links_start, links, of_node_start, of_node }
+        Corners { points, wedges, links_start, links, of_node_start, of_node }
     }
 
     /// The ids linked to corner `k` (its index among the points).
@@ -281,7 +338,8 @@ mod tests {
             vec![Vec2::new(5.0, 5.0), Vec2::new(7.0, 5.0), Vec2::new(7.0, 7.0), Vec2::new(5.0, 7.0)],
             vec![Vec2::new(5.0, 5.0), Vec2::new(5.0, 7.0), Vec2::new(7.0, 7.0), Vec2::new(7.0, 5.0)],
         ] {
-            let (pts, runs) = points(&map(vec![Obstacle::Polygon { vertices: vertices.clone() }]), 0.5);
+            let (placed, runs) = points(&map(vec![Obstacle::Polygon { vertices: vertices.clone() }]), 0.5);
+            let pts = placed.points;
             assert_eq!(pts.len(), 8, "{pts:?}");
             assert_eq!(runs, vec![(0, 8, true)]);
             let radius = 0.5 / (PI / 8.0).cos();
@@ -296,10 +354,67 @@ mod tests {
         }
     }
 
+    /// Distance from `center` to the line through `p` along `w`.
+    fn line_distance(center: Vec2, p: Vec2, w: Vec2) -> f64 {
+        let d = center - p;
+        (d.x * w.y - d.y * w.x).abs() / w.norm()
+    }
+
+    #[test]
+    fn a_line_supports_a_points_cone_exactly_when_it_misses_the_disc_it_stands_round() {
+        // A disc and a triangle's sharp vertex (one piece of arc) and a square's (two pieces).
+        let disc = Obstacle::Circle { center: Vec2::new(10.0, 10.0), radius: 1.0 };
+        let triangle = vec![Vec2::new(2.0, 2.0), Vec2::new(8.0, 3.0), Vec2::new(2.5, 4.0)];
+        let square = vec![Vec2::new(12.0, 2.0), Vec2::new(15.0, 2.0), Vec2::new(15.0, 5.0), Vec2::new(12.0, 5.0)];
+        let c = 0.5;
+        let m = map(vec![
+            disc,
+            Obstacle::Polygon { vertices: triangle.clone() },
+            Obstacle::Polygon { vertices: square.clone() },
+        ]);
+        let (placed, runs) = points(&m, c);
+        let standoff = (c * STANDOFF).max(MIN_STANDOFF);
+        // The disc each point stands round: its own for the disc's points, its vertex's for the
+        // polygons' (the one it is nearest).
+        let round = |k: usize, p: Vec2| -> (Vec2, f64) {
+            if k < runs[0].1 {
+                (Vec2::new(10.0, 10.0), 1.0 + c + standoff)
+            } else {
+                let v =
+                    triangle.iter().chain(&square).copied().min_by(|a, b| (*a - p).norm().total_cmp(&(*b - p).norm()));
+                (v.unwrap(), c + standoff)
+            }
+        };
+        let mut counts = [0usize; 2];
+        for (k, (p, wedge)) in placed.points.iter().zip(&placed.wedges).enumerate() {
+            let (center, r) = round(k, *p);
+            for j in 0..720 {
+                let a = j as f64 * PI / 360.0 + 1e-3;
+                let w = unit(a) * (0.5 + j as f64 * 0.01);
+                let gap = line_distance(center, *p, w) - r;
+                if gap.abs() < 1e-7 {
+                    continue;
+                }
+                assert_eq!(wedge.supports(w), gap > 0.0, "point {k} at {p:?}, direction {a}: gap {gap}");
+                counts[wedge.supports(w) as usize] += 1;
+            }
+        }
+        assert!(counts[0] > 0 && counts[1] > 0, "{counts:?}");
+        // The segments from one point to the next of its run follow the circumscribed polygon:
+        // tangent at both ends, in both directions, despite rounding.
+        for &(start, end, _) in &runs {
+            for k in start..end {
+                let next = if k + 1 < end { k + 1 } else { start };
+                let w = placed.points[next] - placed.points[k];
+                assert!(placed.wedges[k].supports(w) && placed.wedges[next].supports(-w), "{k} -> {next}");
+            }
+        }
+    }
+
     #[test]
     fn a_disc_has_eight_points_and_a_concave_vertex_none() {
         let disc = Obstacle::Circle { center: Vec2::new(10.0, 10.0), radius: 1.0 };
-        let (pts, _) = points(&map(vec![disc]), 0.5);
+        let pts = points(&map(vec![disc]), 0.5).0.points;
         assert_eq!(pts.len(), DISC_POINTS);
         let r = 1.5 / (PI / 8.0).cos();
         assert!(pts.iter().all(|p| ((*p - Vec2::new(10.0, 10.0)).norm() - r).abs() < 1e-5));
@@ -313,7 +428,7 @@ mod tests {
             Vec2::new(4.0, 8.0),
             Vec2::new(2.0, 8.0),
         ];
-        let (pts, _) = points(&map(vec![Obstacle::Polygon { vertices: l }]), 0.5);
+        let pts = points(&map(vec![Obstacle::Polygon { vertices: l }]), 0.5).0.points;
         assert_eq!(pts.len(), 10);
         assert!(pts.iter().all(|p| (*p - Vec2::new(4.0, 4.0)).norm() > 0.5), "nothing at the concave vertex");
     }

@@ -73,8 +73,8 @@ impl Roadmap {
     /// shortest paths turn. It runs from the start, then from the goal for a path shorter than
     /// the first (the search fixes a node's parent when it first expands it, so the two
     /// directions can choose different corridors); both are shortened and the shorter is kept.
-    /// On a map of at most 2500 corner points, A* over
-    /// their complete visibility graph adds a third candidate ([`crate::visibility`]).
+    /// On a map of at most 10 000 corner points, A* over
+    /// their tangent visibility graph adds a third candidate ([`crate::visibility`]).
     /// With a weight, A* finds the roadmap's least weighted cost.
     /// Line-of-sight shortcutting (at the same clearance) leaves the turning points, each turn
     /// slides back along the path to the earliest point that still sees its neighbours, and

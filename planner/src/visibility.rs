@@ -1,42 +1,52 @@
-//! A visibility-graph search over the corner points, for maps with up to a few thousand.
+//! A visibility-graph search over the corner points, for maps with up to about ten thousand.
 //!
 //! The any-angle search ([`crate::anyangle`]) may only take as a parent the parent of the node
 //! it expands from, so it can miss a corridor whose shortest path turns at corner points its
 //! parents' chain never sees (measured: a 3-obstacle site whose path went round the wrong side
 //! of a disc, 1.9 % longer than the shortest). Where the map has at most
-//! [`MAX_VISIBILITY_POINTS`] corner points, a plan also runs A* over the complete visibility graph
-//! of start, goal and corner points: every pair joined by a segment that keeps the clearance is
-//! an edge. The corner points lie on polygons circumscribed about the arcs that shortest paths
-//! follow round the obstacles grown by the clearance, so this graph holds a path in the
-//! shortest path's corridor, whatever the roadmap's shape.
+//! [`MAX_VISIBILITY_POINTS`] corner points, a plan also runs A* over the tangent visibility
+//! graph of start, goal and corner points: every pair joined by a segment that keeps the
+//! clearance and supports the cones of its corner points ([`crate::corners::Wedge`]) is an edge.
+//! The corner points lie on polygons circumscribed about the arcs that shortest paths follow
+//! round the obstacles grown by the clearance, so this graph holds a path in the shortest
+//! path's corridor, whatever the roadmap's shape; and a shortest path among those polygons
+//! bends only along such tangent segments, so the others need no line-of-sight test (at 1000
+//! random obstacles: 15 000 to 30 000 tests per query instead of about 310 000).
 //!
 //! It is also what keeps the length from growing as the clearance shrinks: on random fields
-//! of 30 to 300 obstacles at clearances 1.3 m down to 0.2 m, no step grew with it, while the
+//! of 30 to 1500 obstacles at clearances 1.3 m down to 0.2 m, no step grew with it, while the
 //! any-angle searches alone grew by up to 0.6 % (they can settle in another corridor).
 
+use crate::corners::Wedge;
 use crate::roadmap::Roadmap;
 use formation_control::vec2::Vec2;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-/// Most corner points for which a plan also searches their visibility graph: about 350
-/// random obstacles. A* relaxes up to this many edges per expansion, each tested for a clear
-/// segment only when it would improve a path shorter than the bound. Measured (single plans,
-/// release build): 0.1 ms more at 100 obstacles (699 points), 9 ms more at 300 (1952 points);
-/// 1000 obstacles (5566 points) would need about 310 000 line-of-sight tests, 140 to 160 ms.
-pub(crate) const MAX_VISIBILITY_POINTS: usize = 2500;
+/// Most corner points for which a plan also searches their visibility graph: about 2000
+/// random obstacles of the bench's kind. Measured (single plans, release build, random fields
+/// of 100 m x 100 m): 1 to 2 ms a plan at 300 obstacles (about 1900 points), 12 to 41 ms at
+/// 1000 (5566), 108 ms at 2000 (9602).
+pub(crate) const MAX_VISIBILITY_POINTS: usize = 10_000;
 
-/// Most line-of-sight tests of one visibility search (about 40 ms): beyond them it gives up and
-/// the plan keeps the any-angle searches' path, so that a map whose corner points all lie in
-/// the search's ellipse (a maze, a long detour) cannot make a query slow.
+/// Most line-of-sight tests of one visibility search (about 0.1 s at 2000 obstacles): beyond
+/// them it gives up and the plan keeps the any-angle searches' path, so that a map whose
+/// corner points all lie in the search's ellipse (a maze, a long detour) cannot make a query
+/// slow.
 pub(crate) const MAX_VISIBILITY_CHECKS: usize = 100_000;
+
+/// Most candidate edges one visibility search looks at (each expansion looks at every open
+/// point of the ellipse; a few nanoseconds each, most of them rejected by the cones alone):
+/// the same guard for the pairs that need no line-of-sight test.
+pub(crate) const MAX_VISIBILITY_PAIRS: usize = 10_000_000;
 
 impl Roadmap {
     /// The shortest path from `start` to `goal` in the visibility graph of the corner points,
     /// if it is shorter than `bound` (m); None when the map has more than
     /// [`MAX_VISIBILITY_POINTS`] corner points, when no such path exists, or when the search
-    /// would take more than [`MAX_VISIBILITY_CHECKS`] line-of-sight tests. Every segment of the
-    /// path has been tested at the roadmap's clearance.
+    /// would take more than [`MAX_VISIBILITY_CHECKS`] line-of-sight tests or look at more than
+    /// [`MAX_VISIBILITY_PAIRS`] candidate edges. Every segment of the path has been tested at
+    /// the roadmap's clearance.
     ///
     /// Only the corner points inside the ellipse `|start - p| + |p - goal| < bound` can lie on
     /// such a path (a path through `p` is at least that long), so the search runs over them
@@ -53,23 +63,27 @@ impl Roadmap {
             return None;
         }
         // The nodes: the corner points in the ellipse, then the start and the goal; with each
-        // its distance to the goal (the heuristic).
-        let mut points: Vec<(Vec2, f64)> = all
-            .iter()
-            .filter_map(|&p| {
-                let to_goal = (p - goal).norm();
-                ((p - start).norm() + to_goal < bound).then_some((p, to_goal))
-            })
-            .collect();
+        // its distance to the goal (the heuristic) and its cone (none for the start and goal).
+        let mut points: Vec<(Vec2, f64)> = Vec::new();
+        let mut wedges: Vec<Option<Wedge>> = Vec::new();
+        for (&p, &w) in all.iter().zip(&self.corners.wedges) {
+            let to_goal = (p - goal).norm();
+            if (p - start).norm() + to_goal < bound {
+                points.push((p, to_goal));
+                wedges.push(Some(w));
+            }
+        }
         let n = points.len();
         points.push((start, (start - goal).norm()));
         points.push((goal, 0.0));
+        wedges.extend([None, None]);
         let (s, t) = (n, n + 1);
         let mut g = vec![f64::INFINITY; n + 2];
         let mut parent = vec![usize::MAX; n + 2];
         let mut closed = vec![false; n + 2];
         let mut open = BinaryHeap::new();
         let mut checks = 0usize;
+        let mut pairs = 0usize;
         g[s] = 0.0;
         // Non-negative f64 order as their bit patterns.
         open.push(Reverse((points[s].1.to_bits(), s)));
@@ -88,13 +102,23 @@ impl Roadmap {
                 return Some(path);
             }
             closed[u] = true;
-            let pu = points[u].0;
+            let (pu, wu) = (points[u].0, wedges[u]);
+            pairs += n + 2;
+            if pairs > MAX_VISIBILITY_PAIRS {
+                return None;
+            }
             for v in 0..n + 2 {
                 if closed[v] || v == s {
                     continue;
                 }
                 let (pv, hv) = points[v];
-                let gv = g[u] + (pv - pu).norm();
+                // Only tangent segments: a shortest path bends at a corner point along a line
+                // that supports its cone, and leaves the start or reaches the goal anyhow.
+                let dir = pv - pu;
+                if wu.is_some_and(|w| !w.supports(dir)) || wedges[v].is_some_and(|w| !w.supports(dir)) {
+                    continue;
+                }
+                let gv = g[u] + dir.norm();
                 if gv >= g[v] || gv + hv >= bound {
                     continue;
                 }

@@ -142,16 +142,16 @@ fn on_every_map_of_the_suite_the_planner_is_within_2_percent_of_the_shortest() {
     assert!(misses.is_empty(), "more than 2 % longer than the shortest: {misses:?}");
 }
 
-/// Length against clearance on the suite's maps (but the 1000-obstacle field, for time), from
-/// 0.2 m up in steps of 0.1 m until no path is left. The exact shortest never grows as the
-/// clearance shrinks, nor does the planner's: on maps of at most
-/// `MAX_VISIBILITY_POINTS` (2500) corner points, as all of these have, a plan also searches
-/// the visibility graph of the corner points, and that choice of corridor does not change
-/// with the clearance as the any-angle searches' can (they alone grew by up to 0.3 % on the
-/// 100-obstacle field of seed 5).
+/// Length against clearance on every map of the suite, from 0.2 m up in steps of 0.1 m until
+/// no path is left. The exact shortest never grows as the clearance shrinks, nor does the
+/// planner's: on maps of at most `MAX_VISIBILITY_POINTS` (10 000) corner points, as all of
+/// these have, a plan also searches the tangent visibility graph of the corner points, and
+/// that choice of corridor does not change with the clearance as the any-angle searches' can
+/// (they alone grew by up to 0.3 % on the 100-obstacle field of seed 5, and by up to 0.23 % on
+/// 600- and 1000-obstacle fields while the search stopped at 2500 points).
 #[test]
 fn the_length_does_not_grow_as_the_clearance_shrinks() {
-    for case in cases().into_iter().filter(|c| c.map.obstacles.len() <= 300) {
+    for case in cases() {
         let mut longer: Option<f64> = None;
         let mut worst: f64 = 0.0;
         // From the largest clearance down.
@@ -165,7 +165,7 @@ fn the_length_does_not_grow_as_the_clearance_shrinks() {
             .collect();
         assert!(plans.len() >= 4, "{}: a path at 0.2 to 0.5 m at least", case.name);
         let corners = plans.iter().map(|p| p.1).max().unwrap_or(0);
-        assert!(corners <= 2500, "{}: {corners} corner points, beyond the visibility search", case.name);
+        assert!(corners <= 10_000, "{}: {corners} corner points, beyond the visibility search", case.name);
         let lengths: Vec<f64> = plans.iter().map(|p| p.0).collect();
         for &l in lengths.iter().rev() {
             if let Some(prev) = longer {
