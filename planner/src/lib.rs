@@ -4,7 +4,7 @@
 //! from start to goal, and the sub-goals along it that the leader drives through.
 //!
 //! * [`Roadmap::build`] (once per map and clearance) samples every obstacle boundary and the
-//!   bounds' sides, triangulates the samples (spade's exact Delaunay) and keeps the dual Voronoi
+//!   bounds' sides, triangulates the samples (delaunator's Delaunay) and keeps the dual Voronoi
 //!   edges, except those between two consecutive samples of one boundary (which only cut across
 //!   that boundary piece): what is left traces the generalized Voronoi diagram, the points
 //!   equidistant from the two nearest boundaries, which keeps the largest clearance. Every
@@ -19,7 +19,7 @@
 //!   left are the [`Plan::subgoals`].
 //!
 //! Why sampled boundaries and not an exact segment Voronoi diagram (boostvoronoi) or a grid:
-//! spade's Delaunay triangulation is exact and robust, circles need no special case, and the
+//! a Delaunay triangulation of points is fast and robust, circles need no special case, and the
 //! sampling error only moves the edges (by at most `h^2 / (8 w)` in a passage of width `w` for a
 //! spacing `h`), never the safety, since each kept edge's clearance is computed exactly from the
 //! true boundaries; a brushfire grid would tie both the accuracy and the cost to a resolution.

@@ -70,8 +70,10 @@ fn unit_hash(chain: u64, j: u64) -> f64 {
 /// `[-SHIFT / 2, SHIFT / 2)` of the spacing and a depth in `[0, DEPTH)` of the spacing.
 ///
 /// Evenly spaced samples on straight edges are collinear and those on parallel walls or on a
-/// circle cocircular; each such triple or quadruple sends spade's exact predicates to their slow
-/// adaptive path (a 2.5x slower triangulation). Moving the samples a little along the boundary
+/// circle cocircular; the Delaunay triangulation of such points is not unique, and the
+/// in-circle test of a floating-point triangulator decides each such quadruple by its rounding
+/// (spade's exact predicates took their 2.5x slower adaptive path on them). Moving the samples a
+/// little along the boundary
 /// and a few tens of micrometres *into* the obstacle breaks the symmetry, keeps the builds
 /// reproducible, and keeps every sample inside its (closed) obstacle, so that the distance to a
 /// sample still bounds the distance to the obstacle from above.

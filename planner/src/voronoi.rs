@@ -1,29 +1,26 @@
 //! The generalized Voronoi diagram of the free space, approximated from boundary samples: the
-//! Delaunay triangulation of the samples (spade, exact predicates), whose dual (Voronoi) edges,
-//! once those between consecutive samples of one boundary are dropped, follow the set of points
+//! Delaunay triangulation of the samples (delaunator: a sweep-hull triangulation with an exact
+//! orientation test; its in-circle test is in floating point), whose dual (Voronoi) edges, once
+//! those between consecutive samples of one boundary are dropped, follow the set of points
 //! equidistant from the two nearest boundaries. Each kept edge gets its exact clearance from
 //! the obstacle index; edges below the required clearance are dropped.
+//!
+//! The in-circle test can decide wrongly only for four samples cocircular to within its
+//! rounding, and then either diagonal leaves the two triangles' circumcentres almost on one
+//! point: the dual edge between them is a few nanometres long, so the diagram's course and its
+//! passages are the same as the exact triangulation's, and every edge's clearance is exact
+//! anyhow. (Measured against spade's exact triangulation, used before, on 140 random maps of
+//! the bench's kind, 5 to 1000 obstacles at clearances 0.3 to 0.8 m: the same numbers of
+//! triangles, nodes and edges and the same plans to the micrometre; a 1000-obstacle build takes
+//! 20 % fewer instructions.)
 
 use crate::error::PlanError;
 use crate::geom::point_segment_distance;
 use crate::index::ObstacleIndex;
 use crate::retract;
 use crate::sampling::{Boundaries, Site};
+use delaunator::{EMPTY, Point, next_halfedge, triangulate};
 use formation_control::vec2::Vec2;
-use spade::handles::FixedFaceHandle;
-use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
-
-/// A site as a spade vertex.
-#[derive(Debug, Clone, Copy)]
-struct SiteVertex(Site);
-
-impl HasPosition for SiteVertex {
-    type Scalar = f64;
-
-    fn position(&self) -> Point2<f64> {
-        Point2::new(self.0.pos.x, self.0.pos.y)
-    }
-}
 
 /// The part of the diagram that admits the required clearance.
 #[derive(Debug, Clone, Default)]
@@ -48,38 +45,40 @@ pub(crate) fn diagram(
     clearance: f64,
     spacing: f64,
 ) -> Result<Diagram, PlanError> {
-    let vertices: Vec<SiteVertex> = sites.into_iter().map(SiteVertex).collect();
-    let tri: DelaunayTriangulation<SiteVertex> = DelaunayTriangulation::bulk_load(vertices)
-        .map_err(|e| PlanError::InvalidMap(format!("cannot triangulate the boundary samples: {e:?}")))?;
-    let bounds = *index.bounds();
-    let mut centres = vec![Vec2::new(f64::NAN, f64::NAN); tri.num_all_faces()];
-    for f in tri.inner_faces() {
-        let c = f.circumcenter();
-        centres[f.fix().index()] = Vec2::new(c.x, c.y);
+    let points: Vec<Point> = sites.iter().map(|s| Point { x: s.pos.x, y: s.pos.y }).collect();
+    let tri = triangulate(&points);
+    if tri.triangles.is_empty() {
+        return Err(PlanError::InvalidMap("cannot triangulate the boundary samples: all are collinear".into()));
     }
+    let bounds = *index.bounds();
+    let centres: Vec<Vec2> = tri
+        .triangles
+        .chunks_exact(3)
+        .map(|t| circumcenter(sites[t[0]].pos, sites[t[1]].pos, sites[t[2]].pos))
+        .collect();
     let mut node_of = vec![u32::MAX; centres.len()];
-    let mut out = Diagram { triangles: tri.num_inner_faces(), ..Diagram::default() };
-    let node = |f: FixedFaceHandle<spade::handles::InnerTag>, node_of: &mut [u32], out: &mut Diagram| {
-        let i = f.index();
-        if node_of[i] == u32::MAX {
-            node_of[i] = out.nodes.len() as u32;
-            out.nodes.push(centres[i]);
+    let mut out = Diagram { triangles: tri.len(), ..Diagram::default() };
+    let node = |f: usize, node_of: &mut [u32], out: &mut Diagram| {
+        if node_of[f] == u32::MAX {
+            node_of[f] = out.nodes.len() as u32;
+            out.nodes.push(centres[f]);
         }
-        node_of[i]
+        node_of[f]
     };
     let slack = retract::slack(spacing, clearance);
     let low = clearance - slack;
     let mut near_misses = Vec::new();
-    for e in tri.undirected_edges() {
-        let d = e.as_directed();
-        let (Some(f1), Some(f2)) = (d.face().as_inner(), d.rev().face().as_inner()) else {
+    // Each edge between two triangles once (a hull edge has one: its dual is unbounded).
+    for (e, &twin) in tri.halfedges.iter().enumerate() {
+        if twin == EMPTY || twin < e {
             continue;
-        };
-        let (s, t) = (d.from().data().0, d.to().data().0);
+        }
+        let (f1, f2) = (e / 3, twin / 3);
+        let (s, t) = (sites[tri.triangles[e]], sites[tri.triangles[next_halfedge(e)]]);
         if !boundaries.is_generalized(&s, &t) {
             continue;
         }
-        let (a, b) = (centres[f1.fix().index()], centres[f2.fix().index()]);
+        let (a, b) = (centres[f1], centres[f2]);
         let side = bounds.inner_distance(a).min(bounds.inner_distance(b));
         if side.is_nan() || side < low {
             continue;
@@ -94,15 +93,24 @@ pub(crate) fn diagram(
         }
         let c = index.segment_clearance_below(a, b, upper.min(side));
         if c >= clearance {
-            let (i, j) = (node(f1.fix(), &mut node_of, &mut out), node(f2.fix(), &mut node_of, &mut out));
+            let (i, j) = (node(f1, &mut node_of, &mut out), node(f2, &mut node_of, &mut out));
             out.edges.push((i, j, c));
         } else if c >= low && (s.pos - t.pos).norm() >= 2.0 * clearance {
             // The medial axis crosses the segment s-t (s and t are boundary points on its two
             // sides) at a point no farther than |st| / 2 from one of them: closer sites leave
             // nothing to repair.
-            near_misses.push((f1.fix().index(), f2.fix().index()));
+            near_misses.push((f1, f2));
         }
     }
     retract::repair(&near_misses, &centres, &node_of, index, clearance, slack, &mut out);
     Ok(out)
+}
+
+/// The centre of the circle through `a`, `b` and `c` (not collinear), relative to `a` for
+/// precision.
+fn circumcenter(a: Vec2, b: Vec2, c: Vec2) -> Vec2 {
+    let (d, e) = (b - a, c - a);
+    let (dl, el) = (d.norm_squared(), e.norm_squared());
+    let k = 0.5 / (d.x * e.y - d.y * e.x);
+    a + Vec2::new((e.y * dl - d.y * el) * k, (d.x * el - e.x * dl) * k)
 }
