@@ -29,15 +29,18 @@ use std::collections::BinaryHeap;
 /// 1000 (5566), 108 ms at 2000 (9602).
 pub(crate) const MAX_VISIBILITY_POINTS: usize = 10_000;
 
-/// Most line-of-sight tests of one visibility search (about 0.1 s at 2000 obstacles): beyond
-/// them it gives up and the plan keeps the any-angle searches' path, so that a map whose
-/// corner points all lie in the search's ellipse (a maze, a long detour) cannot make a query
-/// slow.
-pub(crate) const MAX_VISIBILITY_CHECKS: usize = 100_000;
+/// Most line-of-sight tests of one visibility search: beyond them it gives up and the plan
+/// keeps the any-angle searches' path, so that a map whose corner points all lie in the
+/// search's ellipse (a maze, a long detour) cannot make a query slow. Measured (release, random
+/// perfect mazes of 4 m cells, walls 0.2 m thick, corner to corner at 0.5 m): 20 x 20 cells
+/// (1668 points, a 298 m path) 52 400 tests, 29 ms a plan; 25 x 25 (2642 points, 732 m) 236 900
+/// tests, 111 ms; random fields of 1000 obstacles 15 600 to 30 200.
+pub(crate) const MAX_VISIBILITY_CHECKS: usize = 300_000;
 
 /// Most candidate edges one visibility search looks at (each expansion looks at every open
-/// point of the ellipse; a few nanoseconds each, most of them rejected by the cones alone):
-/// the same guard for the pairs that need no line-of-sight test.
+/// point of the ellipse, most of them rejected by the cones alone): the same guard for the
+/// pairs that need no line-of-sight test. The 25 x 25 maze above looks at 6.5 M; a 30 x 30 one
+/// (3876 points, a 954 m path) gives up here after about 0.2 s.
 pub(crate) const MAX_VISIBILITY_PAIRS: usize = 10_000_000;
 
 impl Roadmap {

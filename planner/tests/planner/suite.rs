@@ -1,5 +1,5 @@
 //! Issue 17's suite: the planner's path length against the exact shortest path
-//! ([`crate::reference`]) on mazes, serpentines, spirals, random discs and polygons from 10 to
+//! ([`crate::reference`]) on mazes (the shipped one and random perfect ones), serpentines, spirals, random discs and polygons from 10 to
 //! 1000 obstacles, and narrow gaps, each at several clearances.
 
 use crate::common::*;
@@ -7,7 +7,7 @@ use crate::reference::{median_and_worst, ratio, shortest_length};
 use formation_config::map::{Map, Obstacle};
 use formation_control::vec2::Vec2;
 use formation_planner::{Roadmap, RoadmapConfig};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
 
@@ -66,6 +66,59 @@ fn spiral() -> Map {
     map(40.0, 40.0, walls)
 }
 
+/// A perfect maze of `k` x `k` cells of 4 m (a depth-first search from the south-west cell, one
+/// path between any two cells), its inner walls 0.2 m thick, the bounds its outer wall.
+fn perfect_maze(k: usize, seed: u64) -> Map {
+    let (cell, t) = (4.0, 0.1);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // Walls east of and north of each cell, as yet unbroken.
+    let (mut east, mut north) = (vec![vec![true; k]; k], vec![vec![true; k]; k]);
+    let mut seen = vec![vec![false; k]; k];
+    seen[0][0] = true;
+    let mut stack = vec![(0usize, 0usize)];
+    while let Some(&(i, j)) = stack.last() {
+        let mut next = Vec::new();
+        if i + 1 < k && !seen[i + 1][j] {
+            next.push((i + 1, j));
+        }
+        if i > 0 && !seen[i - 1][j] {
+            next.push((i - 1, j));
+        }
+        if j + 1 < k && !seen[i][j + 1] {
+            next.push((i, j + 1));
+        }
+        if j > 0 && !seen[i][j - 1] {
+            next.push((i, j - 1));
+        }
+        let Some(&(a, b)) = next.get(rng.random_range(0..next.len().max(1))) else {
+            stack.pop();
+            continue;
+        };
+        match (a.cmp(&i), b.cmp(&j)) {
+            (std::cmp::Ordering::Greater, _) => east[i][j] = false,
+            (std::cmp::Ordering::Less, _) => east[a][j] = false,
+            (_, std::cmp::Ordering::Greater) => north[i][j] = false,
+            _ => north[i][b] = false,
+        }
+        seen[a][b] = true;
+        stack.push((a, b));
+    }
+    let mut walls = Vec::new();
+    for i in 0..k {
+        for j in 0..k {
+            let (x, y) = (i as f64 * cell, j as f64 * cell);
+            if east[i][j] && i + 1 < k {
+                walls.push(rect(x + cell - t, y - t, x + cell + t, y + cell + t));
+            }
+            if north[i][j] && j + 1 < k {
+                walls.push(rect(x - t, y + cell - t, x + cell + t, y + cell + t));
+            }
+        }
+    }
+    let side = k as f64 * cell;
+    map(side, side, walls)
+}
+
 /// `n` discs and convex polygons (3 to 8 vertices) in 100 m x 100 m, as the planner's benchmark
 /// places them: radii in `[r/5, r]` with `r = min(2.5, 30/sqrt(n))` m, overlaps allowed.
 fn random_field(n: usize, seed: u64) -> Map {
@@ -107,6 +160,16 @@ fn cases() -> Vec<Case> {
             start: Vec2::new(1.5, 1.5),
             goal: Vec2::new(38.5, if n % 2 == 0 { 1.5 } else { 18.5 }),
             clearances: vec![0.3, 0.8, 1.4],
+        });
+    }
+    for seed in [1, 2] {
+        out.push(Case {
+            name: format!("12 x 12 maze (seed {seed})"),
+            map: perfect_maze(12, seed),
+            start: Vec2::new(2.0, 2.0),
+            goal: Vec2::new(46.0, 46.0),
+            // Corridors 3.8 m wide.
+            clearances: vec![0.3, 0.8, 1.5],
         });
     }
     for (n, seed) in [(10, 1), (10, 2), (30, 3), (30, 4), (100, 5), (100, 6), (300, 7), (1000, 42)] {
