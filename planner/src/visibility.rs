@@ -56,11 +56,18 @@ impl Roadmap {
     /// alone: the same path as over all of them, at a fraction of the cost when the bound is
     /// near the straight line.
     pub(crate) fn search_visibility(&self, start: Vec2, goal: Vec2, bound: f64) -> Option<Vec<Vec2>> {
-        self.search_visibility_within(start, goal, bound, MAX_VISIBILITY_CHECKS)
+        self.search_visibility_within(start, goal, bound, (MAX_VISIBILITY_CHECKS, MAX_VISIBILITY_PAIRS))
     }
 
-    /// [`Roadmap::search_visibility`] with at most `max_checks` line-of-sight tests.
-    fn search_visibility_within(&self, start: Vec2, goal: Vec2, bound: f64, max_checks: usize) -> Option<Vec<Vec2>> {
+    /// [`Roadmap::search_visibility`] with at most `budget.0` line-of-sight tests and
+    /// `budget.1` candidate edges.
+    fn search_visibility_within(
+        &self,
+        start: Vec2,
+        goal: Vec2,
+        bound: f64,
+        (max_checks, max_pairs): (usize, usize),
+    ) -> Option<Vec<Vec2>> {
         let all = &self.corners.points;
         if all.len() > MAX_VISIBILITY_POINTS {
             return None;
@@ -107,7 +114,7 @@ impl Roadmap {
             closed[u] = true;
             let (pu, wu) = (points[u].0, wedges[u]);
             pairs += n + 2;
-            if pairs > MAX_VISIBILITY_PAIRS {
+            if pairs > max_pairs {
                 return None;
             }
             for v in 0..n + 2 {
@@ -181,7 +188,12 @@ mod tests {
         // Nothing shorter than a bound below any path, and nothing within a budget of one
         // line-of-sight test.
         assert!(roadmap.search_visibility(start, goal, over_corners).is_none());
-        assert!(roadmap.search_visibility_within(start, goal, f64::INFINITY, 1).is_none());
+        let unlimited = (usize::MAX, usize::MAX);
+        assert!(roadmap.search_visibility_within(start, goal, f64::INFINITY, (1, usize::MAX)).is_none());
+        // Nor within a budget of candidate edges smaller than one expansion's, while the whole
+        // budget finds the same path as no budget.
+        assert!(roadmap.search_visibility_within(start, goal, f64::INFINITY, (usize::MAX, 2)).is_none());
+        assert_eq!(roadmap.search_visibility_within(start, goal, f64::INFINITY, unlimited), Some(path));
         // The plan still finds its way with the any-angle searches alone.
         assert!(roadmap.plan(start, goal).is_ok());
     }
