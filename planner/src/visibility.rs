@@ -14,8 +14,9 @@
 //! random obstacles: 15 000 to 30 000 tests per query instead of about 310 000).
 //!
 //! It is also what keeps the length from growing as the clearance shrinks: on random fields
-//! of 30 to 1500 obstacles at clearances 1.3 m down to 0.2 m, no step grew with it, while the
-//! any-angle searches alone grew by up to 0.6 % (they can settle in another corridor).
+//! of 30 to 2000 obstacles, from clearances of 1.3 or 1.0 m down to 0.2 m, no step grew with
+//! it, while the any-angle searches alone grew by up to 0.6 % (they can settle in another
+//! corridor).
 
 use crate::corners::Wedge;
 use crate::roadmap::Roadmap;
