@@ -274,6 +274,15 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "robots[3].hal.keep_alive",
         ),
         (
+            "throttle set-points without the vehicle check",
+            local_frame(&patched(
+                "id = \"tail\"\nrole = \"follower\"",
+                "id = \"tail\"\nhal = { kind = \"mavlink\", url = \"udpout:127.0.0.1:14560\", system_id = 4, command_message = \"attitude_target\", vehicle_check = false }\nrole = \"follower\"",
+            )),
+            "needs `vehicle_check = true`",
+            "robots[3].hal.command_message",
+        ),
+        (
             "command rate above ArduPilot's loop",
             local_frame(&patched(
                 "id = \"tail\"\nrole = \"follower\"",

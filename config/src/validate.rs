@@ -560,6 +560,12 @@ fn hal(src: &Source<'_>, path: &[Seg], raw: Option<&RawHal>) -> Result<HalConfig
                     ));
                 }
             };
+            if command == CommandMessage::AttitudeTarget && *vehicle_check == Some(false) {
+                return Err(src.invalid(
+                    &with(path, &[Seg::Key("command_message")]),
+                    "`attitude_target` needs `vehicle_check = true`: ArduPilot Rover drives a throttle of 1 at WP_SPEED, which the vehicle check reads",
+                ));
+            }
             let mut out = MavlinkHalConfig::new(url.clone(), *system_id);
             let p = |k: &'static str| with(path, &[Seg::Key(k)]);
             let rate = |k: &'static str, v: Option<f64>, default: f64| -> Result<f64, ConfigError> {

@@ -194,11 +194,18 @@ pub fn velocity_target(system: u8, component: u8, time_boot_ms: u32, twist: Twis
 }
 
 /// SET_ATTITUDE_TARGET with body yaw rate `-twist.omega` (FRD, clockwise positive) and
-/// throttle `twist.v / cruise_speed` clamped to [-1, 1] (ArduPilot Rover scales throttle by its
-/// default speed, WP_SPEED). A non-finite twist gives zero.
-pub fn rate_thrust_target(system: u8, component: u8, time_boot_ms: u32, twist: Twist, cruise_speed: f64) -> MavMessage {
+/// throttle `twist.v / full_throttle_speed` clamped to [-1, 1]: ArduPilot Rover's speed for a
+/// throttle of 1 is its default speed, WP_SPEED. A non-finite twist, or a speed that is not
+/// positive, gives zero throttle.
+pub fn rate_thrust_target(
+    system: u8,
+    component: u8,
+    time_boot_ms: u32,
+    twist: Twist,
+    full_throttle_speed: f64,
+) -> MavMessage {
     let t = if twist.is_finite() { twist } else { Twist::ZERO };
-    let thrust = if cruise_speed > 0.0 { (t.v / cruise_speed).clamp(-1.0, 1.0) } else { 0.0 };
+    let thrust = if full_throttle_speed > 0.0 { (t.v / full_throttle_speed).clamp(-1.0, 1.0) } else { 0.0 };
     MavMessage::SET_ATTITUDE_TARGET(apm::SET_ATTITUDE_TARGET_DATA {
         time_boot_ms,
         q: [1.0, 0.0, 0.0, 0.0],

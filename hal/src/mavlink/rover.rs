@@ -75,9 +75,6 @@ pub struct RoverSpec {
     pub params: RobotParams,
     /// Range of the map-based obstacle sensor, m.
     pub sensing_range: f64,
-    /// The autopilot's default speed (ArduPilot WP_SPEED), the speed of full throttle for
-    /// SET_ATTITUDE_TARGET, m/s. Unused with SET_POSITION_TARGET_LOCAL_NED.
-    pub cruise_speed: f64,
     /// The fleet's map frame: how the vehicle's LOCAL_NED is placed on the map.
     pub frame: MapFrame,
     /// The configured start in the map frame, checked against the first measured pose.
@@ -85,12 +82,10 @@ pub struct RoverSpec {
 }
 
 impl RoverSpec {
-    /// A spec whose cruise speed is the body's top speed, `max_wheel_speed * wheel_radius`
-    /// (what the simulated rover assumes too), in a local map frame (the vehicle's EKF origin
-    /// is the map origin), without a start to check.
+    /// A spec in a local map frame (the vehicle's EKF origin is the map origin), without a start
+    /// to check.
     pub fn new(name: impl Into<String>, link: MavlinkHalConfig, params: RobotParams, sensing_range: f64) -> Self {
-        let cruise_speed = params.max_wheel_speed * params.wheel_radius;
-        Self { name: name.into(), link, params, sensing_range, cruise_speed, frame: MapFrame::Local(None), start: None }
+        Self { name: name.into(), link, params, sensing_range, frame: MapFrame::Local(None), start: None }
     }
 
     fn check(&self) -> Result<(), MavlinkError> {
@@ -101,9 +96,6 @@ impl RoverSpec {
         }
         if !(self.sensing_range.is_finite() && self.sensing_range >= 0.0) {
             return Err(bad(format!("sensing range {} must be finite and non-negative", self.sensing_range)));
-        }
-        if !(self.cruise_speed.is_finite() && self.cruise_speed > 0.0) {
-            return Err(bad(format!("cruise speed {} must be finite and positive", self.cruise_speed)));
         }
         if !self.params.a.is_finite() {
             return Err(bad("offset a must be finite".into()));
@@ -218,7 +210,6 @@ impl MavlinkBackend {
                 link: r.link,
                 params: r.params,
                 sensing_range: r.sensing_range,
-                cruise_speed: r.cruise_speed,
                 frame: r.frame,
                 start: r.start,
             };

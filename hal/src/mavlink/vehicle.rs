@@ -4,9 +4,11 @@
 //! Per session (from the first heartbeat after a link loss): request the streams (and again
 //! when one does not show up), wait for the EKF, then (per configuration) switch to GUIDED and
 //! arm, each with COMMAND_ACK, retries and a back-off after a refusal. Set-points go out only in
-//! GUIDED. Mode and arming are automated once per session: if someone else changes the mode or
-//! disarms afterwards, the vehicle is reported `NotReady` and left alone, except that a HOLD we
-//! entered ourselves on a stop is left again by the next moving command.
+//! GUIDED. Mode and arming are automated once per vehicle, not once per session: if someone else
+//! changes the mode or disarms afterwards (a pilot, a ground station, the autopilot's own
+//! failsafe), before or during a link loss, the vehicle is reported `NotReady` and left alone
+//! until someone switches it back to GUIDED and arms it, except that a HOLD we entered ourselves
+//! on a stop is left again by the next moving command.
 
 use super::capabilities::{Capabilities, Limits, Verdict};
 use super::frames;
@@ -36,6 +38,10 @@ const CHANGE_GRACE_PERIODS: u64 = 2;
 /// A set-point that differs from the last one sent by less than this (m/s, rad/s) is no
 /// change: it goes out only as the keep-alive.
 const SET_POINT_DEADBAND: f64 = 1e-3;
+/// The autopilot's `time_boot_ms` going back by more than this within a session means it
+/// rebooted, ms (older datagrams arrive late by far less). The first telemetry after a link loss
+/// needs no margin: a running autopilot's clock went on during the silence.
+const REBOOT_BACKSTEP_MS: u32 = 1000;
 /// A vehicle that does not answer the parameter requests within this is refused, ns.
 const VEHICLE_CHECK_GIVE_UP_NS: u64 = 15_000_000_000;
 
@@ -50,8 +56,6 @@ pub struct VehicleSpec {
     pub params: RobotParams,
     /// Range of the map-based obstacle sensor, m.
     pub sensing_range: f64,
-    /// The autopilot's default speed for full throttle of SET_ATTITUDE_TARGET, m/s.
-    pub cruise_speed: f64,
     /// How the fleet's map frame relates to the vehicle's LOCAL_NED.
     pub frame: MapFrame,
     /// The configured start (map frame), checked against the first measured pose.
@@ -102,6 +106,7 @@ struct Session {
     arm_done: bool,
     holding_by_us: bool,
     left_guided_logged: bool,
+    disarmed_logged: bool,
     interval_refusal_logged: bool,
     /// Receive time, north, east, down, vn, ve.
     position: Option<(u64, [f32; 5])>,
@@ -144,6 +149,7 @@ impl Session {
             arm_done: false,
             holding_by_us: false,
             left_guided_logged: false,
+            disarmed_logged: false,
             interval_refusal_logged: false,
             position: None,
             attitude: None,
@@ -187,6 +193,8 @@ pub struct Vehicle {
     last_telemetry_ns: Option<u64>,
     lost: bool,
     wrong_type_logged: bool,
+    /// The newest `time_boot_ms` of its ATTITUDE or LOCAL_POSITION_NED (a reboot restarts it).
+    boot_ms: Option<u32>,
     session: Session,
 }
 
@@ -216,6 +224,7 @@ impl Vehicle {
             last_telemetry_ns: None,
             lost: false,
             wrong_type_logged: false,
+            boot_ms: None,
             session,
         }
     }
@@ -299,11 +308,16 @@ impl Vehicle {
                 None
             }
             MavMessage::LOCAL_POSITION_NED(p) => {
+                self.note_boot_time(p.time_boot_ms);
                 self.last_telemetry_ns = Some(now);
                 self.session.saw(msg_id::LOCAL_POSITION_NED, now);
                 self.session.position = Some((now, [p.x, p.y, p.z, p.vx, p.vy]));
                 let state = self.state(map)?;
-                self.check_start(&state.pose);
+                // Positions before the EKF is ready may be metres off while it converges: the
+                // start is checked on the first one after.
+                if self.session.ekf_ready {
+                    self.check_start(&state.pose);
+                }
                 self.refused.is_none().then_some(state)
             }
             MavMessage::GPS_GLOBAL_ORIGIN(o) => {
@@ -315,6 +329,7 @@ impl Vehicle {
                 None
             }
             MavMessage::ATTITUDE(a) => {
+                self.note_boot_time(a.time_boot_ms);
                 self.last_telemetry_ns = Some(now);
                 self.session.saw(msg_id::ATTITUDE, now);
                 self.session.attitude = Some((now, [a.yaw, a.yawspeed]));
@@ -344,6 +359,27 @@ impl Vehicle {
             }
             _ => None,
         }
+    }
+
+    /// Notes the autopilot's boot time of a message. When it went back, the autopilot rebooted:
+    /// it is disarmed in its initial mode, its streams are off, and no one chose that mode or
+    /// disarmed it, so the session starts over with the mode and arming automated again, as at
+    /// start.
+    fn note_boot_time(&mut self, ms: u32) {
+        let first_of_session = self.session.position.is_none() && self.session.attitude.is_none();
+        let margin = if first_of_session { 0 } else { REBOOT_BACKSTEP_MS };
+        if let Some(last) = self.boot_ms
+            && ms.saturating_add(margin) < last
+        {
+            tracing::warn!(
+                robot = %self.spec.name,
+                time_boot_ms = ms,
+                before = last,
+                "the autopilot rebooted: its streams, GUIDED and arming are set up again as at start"
+            );
+            self.session = Session::new(&self.timing, self.telemetry_interval_us);
+        }
+        self.boot_ms = Some(ms);
     }
 
     fn on_heartbeat(&mut self, now: u64, h: &apm::HEARTBEAT_DATA) {
@@ -393,6 +429,10 @@ impl Vehicle {
         }
         if s.armed {
             s.arm_done = true;
+            s.disarmed_logged = false;
+        } else if s.arm_done && self.spec.link.arm && !s.disarmed_logged {
+            s.disarmed_logged = true;
+            tracing::warn!(robot = %self.spec.name, "vehicle disarmed by someone else: not arming it again");
         }
         // The outcome is visible: no need to wait for (or resend) the command.
         let done = match s.pending.map(|p| p.action) {
@@ -608,8 +648,11 @@ impl Vehicle {
         let ms = self.time_boot_ms(now);
         match self.spec.link.command {
             CommandMessage::PositionTarget => messages::velocity_target(system, component, ms, twist),
+            // Full throttle is WP_SPEED, which the vehicle check read (the configuration asks
+            // for the check with this message); without it, no throttle.
             CommandMessage::AttitudeTarget => {
-                messages::rate_thrust_target(system, component, ms, twist, self.spec.cruise_speed)
+                let full_throttle = self.session.limits.map_or(0.0, |l| l.speed);
+                messages::rate_thrust_target(system, component, ms, twist, full_throttle)
             }
         }
     }
@@ -619,8 +662,15 @@ impl Vehicle {
     pub fn tick(&mut self, now: u64, desired: Option<(u32, Desired)>, out: &mut Vec<MavMessage>) {
         let lost = self.is_lost(now);
         if lost && !self.lost {
-            // Start over on the next heartbeat: streams, mode and arming are redone.
+            // Start over on the next heartbeat: streams, EKF, parameters and origin are redone.
+            // What we did to the mode and arming is not: a vehicle that someone else took out of
+            // GUIDED or disarmed (before the loss, or during it, as ArduPilot's GCS failsafe
+            // does) is not switched back or re-armed when the link returns.
+            let s = &self.session;
+            let automated = (s.guided_done, s.arm_done, s.holding_by_us);
             self.session = Session::new(&self.timing, self.telemetry_interval_us);
+            let s = &mut self.session;
+            (s.guided_done, s.arm_done, s.holding_by_us) = automated;
         }
         self.lost = lost;
         if !self.heartbeat_fresh(now) {
@@ -756,9 +806,15 @@ impl Vehicle {
                     let changed = s.last_sent.is_none_or(|l| {
                         (l.v - twist.v).abs() > SET_POINT_DEADBAND || (l.omega - twist.omega).abs() > SET_POINT_DEADBAND
                     });
-                    let moving_target = s.last_sent.is_some_and(moving) || now < s.zero_until_ns;
-                    let send =
-                        (changed && since >= self.min_command_interval) || (moving_target && since >= self.keep_alive);
+                    let moving_target = s.last_sent.is_some_and(moving);
+                    // A new zero is repeated at the resend period (within the link's rate) until
+                    // `zero_until`, like a stop.
+                    let repeat_zero = !moving(twist)
+                        && now < s.zero_until_ns
+                        && since >= self.timing.resend.max(self.min_command_interval);
+                    let send = (changed && since >= self.min_command_interval)
+                        || (moving_target && since >= self.keep_alive)
+                        || repeat_zero;
                     if send {
                         out.push(self.set_point(now, twist));
                         let s = &mut self.session;
@@ -814,7 +870,6 @@ mod tests {
             },
             params: RobotParams::default(),
             sensing_range: 2.0,
-            cruise_speed: 0.7,
             frame: MapFrame::Local(None),
             start: None,
         }
@@ -864,10 +919,13 @@ mod tests {
 
     /// Heartbeat, telemetry and EKF at `t`, then a tick; returns what was sent.
     fn feed(v: &mut Vehicle, t: u64, mode: u32, armed: bool, desired: Option<(u32, Desired)>) -> Vec<MavMessage> {
+        // The autopilot's clock runs with the test's.
+        let ms = (t / MS) as u32;
         v.handle(t, &hb(mode, armed), None);
-        v.handle(t, &attitude(0.0, 0.0), None);
-        v.handle(t, &position(1.0, 2.0, 0.0, 0.0), None);
         v.handle(t, &ekf(0x33F), None);
+        v.handle(t, &MavMessage::ATTITUDE(apm::ATTITUDE_DATA { time_boot_ms: ms, ..Default::default() }), None);
+        let MavMessage::LOCAL_POSITION_NED(p) = position(1.0, 2.0, 0.0, 0.0) else { unreachable!() };
+        v.handle(t, &MavMessage::LOCAL_POSITION_NED(apm::LOCAL_POSITION_NED_DATA { time_boot_ms: ms, ..p }), None);
         let mut out = Vec::new();
         v.tick(t, desired, &mut out);
         out
@@ -994,18 +1052,26 @@ mod tests {
     #[test]
     fn a_standing_rover_gets_no_set_points_beyond_the_stop_repeat() {
         // The loop's zero commands while the leader waits for a goal: one zero after driving,
-        // repeated for `stop_repeat`, then silence (ArduPilot's GUIDED timeout only stops a
-        // stopped rover).
+        // repeated every 100 ms for `stop_repeat` (one lost datagram must not leave the rover
+        // on its last speed until GUID_TIMEOUT), then silence (ArduPilot's GUIDED timeout only
+        // stops a stopped rover).
         let mut v = vehicle(true, true);
         let zero = |seq| Some((seq, Desired::Drive(Twist::ZERO)));
         feed(&mut v, 0, rover_mode::GUIDED, true, Some((1, Desired::Drive(Twist::new(0.2, 0.0)))));
-        let mut sent = 0;
+        let mut sent = Vec::new();
         for k in 1..=300u32 {
-            let out = feed(&mut v, u64::from(k) * 10 * MS, rover_mode::GUIDED, true, zero(1 + k));
-            sent += out.iter().filter(|m| matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_))).count();
+            let t = u64::from(k) * 10 * MS;
+            let out = feed(&mut v, t, rover_mode::GUIDED, true, zero(1 + k));
+            for m in &out {
+                if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(p) = m {
+                    assert_eq!((p.vx, p.yaw_rate), (0.0, 0.0));
+                    sent.push(t / MS);
+                }
+            }
         }
-        // 3 s of 100 Hz zeros: the first, then a keep-alive within the 0.5 s stop repeat.
-        assert!((1..=2).contains(&sent), "{sent} set-points in 3 s of standing");
+        // 3 s of 100 Hz zeros: the first at 100 ms (the link's 10 Hz after the moving one),
+        // then every 100 ms until 0.5 s after it, then nothing.
+        assert_eq!(sent, [100, 200, 300, 400, 500], "zero set-points (ms) in 3 s of standing");
     }
 
     #[test]
@@ -1071,7 +1137,9 @@ mod tests {
         // The vehicle's origin 10 m north of the map's: its LOCAL_NED (1, 2) is map (2, 11).
         let home = crate::geo::ardupilot_offset(origin, 10.0, 0.0);
         v.handle(2200 * MS, &messages::gps_global_origin(home), None);
-        let s = v.handle(2210 * MS, &position(1.0, 2.0, 0.0, 0.0), None).expect("a state");
+        let MavMessage::LOCAL_POSITION_NED(p) = position(1.0, 2.0, 0.0, 0.0) else { unreachable!() };
+        let p = MavMessage::LOCAL_POSITION_NED(apm::LOCAL_POSITION_NED_DATA { time_boot_ms: 2210, ..p });
+        let s = v.handle(2210 * MS, &p, None).expect("a state");
         assert!((s.pose.x - 2.0).abs() < 0.01 && (s.pose.y - 11.0).abs() < 0.02, "{:?}", s.pose);
     }
 
@@ -1114,6 +1182,15 @@ mod tests {
             (f64::from(p.vx) - 0.4 * scale).abs() < 1e-6 && (f64::from(p.yaw_rate) + 2.0 * scale).abs() < 1e-6,
             "{p:?}"
         );
+        // With SET_ATTITUDE_TARGET, a throttle of 1 is WP_SPEED: 0.2 m/s is 0.8 of 0.25 m/s.
+        v.spec.link.command = CommandMessage::AttitudeTarget;
+        let MavMessage::SET_ATTITUDE_TARGET(a) = v.set_point(50 * MS, Twist::new(0.2, 0.0)) else { panic!() };
+        assert!((a.thrust - 0.8).abs() < 1e-6, "{a:?}");
+        // Before the parameters are known, no throttle.
+        let mut unchecked = vehicle(true, true);
+        unchecked.spec.link.command = CommandMessage::AttitudeTarget;
+        let MavMessage::SET_ATTITUDE_TARGET(a) = unchecked.set_point(0, Twist::new(0.2, 0.0)) else { panic!() };
+        assert_eq!(a.thrust, 0.0);
     }
 
     #[test]
@@ -1127,6 +1204,99 @@ mod tests {
         assert_eq!(v.health(100 * MS), Health::NotReady);
         feed(&mut v, 200 * MS, rover_mode::GUIDED, true, drive);
         assert_eq!(v.health(200 * MS), Health::Ok);
+    }
+
+    /// Our vehicle in GUIDED and armed by us (at 0 to 300 ms), as `handshake` leaves it.
+    fn automated() -> Vehicle {
+        let mut v = vehicle(true, true);
+        feed(&mut v, 0, rover_mode::MANUAL, false, None);
+        v.handle(50 * MS, &ack(apm::MavCmd::MAV_CMD_DO_SET_MODE, apm::MavResult::MAV_RESULT_ACCEPTED), None);
+        feed(&mut v, 100 * MS, rover_mode::GUIDED, false, None);
+        v.handle(150 * MS, &ack(apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, apm::MavResult::MAV_RESULT_ACCEPTED), None);
+        feed(&mut v, 300 * MS, rover_mode::GUIDED, true, None);
+        assert_eq!(v.health(300 * MS), Health::Ok);
+        v
+    }
+
+    /// Every mode change and arming command sent from `from` s to `to` s of heartbeats in
+    /// `mode` (armed or not) with a moving command, 100 ms apart.
+    fn automation_sent(v: &mut Vehicle, from: u64, to: u64, mode: u32, armed: bool) -> Vec<apm::MavCmd> {
+        let drive = Some((9, Desired::Drive(Twist::new(0.3, 0.0))));
+        (from * 10..to * 10)
+            .flat_map(|k| commands(&feed(v, k * 100 * MS, mode, armed, drive)))
+            .map(|c| c.0)
+            .filter(|c| *c != apm::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
+            .collect()
+    }
+
+    #[test]
+    fn a_link_loss_does_not_undo_someone_elses_mode_or_disarm() {
+        // A pilot switches to MANUAL, then the link drops for 3 s: when it returns, the rover is
+        // neither switched back to GUIDED nor armed again.
+        let mut v = automated();
+        assert!(automation_sent(&mut v, 1, 2, rover_mode::MANUAL, true).is_empty());
+        let mut out = Vec::new();
+        v.tick(5 * S, None, &mut out);
+        assert_eq!(v.health(5 * S), Health::LinkLost);
+        assert!(automation_sent(&mut v, 5, 15, rover_mode::MANUAL, false).is_empty());
+        assert_eq!(v.health(15 * S), Health::NotReady);
+        // A failsafe during the loss (GUIDED before it, HOLD after it, not ours) is kept too.
+        let mut v = automated();
+        v.tick(3 * S, None, &mut out);
+        assert_eq!(v.health(3 * S), Health::LinkLost);
+        assert!(automation_sent(&mut v, 3, 13, rover_mode::HOLD, true).is_empty());
+        assert_eq!(v.health(13 * S), Health::NotReady);
+        // Someone who switches it back to GUIDED and arms it gives it back to the fleet.
+        assert!(automation_sent(&mut v, 13, 14, rover_mode::GUIDED, true).is_empty());
+        assert_eq!(v.health(14 * S), Health::Ok);
+    }
+
+    #[test]
+    fn a_rebooted_autopilot_is_set_up_again() {
+        // Taken over by a pilot (MANUAL), then the autopilot reboots: its clock starts again, and
+        // the rover is switched to GUIDED as at start.
+        let mut v = automated();
+        assert!(automation_sent(&mut v, 1, 2, rover_mode::MANUAL, false).is_empty());
+        let mut out = Vec::new();
+        v.tick(5 * S, None, &mut out);
+        v.handle(8 * S, &hb(rover_mode::MANUAL, false), None);
+        v.handle(8 * S, &MavMessage::ATTITUDE(apm::ATTITUDE_DATA { time_boot_ms: 500, ..Default::default() }), None);
+        let sent = automation_sent(&mut v, 8, 9, rover_mode::MANUAL, false);
+        assert_eq!(sent, [apm::MavCmd::MAV_CMD_DO_SET_MODE], "GUIDED asked again (then its ACK is awaited)");
+    }
+
+    #[test]
+    fn a_link_loss_keeps_our_own_hold() {
+        // Stopped in our own HOLD, link lost for 3 s: the next moving command asks for GUIDED.
+        let mut v = automated();
+        feed(&mut v, 400 * MS, rover_mode::GUIDED, true, Some((1, Desired::Drive(Twist::new(0.3, 0.0)))));
+        let out = feed(&mut v, 600 * MS, rover_mode::GUIDED, true, Some((2, Desired::Stop)));
+        assert!(out.iter().any(|m| matches!(m, MavMessage::SET_MODE(m) if m.custom_mode == rover_mode::HOLD)));
+        let mut out = Vec::new();
+        v.tick(4 * S, None, &mut out);
+        assert_eq!(v.health(4 * S), Health::LinkLost);
+        let sent = automation_sent(&mut v, 5, 6, rover_mode::HOLD, true);
+        assert_eq!(sent, [apm::MavCmd::MAV_CMD_DO_SET_MODE], "GUIDED asked once (then its ACK is awaited)");
+    }
+
+    #[test]
+    fn the_start_is_checked_on_the_first_pose_after_the_ekf_is_ready() {
+        // Before the EKF is ready, the pose is 2.5 m from the start (still converging); the first
+        // pose after agrees: the vehicle is not refused.
+        let mut near = spec(true, true);
+        near.start = Some(Pose::new(2.0, 1.0, core::f64::consts::FRAC_PI_2));
+        let mut v = Vehicle::new(near, Timing::from_options(&LinkOptions::default()), 250, 0);
+        v.handle(0, &hb(rover_mode::MANUAL, false), None);
+        v.handle(0, &attitude(0.0, 0.0), None);
+        v.handle(0, &ekf(0x81), None);
+        v.handle(0, &position(1.0, 4.5, 0.0, 0.0), None);
+        assert_eq!(v.refused, None);
+        v.handle(10 * MS, &ekf(0x33F), None);
+        v.handle(20 * MS, &position(1.0, 2.0, 0.0, 0.0), None);
+        let mut out = Vec::new();
+        v.tick(20 * MS, None, &mut out);
+        assert_eq!(v.refused, None);
+        assert_eq!(commands(&out).last().map(|c| c.0), Some(apm::MavCmd::MAV_CMD_DO_SET_MODE));
     }
 
     #[test]

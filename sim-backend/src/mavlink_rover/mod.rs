@@ -10,7 +10,7 @@
 //! MAV_CMD_SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED, ATTITUDE and EKF_STATUS_REPORT, capped
 //! at `rate_cap_hz` (nothing is streamed unrequested besides HEARTBEAT); SET_POSITION_TARGET_LOCAL_NED
 //! (forward velocity and yaw rate, BODY or LOCAL frames) and SET_ATTITUDE_TARGET (yaw rate and
-//! throttle times `cruise_speed`) taken only in GUIDED and armed, silently ignored otherwise; a
+//! throttle times WP_SPEED, 2 m/s when it is 0) taken only in GUIDED and armed, silently ignored otherwise; a
 //! mask that does not ignore acceleration (or uses position) is rejected with a STATUSTEXT; the
 //! last set-point is held for `guided_timeout_s`, then the rover stops with ArduPilot's warning
 //! "target not received last 3secs, stopping".
@@ -103,8 +103,6 @@ pub struct SimRoverOptions {
     pub ekf_origin: GeoPoint,
     /// Body, wheels and their limits.
     pub params: RobotParams,
-    /// Speed of full throttle for SET_ATTITUDE_TARGET (ArduPilot WP_SPEED), m/s.
-    pub cruise_speed: f64,
     /// Write how the set-points arrived here as JSON when the simulator stops (the first
     /// rover's setting counts for a shared endpoint).
     pub stats_json: Option<std::path::PathBuf>,
@@ -112,14 +110,15 @@ pub struct SimRoverOptions {
     pub steering: Steering,
     /// ATC_STR_RAT_MAX: the turn-rate limit of its steering controller, deg/s (0: none).
     pub steer_rate_max_deg: f64,
-    /// WP_SPEED: the cap of GUIDED velocity set-points, m/s.
+    /// WP_SPEED: the cap of GUIDED velocity set-points and the speed of full throttle of
+    /// SET_ATTITUDE_TARGET, m/s (0: no cap, and 2 m/s of full throttle, ArduPilot's default).
     pub wp_speed: f64,
 }
 
 impl SimRoverOptions {
     /// A rover at `start` about the EKF origin [`SITL_HOME`] with the defaults: EKF ready after
-    /// 2 s, 25 Hz cap, 3 s GUIDED timeout, 100 Hz steps, 1 Hz heartbeat, MANUAL at boot, cruise
-    /// speed `max_wheel_speed * wheel_radius`, skid steering, ArduPilot's defaults
+    /// 2 s, 25 Hz cap, 3 s GUIDED timeout, 100 Hz steps, 1 Hz heartbeat, MANUAL at boot, skid
+    /// steering, ArduPilot's defaults
     /// ATC_STR_RAT_MAX = 120 deg/s and WP_SPEED = 2 m/s.
     pub fn new(url: impl Into<String>, system_id: u8, start: Pose, params: RobotParams) -> Self {
         Self {
@@ -135,7 +134,6 @@ impl SimRoverOptions {
             start,
             ekf_origin: SITL_HOME,
             params,
-            cruise_speed: params.max_wheel_speed * params.wheel_radius,
             stats_json: None,
             steering: Steering::Skid,
             steer_rate_max_deg: 120.0,
@@ -162,7 +160,6 @@ impl SimRoverOptions {
             ("guided_timeout_s", self.guided_timeout_s),
             ("step_hz", self.step_hz),
             ("heartbeat_hz", self.heartbeat_hz),
-            ("cruise_speed", self.cruise_speed),
             ("wheel_radius", self.params.wheel_radius),
             ("track_width", self.params.track_width),
             ("max_wheel_speed", self.params.max_wheel_speed),

@@ -232,14 +232,16 @@ fn streams_only_when_requested_and_capped() {
 
 #[test]
 fn attitude_target_drives_with_throttle_and_yaw_rate() {
-    let o = opts("udpin:127.0.0.1:1", 1, 0.0);
-    let cruise = o.cruise_speed;
-    let mut v = SimVehicle::new(o, 0);
-    guided_and_armed(&mut v, 0);
-    let mut out = Vec::new();
-    v.handle(0, &GCS, &messages::rate_thrust_target(1, 1, 0, Twist::new(0.35, 0.5), cruise), &mut out);
-    let t = v.target();
-    assert!((t.v - 0.35).abs() < 1e-6 && (t.omega - 0.5).abs() < 1e-6, "{t:?}");
+    // Full throttle is WP_SPEED (2 m/s by default; 0 also means 2 m/s, as in ArduPilot).
+    for (wp_speed, throttle_of_1) in [(2.0, 2.0), (1.5, 1.5), (0.0, 2.0)] {
+        let o = SimRoverOptions { wp_speed, ..opts("udpin:127.0.0.1:1", 1, 0.0) };
+        let mut v = SimVehicle::new(o, 0);
+        guided_and_armed(&mut v, 0);
+        let mut out = Vec::new();
+        v.handle(0, &GCS, &messages::rate_thrust_target(1, 1, 0, Twist::new(0.35, 0.5), throttle_of_1), &mut out);
+        let t = v.target();
+        assert!((t.v - 0.35).abs() < 1e-6 && (t.omega - 0.5).abs() < 1e-6, "WP_SPEED {wp_speed}: {t:?}");
+    }
 }
 
 #[test]
@@ -357,6 +359,11 @@ fn backend_link_loss_and_reconnect() {
     let sim = SimRoverThread::spawn(vec![opts(&url, 3, 0.2)]).unwrap();
     let mut b = backend(&[(&format!("udpout:127.0.0.1:{port}"), 3)]);
     assert!(poll_until(&mut b, 10.0, None, all_ok).0, "health {:?}", b.health(0));
+    // The rover runs 3 s before it reboots, so that its clock (time_boot_ms) goes back by more
+    // than a second (a real autopilot's first position after a boot comes 10 s after it): that
+    // is how the backend tells a rebooted autopilot, which it sets up again, from a link loss,
+    // after which it leaves mode and arming as it finds them.
+    assert!(!poll_until(&mut b, 3.0, None, |b, _| b.health(0) != Health::Ok).0, "health {:?}", b.health(0));
     sim.stop().unwrap();
     let t0 = now_ns();
     let (lost, _) = poll_until(&mut b, 4.0, None, |b, _| b.health(0) == Health::LinkLost);

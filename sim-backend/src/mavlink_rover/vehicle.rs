@@ -12,6 +12,9 @@ use formation_hal::mavlink::messages::{self, ACCEL_IGNORE_BITS, POSITION_IGNORE_
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
 
+/// ArduPilot Rover's default speed when WP_SPEED is 0, m/s.
+const DEFAULT_WP_SPEED: f64 = 2.0;
+
 /// EKF flags before the position is known: attitude good, constant-position mode.
 const EKF_FLAGS_INIT: u16 = 0x0081;
 /// EKF flags once ready: attitude, velocities, positions (relative, absolute, predicted).
@@ -424,7 +427,9 @@ impl SimVehicle {
             return;
         }
         let thrust = f64::from(a.thrust).clamp(-1.0, 1.0);
-        let v = thrust * self.o.cruise_speed;
+        // ArduPilot Rover: a throttle of 1 is the default speed, WP_SPEED.
+        let full_throttle = if self.o.wp_speed > 0.0 { self.o.wp_speed } else { DEFAULT_WP_SPEED };
+        let v = thrust * full_throttle;
         self.accept_target(now, Twist::new(v, frames::yaw_rate_ned_to_enu(f64::from(a.body_yaw_rate))));
     }
 
