@@ -238,10 +238,10 @@ impl Link {
             m.shared.health.set(health);
             self.send_out(now);
         }
-        // Nobody heard for a link timeout: reopen (a stale socket, a restarted router, a TCP
-        // peer gone without closing). Passive endpoints just keep waiting.
-        let active = self.endpoint.as_ref().is_some_and(|e| !e.is_passive());
-        if active && now.saturating_sub(self.alive_since_ns) > self.timing.link_timeout {
+        // Nobody heard for a link timeout: reopen a TCP connection (a peer gone without closing)
+        // or a serial port. UDP sockets keep their local port (see `reopens_after_silence`).
+        let reopens = self.endpoint.as_ref().is_some_and(Endpoint::reopens_after_silence);
+        if reopens && now.saturating_sub(self.alive_since_ns) > self.timing.link_timeout {
             tracing::debug!(url = %self.url, "no vehicle heard for {:.1} s: reopening", self.timing.link_timeout as f64 * 1e-9);
             self.drop_endpoint(now, now);
         }

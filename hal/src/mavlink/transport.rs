@@ -274,10 +274,13 @@ impl Endpoint {
         }
     }
 
-    /// True for endpoints that wait for their peers (`udpin`, `tcpin` before a client
-    /// connected): re-opening them after a silence changes nothing.
-    pub fn is_passive(&self) -> bool {
-        matches!(&self.kind, Kind::TcpListen { .. } | Kind::Udp { fixed: None, .. })
+    /// True for the endpoints that a silence may have broken without an error: a TCP connection
+    /// (a peer gone without closing it) and a serial port (a device that went away). A UDP socket
+    /// does not go stale, and must not be re-opened: a new socket has a new local port, and an
+    /// ArduPilot `udpin` port answers only the first peer it heard. A `tcpin` listener just
+    /// waits.
+    pub fn reopens_after_silence(&self) -> bool {
+        matches!(&self.kind, Kind::Stream { .. })
     }
 
     fn broken(&self, reason: impl std::fmt::Display) -> TransportError {
@@ -456,7 +459,8 @@ mod tests {
         let url = format!("udpout:127.0.0.1:{port}");
         let mut a = Endpoint::open(&url, poll).unwrap();
         let mut b = Endpoint::open(&url, poll).unwrap();
-        assert!(server.is_passive() && !a.is_passive());
+        // UDP sockets keep their ports through a silence.
+        assert!(!server.reopens_after_silence() && !a.reopens_after_silence());
         // Before any peer talked, sending is a no-op.
         server.send(1, 1, &heartbeat()).unwrap();
         a.send(7, 191, &heartbeat()).unwrap();
@@ -500,6 +504,8 @@ mod tests {
         let mut server = Endpoint::open("tcpin:127.0.0.1:0", poll).unwrap();
         let port = server.local_addr().unwrap().port();
         let mut client = Endpoint::open(&format!("tcpout:127.0.0.1:{port}"), poll).unwrap();
+        // A connection may be dead without an error after a silence; a listener just waits.
+        assert!(client.reopens_after_silence() && !server.reopens_after_silence());
         client.send(9, 191, &heartbeat()).unwrap();
         let r = recv_within(&mut server, 1000).expect("accepted and received");
         assert_eq!(r.header.system_id, 9);
