@@ -244,6 +244,8 @@ fn the_fleet_is_a_ground_rover_autopilot_and_each_robot_a_system() {
     let home = gcs.wait(Duration::from_secs(3), |_, m| matches!(m, MavMessage::HOME_POSITION(_)));
     let Some((_, MavMessage::HOME_POSITION(hp))) = home else { panic!("no HOME_POSITION") };
     assert!((f64::from(hp.latitude) / 1e7 - lat).abs() < 1e-6 && (f64::from(hp.longitude) / 1e7 - lon).abs() < 1e-6);
+    // Its local position is NED: x north 8 m, y east 3 m.
+    assert!((hp.x - 8.0).abs() < 1e-3 && (hp.y - 3.0).abs() < 1e-3, "{hp:?}");
     // A message it does not have: denied, not silence.
     let (_, r) = gcs.command(1, 1, apm::MavCmd::MAV_CMD_REQUEST_MESSAGE, [9999.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     assert_eq!(r, apm::MavResult::MAV_RESULT_DENIED);

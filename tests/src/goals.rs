@@ -845,6 +845,22 @@ fn command_int_global_positions_are_degrees_e7_in_every_global_frame() {
             "{frame_kind:?}: {got:?}"
         );
     }
+    // A frame it does not take: MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME, nothing driven.
+    let cmd = apm::COMMAND_INT_DATA {
+        x: 1,
+        y: 2,
+        command: apm::MavCmd::MAV_CMD_DO_REPOSITION,
+        target_system: 1,
+        frame: apm::MavFrame::MAV_FRAME_BODY_FRD,
+        ..Default::default()
+    };
+    let got = exchange_with(&mut server, &sock, &MavMessage::COMMAND_INT(cmd));
+    assert_eq!(
+        acks_of(&got, apm::MavCmd::MAV_CMD_DO_REPOSITION),
+        [apm::MavResult::MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME],
+        "{got:?}"
+    );
+    assert!(loop_side.requests.pop().is_err());
 }
 
 #[test]
@@ -967,15 +983,7 @@ fn denials_say_the_real_reason_to_the_client_that_asked() {
     send(&MavMessage::MISSION_COUNT(apm::MISSION_COUNT_DATA { count: 2, target_system: 1, ..Default::default() }));
     for (seq, (north, east)) in [(8.0, 12.0), (3.0, 5.0)].into_iter().enumerate() {
         let _ = serve(&mut server, &sock, Duration::from_millis(50));
-        send(&MavMessage::MISSION_ITEM_INT(apm::MISSION_ITEM_INT_DATA {
-            x: (north * 1e4) as i32,
-            y: (east * 1e4) as i32,
-            seq: seq as u16,
-            command: apm::MavCmd::MAV_CMD_NAV_WAYPOINT,
-            target_system: 1,
-            frame: apm::MavFrame::MAV_FRAME_LOCAL_NED,
-            ..Default::default()
-        }));
+        send(&local_item(seq as u16, north, east));
     }
     let got = serve(&mut server, &sock, Duration::from_millis(500));
     let acks: Vec<_> = got
@@ -1101,4 +1109,172 @@ fn local_items_scaled_by_1e7_as_mavproxy_writes_them_are_read_as_meant() {
         });
         assert_eq!(item, Some(want), "item {seq}");
     }
+}
+
+/// COMMAND_LONG `command` with these parameters to the fleet's autopilot component.
+fn fleet_command(command: apm::MavCmd, param1: f32, param2: f32) -> MavMessage {
+    MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
+        command,
+        param1,
+        param2,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
+/// The COMMAND_ACK results of `command` in `got`.
+fn acks_of(got: &[MavMessage], command: apm::MavCmd) -> Vec<apm::MavResult> {
+    got.iter()
+        .filter_map(|m| match m {
+            MavMessage::COMMAND_ACK(a) if a.command == command => Some(a.result),
+            _ => None,
+        })
+        .collect()
+}
+
+/// MISSION_ITEM_INT `seq`: a local waypoint at (north, east), m.
+fn local_item(seq: u16, north: f64, east: f64) -> MavMessage {
+    MavMessage::MISSION_ITEM_INT(apm::MISSION_ITEM_INT_DATA {
+        x: (north * 1e4) as i32,
+        y: (east * 1e4) as i32,
+        seq,
+        command: apm::MavCmd::MAV_CMD_NAV_WAYPOINT,
+        target_system: 1,
+        frame: apm::MavFrame::MAV_FRAME_LOCAL_NED,
+        autocontinue: 1,
+        ..Default::default()
+    })
+}
+
+/// Uploads local waypoints (north, east in m) to an in-process server; panics unless accepted.
+fn upload_local(server: &mut formationd::goal_server::GoalServer, sock: &UdpSocket, points: &[(f64, f64)]) {
+    let count = apm::MISSION_COUNT_DATA { count: points.len() as u16, target_system: 1, ..Default::default() };
+    let mut got = exchange_with(server, sock, &MavMessage::MISSION_COUNT(count));
+    for (seq, (north, east)) in points.iter().enumerate() {
+        assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_REQUEST_INT(r) if r.seq == seq as u16)), "{got:?}");
+        got = exchange_with(server, sock, &local_item(seq as u16, *north, *east));
+    }
+    let accepted = apm::MavMissionResult::MAV_MISSION_ACCEPTED;
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_ACK(a) if a.mavtype == accepted)), "{got:?}");
+}
+
+#[test]
+#[allow(deprecated)] // MISSION_SET_CURRENT: superseded by MAV_CMD_DO_SET_MISSION_CURRENT, still sent by clients.
+fn mission_set_current_starts_nothing_and_auto_begins_there() {
+    use formationd::rt::goal_port::LoopRequest;
+    let (mut server, mut loop_side, sock) = in_process_server_with(|cfg| cfg.goal_server.start_disarmed = true);
+    // Two reachable waypoints of the demo map: map (12, 8) then (5, 4).
+    upload_local(&mut server, &sock, &[(8.0, 12.0), (4.0, 5.0)]);
+    let set_current = |seq| {
+        MavMessage::MISSION_SET_CURRENT(apm::MISSION_SET_CURRENT_DATA { seq, target_system: 1, ..Default::default() })
+    };
+    // Disarmed: item 1 becomes current; nothing is sent to the loop.
+    let got = exchange_with(&mut server, &sock, &set_current(1));
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_CURRENT(c) if c.seq == 1)), "{got:?}");
+    assert!(loop_side.requests.pop().is_err(), "MISSION_SET_CURRENT reached the loop while disarmed");
+    // Armed, then HOLD: still nothing moves.
+    exchange_with(&mut server, &sock, &fleet_command(apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+    apply_one(&mut loop_side);
+    exchange_with(&mut server, &sock, &fleet_command(apm::MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0));
+    apply_one(&mut loop_side);
+    // The command form (MAV_CMD_DO_SET_MISSION_CURRENT): an item that does not exist is
+    // denied; item 1 accepted, and nothing moves.
+    let do_set_current = |seq| fleet_command(apm::MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT, seq, 0.0);
+    let got = exchange_with(&mut server, &sock, &do_set_current(5.0));
+    assert_eq!(acks_of(&got, apm::MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT), [apm::MavResult::MAV_RESULT_DENIED]);
+    let got = exchange_with(&mut server, &sock, &do_set_current(1.0));
+    assert_eq!(acks_of(&got, apm::MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT), [apm::MavResult::MAV_RESULT_ACCEPTED]);
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_CURRENT(c) if c.seq == 1)), "{got:?}");
+    assert!(loop_side.requests.pop().is_err(), "DO_SET_MISSION_CURRENT reached the loop in HOLD");
+    // AUTO runs the mission from item 1: its sub-goals end at (5, 4) and never pass (12, 8).
+    let got = exchange_with(&mut server, &sock, &fleet_command(apm::MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 10.0));
+    assert!(acks_of(&got, apm::MavCmd::MAV_CMD_DO_SET_MODE).is_empty(), "answered before the loop did: {got:?}");
+    let t = loop_side.requests.pop().expect("AUTO sends the mission");
+    let LoopRequest::SetGoals { goals, .. } = t.request else { panic!("{:?}", t.request) };
+    let goals = goals.as_slice();
+    let last = goals.last().unwrap();
+    assert!((last.x - 5.0).abs() < 1e-6 && (last.y - 4.0).abs() < 1e-6, "{goals:?}");
+    assert!(goals.iter().all(|g| (g.x - 12.0).hypot(g.y - 8.0) > 0.5), "item 0 driven: {goals:?}");
+}
+
+#[test]
+fn a_disarm_right_after_an_arm_is_carried_out_not_taken_as_done() {
+    // ARM then DISARM within one control period: the DISARM is queued behind the ARM (the
+    // fleet ends disarmed), not answered "already disarmed" while the ARM is still in flight.
+    let (mut server, mut loop_side, sock) = in_process_server_with(|cfg| cfg.goal_server.start_disarmed = true);
+    let arm = |a: f32| fleet_command(apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, a, 0.0);
+    let _ = sock.send(&frame(MavlinkVersion::V2, 200, &arm(1.0)));
+    let got = exchange_with(&mut server, &sock, &arm(0.0));
+    assert!(acks_of(&got, apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM).is_empty(), "{got:?}");
+    apply_one(&mut loop_side);
+    apply_one(&mut loop_side);
+    for _ in 0..3 {
+        server.step();
+    }
+    let got = collect(&sock, Duration::from_millis(100));
+    let acks = acks_of(&got, apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM);
+    assert_eq!(acks, [apm::MavResult::MAV_RESULT_ACCEPTED; 2], "{got:?}");
+    let said = texts(&got);
+    let (armed, disarmed) = (
+        said.iter().position(|t| t.contains("armed: robots may move")),
+        said.iter().position(|t| t.contains("disarmed: every robot stopped")),
+    );
+    assert!(matches!((armed, disarmed), (Some(a), Some(d)) if a < d), "{said:?}");
+    // Continue with nothing paused is refused, not accepted.
+    let got = exchange_with(&mut server, &sock, &fleet_command(apm::MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 1.0, 0.0));
+    assert_eq!(acks_of(&got, apm::MavCmd::MAV_CMD_DO_PAUSE_CONTINUE), [apm::MavResult::MAV_RESULT_DENIED]);
+    assert!(loop_side.requests.pop().is_err());
+}
+
+#[test]
+fn one_upload_at_a_time_and_a_lost_last_ack_is_sent_again() {
+    let (mut server, _loop_side, sock) = in_process_server();
+    let other = UdpSocket::bind("127.0.0.1:0").unwrap();
+    other.connect(("127.0.0.1", server.local_addr().unwrap().port())).unwrap();
+    other.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    let item = local_item;
+    let ack_of = |got: &[MavMessage]| {
+        got.iter().find_map(|m| match m {
+            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+            _ => None,
+        })
+    };
+    let count = MavMessage::MISSION_COUNT(apm::MISSION_COUNT_DATA { count: 2, target_system: 1, ..Default::default() });
+    exchange_with(&mut server, &sock, &count);
+    exchange_with(&mut server, &sock, &item(0, 8.0, 12.0));
+    // A second ground station starts an upload meanwhile: denied; the first is not disturbed.
+    let _ = other.send(&frame(MavlinkVersion::V2, 201, &count));
+    for _ in 0..3 {
+        server.step();
+    }
+    let theirs = collect(&other, Duration::from_millis(100));
+    assert_eq!(ack_of(&theirs), Some(apm::MavMissionResult::MAV_MISSION_DENIED), "{theirs:?}");
+    let got = exchange_with(&mut server, &sock, &item(1, 4.0, 5.0));
+    assert_eq!(ack_of(&got), Some(apm::MavMissionResult::MAV_MISSION_ACCEPTED), "{got:?}");
+    // The ACK was lost: the client sends its last item again and is answered again.
+    let got = exchange_with(&mut server, &sock, &item(1, 4.0, 5.0));
+    assert_eq!(ack_of(&got), Some(apm::MavMissionResult::MAV_MISSION_ACCEPTED), "{got:?}");
+    // Now the other station may upload.
+    let _ = other.send(&frame(MavlinkVersion::V2, 201, &count));
+    for _ in 0..3 {
+        server.step();
+    }
+    let theirs = collect(&other, Duration::from_millis(100));
+    assert!(theirs.iter().any(|m| matches!(m, MavMessage::MISSION_REQUEST_INT(r) if r.seq == 0)), "{theirs:?}");
+}
+
+#[test]
+fn a_parameter_set_is_echoed_to_every_ground_station() {
+    let (mut server, mut loop_side, sock) = in_process_server();
+    let other = UdpSocket::bind("127.0.0.1:0").unwrap();
+    other.connect(("127.0.0.1", server.local_addr().unwrap().port())).unwrap();
+    other.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+    let _ = other.send(&frame(MavlinkVersion::V2, 201, &heartbeat()));
+    exchange_with(&mut server, &sock, &param_set("F3_L_D", 2.1));
+    apply_one(&mut loop_side);
+    let got = exchange_with(&mut server, &sock, &heartbeat());
+    assert_eq!(values_of(&got, "F3_L_D"), [2.1], "{got:?}");
+    let theirs = collect(&other, Duration::from_millis(100));
+    assert_eq!(values_of(&theirs, "F3_L_D"), [2.1], "the other station's list: {theirs:?}");
 }

@@ -138,15 +138,16 @@ pub fn attitude(time_boot_ms: u32, pose: &Pose, twist: Twist) -> MavMessage {
     })
 }
 
-/// HOME_POSITION at `home` (map metres, east and north) with the map origin `origin`.
-pub fn home_position(home: (f64, f64), global: (f64, f64), origin: GeoPoint) -> MavMessage {
+/// HOME_POSITION at `ned` (LOCAL_NED north and east of the map origin, m), `global` (latitude
+/// and longitude, degrees), with the map origin `origin`.
+pub fn home_position(ned: (f64, f64), global: (f64, f64), origin: GeoPoint) -> MavMessage {
     MavMessage::HOME_POSITION(apm::HOME_POSITION_DATA {
         latitude: (global.0 * 1e7).round() as i32,
         longitude: (global.1 * 1e7).round() as i32,
         altitude: (origin.alt * 1000.0).round() as i32,
-        // NED, relative to the local origin.
-        x: home.1 as f32,
-        y: home.0 as f32,
+        // NED, relative to the local origin: x north, y east.
+        x: ned.0 as f32,
+        y: ned.1 as f32,
         z: 0.0,
         q: [1.0, 0.0, 0.0, 0.0],
         ..Default::default()

@@ -69,6 +69,9 @@ pub struct StoredMission {
     pub items: Vec<Vec2>,
     /// Item 0 is the mission's home: downloaded, never driven.
     pub home_item: bool,
+    /// The item MISSION_SET_CURRENT made current while the mission was not running: AUTO and
+    /// MISSION_START (from item 0) begin there.
+    pub next: Option<usize>,
 }
 
 /// What the leader runs: the stored mission (AUTO), a goal (GUIDED) or its home (RTL).

@@ -114,6 +114,9 @@ pub struct GoalServer {
     reports: Vec<Option<RobotReport>>,
     mission: ActiveMission,
     upload: Option<Upload>,
+    /// The last upload that completed: its client (address, system, component), its item
+    /// count and when, so that a resent last item (its MISSION_ACK lost) is acknowledged again.
+    uploaded: Option<(SocketAddr, u8, u8, u16, Instant)>,
     /// The parameters the loop uses (its replies commit them).
     params: ParamTable,
     /// The parameters after every set still in flight (new sets build on them).
@@ -256,6 +259,7 @@ impl GoalServer {
             reports: vec![None; n],
             mission: ActiveMission::default(),
             upload: None,
+            uploaded: None,
             params_staged: params.clone(),
             params,
             pending: VecDeque::with_capacity(REQUEST_CAPACITY),
@@ -485,14 +489,8 @@ impl GoalServer {
                 self.clear_mission(asker(AUTOPILOT_COMPONENT), d.mission_type)
             }
             MavMessage::MISSION_SET_CURRENT(d) if self.for_us(d.target_system) => {
-                if (d.seq as usize) < self.stored.items.len() {
-                    self.start_mission(d.seq as usize, asker(AUTOPILOT_COMPONENT));
-                } else {
-                    self.statustext(
-                        apm::MavSeverity::MAV_SEVERITY_WARNING,
-                        &format!("MISSION_SET_CURRENT {} out of range", d.seq),
-                    );
-                }
+                let asker = asker(AUTOPILOT_COMPONENT);
+                self.set_current(usize::from(d.seq), asker, Answer::Current(asker, d.seq));
             }
             MavMessage::PARAM_REQUEST_LIST(d) if self.for_us(d.target_system) => {
                 let ours = asker(d.target_component).ours;
@@ -633,7 +631,7 @@ impl GoalServer {
                 let current = apm::MISSION_CURRENT_DATA { seq, total, ..Default::default() };
                 self.send(a.addr, MavMessage::MISSION_CURRENT(current));
             }
-            Answer::Param(a, index) => self.send_param(a.addr, a.ours, index),
+            Answer::Param(a, index) => self.broadcast_param(a.addr, a.ours, index),
         }
     }
 
@@ -727,7 +725,11 @@ impl GoalServer {
         if !self.mission_type_supported(asker.addr, asker.system_id, asker.component_id, t) {
             return;
         }
-        self.upload = None;
+        // An upload under way is cancelled, and its client told.
+        if let Some(up) = self.upload.take() {
+            let cancelled = apm::MavMissionResult::MAV_MISSION_OPERATION_CANCELLED;
+            self.send(up.client, mission_ack(cancelled, up.system_id, up.component_id));
+        }
         let clear = LoopRequest::SetGoals { robot: self.leader, goals: GoalList::new(&[]).expect("empty list") };
         self.request(&[clear], Followup::Cleared, Answer::Mission(asker));
     }
@@ -879,15 +881,9 @@ impl GoalServer {
     /// frames (with or without the `_INT` suffix: its x and y are always integers) in degE7,
     /// COMMAND_LONG (`frame` None) in degrees; global ones relative to the map origin.
     fn command_position(&self, frame: Option<apm::MavFrame>, x: f64, y: f64) -> Result<Vec2, String> {
-        use apm::MavFrame::*;
         match frame {
-            Some(MAV_FRAME_LOCAL_NED) => Ok(geo::from_local_ned(x / 1e4, y / 1e4)),
-            Some(
-                MAV_FRAME_GLOBAL_INT
-                | MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-                | MAV_FRAME_GLOBAL
-                | MAV_FRAME_GLOBAL_RELATIVE_ALT,
-            ) => self.global(x / 1e7, y / 1e7),
+            Some(apm::MavFrame::MAV_FRAME_LOCAL_NED) => Ok(geo::from_local_ned(x / 1e4, y / 1e4)),
+            Some(f) if position_frame_supported(f) => self.global(x / 1e7, y / 1e7),
             None => self.global(x, y),
             Some(f) => Err(format!("frame {f:?} is not supported; use MAV_FRAME_LOCAL_NED or a global frame")),
         }
@@ -925,7 +921,9 @@ impl GoalServer {
                         &format!("goal denied: {reason}"),
                         &format!("denied: {reason}"),
                     );
-                    Some(MAV_RESULT_DENIED)
+                    // A frame we do not take has its own result (common.xml MAV_RESULT 9).
+                    let unsupported_frame = frame.is_some_and(|f| !position_frame_supported(f));
+                    Some(if unsupported_frame { MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME } else { MAV_RESULT_DENIED })
                 }
                 Ok(goal) => {
                     let text = format!("goal ({:.1}, {:.1}) accepted", goal.x, goal.y);
@@ -939,8 +937,25 @@ impl GoalServer {
                 }
             },
             MAV_CMD_MISSION_START => self.run_mission(p[0].max(0.0) as usize, later),
+            // param1 -1: no change of item (there are no jump counters to reset).
+            MAV_CMD_DO_SET_MISSION_CURRENT if p[0] == -1.0 => Some(MAV_RESULT_ACCEPTED),
+            MAV_CMD_DO_SET_MISSION_CURRENT if p[0] >= 0.0 && p[0].fract() == 0.0 => {
+                self.set_current(p[0] as usize, asker, later)
+            }
+            MAV_CMD_DO_SET_MISSION_CURRENT => Some(MAV_RESULT_DENIED),
             MAV_CMD_DO_PAUSE_CONTINUE => {
                 let paused = p[0] == 0.0;
+                if !paused {
+                    let m = &self.mission;
+                    let paused = m.paused && m.started && !m.complete;
+                    if !(paused || self.mode_change_pending()) {
+                        self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, "continue: nothing is paused");
+                        return Some(MAV_RESULT_DENIED);
+                    }
+                    if self.deny_disarmed() {
+                        return Some(MAV_RESULT_DENIED);
+                    }
+                }
                 let r = if paused { LoopRequest::Pause } else { LoopRequest::Resume };
                 let mode = if paused { FleetMode::Hold } else { self.running };
                 self.request(&[r], Followup::Pause { paused, mode }, later);
@@ -952,7 +967,9 @@ impl GoalServer {
                 if !arm && p[0] != 0.0 {
                     return Some(MAV_RESULT_DENIED);
                 }
-                if arm == self.armed {
+                // Already so, with no other arming in flight (that would change it after this).
+                let arming_pending = self.pending.iter().any(|p| matches!(p.followup, Followup::Armed(_)));
+                if arm == self.armed && !arming_pending {
                     return Some(MAV_RESULT_ACCEPTED);
                 }
                 self.request(&[LoopRequest::Arm(arm)], Followup::Armed(arm), later);
@@ -965,7 +982,7 @@ impl GoalServer {
 
     /// True (and the denial announced) while the fleet is disarmed: nothing would move.
     fn deny_disarmed(&mut self) -> bool {
-        if self.armed {
+        if self.armed_after_pending() {
             return false;
         }
         self.stats.goals_denied += 1;
@@ -984,6 +1001,8 @@ impl GoalServer {
         if self.deny_disarmed() {
             return Some(MAV_RESULT_DENIED);
         }
+        // From item 0: from the item MISSION_SET_CURRENT made current, if any.
+        let first = if first <= driven { self.stored.next.take().unwrap_or(first) } else { first };
         let first = first.clamp(driven, self.stored.items.len() - 1);
         let later_addr = answer_addr(&later);
         match self.drive(self.stored.items.clone(), first, StallReplans::default(), None, FleetMode::Auto, later) {
@@ -1027,7 +1046,8 @@ impl GoalServer {
             );
             return Some(MAV_RESULT_DENIED);
         };
-        if mode == self.mode && !(mode == FleetMode::Auto && self.mission.complete) {
+        // Already in it, with no other change in flight (that would change it after this).
+        if mode == self.mode && !(mode == FleetMode::Auto && self.mission.complete) && !self.mode_change_pending() {
             return Some(MAV_RESULT_ACCEPTED);
         }
         match mode {
@@ -1036,7 +1056,12 @@ impl GoalServer {
                 self.request(&[LoopRequest::Pause], Followup::Pause { paused: true, mode }, later);
                 None
             }
-            FleetMode::Auto if self.running == FleetMode::Auto && self.mission.started && !self.mission.complete => {
+            FleetMode::Auto
+                if self.running == FleetMode::Auto
+                    && self.mission.started
+                    && !self.mission.complete
+                    && self.stored.next.is_none() =>
+            {
                 if self.deny_disarmed() {
                     return Some(MAV_RESULT_DENIED);
                 }
@@ -1170,6 +1195,17 @@ impl GoalServer {
             );
             return;
         }
+        if let Some(up) = &self.upload
+            && up.client != from
+        {
+            // One upload at a time, as ArduPilot: the first is not silently taken over.
+            self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_DENIED, sys, comp));
+            self.statustext(
+                apm::MavSeverity::MAV_SEVERITY_WARNING,
+                "mission upload denied: another ground station is uploading one",
+            );
+            return;
+        }
         self.upload = Some(Upload::new(from, sys, comp, count));
         self.send(from, request_item(0, sys, comp));
     }
@@ -1184,7 +1220,17 @@ impl GoalServer {
         global: bool,
         pos: Result<Vec2, String>,
     ) {
-        let Some(mut up) = self.upload.take() else { return };
+        let Some(mut up) = self.upload.take() else {
+            // The last item again after its upload completed: its MISSION_ACK was lost.
+            if let Some((client, sys, comp, count, at)) = self.uploaded
+                && client == from
+                && u32::from(seq) + 1 == u32::from(count)
+                && at.elapsed() < RETRY_AFTER * u32::from(MAX_RETRIES)
+            {
+                self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
+            }
+            return;
+        };
         if up.client != from {
             self.upload = Some(up);
             return;
@@ -1242,7 +1288,8 @@ impl GoalServer {
             }
             let n = up.items.len();
             // Stored for AUTO and downloads; whatever runs now keeps running.
-            self.stored = StoredMission { items: up.items, home_item: up.home_item };
+            self.stored = StoredMission { items: up.items, home_item: up.home_item, next: None };
+            self.uploaded = Some((from, sys, comp, up.count, Instant::now()));
             self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
             self.statustext(
                 apm::MavSeverity::MAV_SEVERITY_INFO,
@@ -1254,34 +1301,91 @@ impl GoalServer {
         }
     }
 
-    fn start_mission(&mut self, first: usize, asker: Asker) {
+    /// MISSION_SET_CURRENT and MAV_CMD_DO_SET_MISSION_CURRENT: a running AUTO mission jumps to
+    /// item `seq` (`answer` once the loop runs it); otherwise nothing starts ("not in mission
+    /// mode, this command must not trigger a switch to mission mode", common.xml): `seq`
+    /// becomes the item that AUTO or MISSION_START begins with, and MISSION_CURRENT says so.
+    /// The result for a command: `None` when the loop's reply brings it.
+    fn set_current(&mut self, seq: usize, asker: Asker, answer: Answer) -> Option<apm::MavResult> {
+        let total = self.stored.items.len();
+        if seq >= total {
+            self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &format!("mission item {seq} does not exist"));
+            return Some(apm::MavResult::MAV_RESULT_DENIED);
+        }
+        let seq = seq.max(usize::from(self.stored.home_item));
+        let m = &self.mission;
+        let running = self.running == FleetMode::Auto && m.started && !m.complete && !m.paused;
+        if self.mode == FleetMode::Auto && running && self.armed && !self.mode_change_pending() {
+            return self.start_mission(seq, asker.addr, answer);
+        }
+        self.stored.next = Some(seq);
+        let current = apm::MISSION_CURRENT_DATA { seq: seq as u16, total: total as u16, ..Default::default() };
+        self.send(asker.addr, MavMessage::MISSION_CURRENT(current));
+        self.statustext(
+            apm::MavSeverity::MAV_SEVERITY_INFO,
+            &format!("mission item {seq} is current: AUTO starts there"),
+        );
+        Some(apm::MavResult::MAV_RESULT_ACCEPTED)
+    }
+
+    /// A request that changes the fleet's mode (a mission, a goal, a pause) is in flight.
+    fn mode_change_pending(&self) -> bool {
+        self.pending.iter().any(|p| matches!(p.followup, Followup::Mission { .. } | Followup::Pause { .. }))
+    }
+
+    /// Armed as the fleet will be once the requests in flight are applied.
+    fn armed_after_pending(&self) -> bool {
+        let armed = self.pending.iter().rev().find_map(|p| match p.followup {
+            Followup::Armed(a) => Some(a),
+            _ => None,
+        });
+        armed.unwrap_or(self.armed)
+    }
+
+    /// The stored mission in AUTO from item `first`; `answer` once the loop runs it. `None`,
+    /// or DENIED (announced to `addr`) when it cannot be planned.
+    fn start_mission(&mut self, first: usize, addr: SocketAddr, answer: Answer) -> Option<apm::MavResult> {
         let first = first.max(usize::from(self.stored.home_item));
         let items = self.stored.items.clone();
-        if let Err(e) = self.drive(
-            items,
-            first,
-            StallReplans::default(),
-            None,
-            FleetMode::Auto,
-            Answer::Current(asker, first as u16),
-        ) {
-            self.deny(&e, Some(asker.addr));
+        match self.drive(items, first, StallReplans::default(), None, FleetMode::Auto, answer) {
+            Ok(_) => None,
+            Err(e) => {
+                self.deny(&e, Some(addr));
+                Some(apm::MavResult::MAV_RESULT_DENIED)
+            }
         }
     }
 
     /// PARAM_VALUE of parameter `index` to `to`, from our component `ours`.
     fn send_param(&mut self, to: SocketAddr, ours: u8, index: usize) {
-        let (Some(name), Some(value)) = (self.params.name(index).map(str::to_string), self.params.value(index)) else {
-            return;
-        };
-        let msg = apm::PARAM_VALUE_DATA {
+        if let Some(msg) = self.param_value(index) {
+            self.send_from(to, self.system_id, ours, msg);
+        }
+    }
+
+    /// PARAM_VALUE of parameter `index` to every ground station, from our component `ours`: a
+    /// PARAM_SET that was carried out is acknowledged so, so that every station's list stays
+    /// current (common.xml, PARAM_SET).
+    fn broadcast_param(&mut self, asker: SocketAddr, ours: u8, index: usize) {
+        if let Some(msg) = self.param_value(index) {
+            self.transport.broadcast(self.system_id, ours, &msg);
+            // The asker is answered even if it is not (or no longer) in the client table.
+            if !self.transport.is_client(asker) {
+                self.send_from(asker, self.system_id, ours, msg);
+            }
+        }
+    }
+
+    /// PARAM_VALUE of parameter `index` as it is in force.
+    fn param_value(&self, index: usize) -> Option<MavMessage> {
+        let (name, value) = (self.params.name(index)?, self.params.value(index)?);
+        Some(MavMessage::PARAM_VALUE(apm::PARAM_VALUE_DATA {
             param_value: value as f32,
             param_count: self.params.len() as u16,
             param_index: index as u16,
-            param_id: param_id(&name),
+            param_id: param_id(name),
             param_type: apm::MavParamType::MAV_PARAM_TYPE_REAL32,
-        };
-        self.send_from(to, self.system_id, ours, MavMessage::PARAM_VALUE(msg));
+        }))
     }
 
     /// Every changed l-psi slot's point, at its leader's current pose, lies inside the map by
@@ -1554,7 +1658,11 @@ impl GoalServer {
             self.last_current = now;
             let subgoal = self.reports[self.leader].map_or(0, |r| r.subgoal);
             let auto = self.running == FleetMode::Auto && self.mission.started;
-            let seq = if auto { self.mission.current_item(subgoal) } else { 0 };
+            let seq = match self.stored.next {
+                Some(next) => next,
+                None if auto => self.mission.current_item(subgoal),
+                None => 0,
+            };
             let state = if !auto {
                 apm::MissionState::MISSION_STATE_NOT_STARTED
             } else if self.mission.complete {
@@ -1591,6 +1699,20 @@ impl GoalServer {
             }
         }
     }
+}
+
+/// A COMMAND_INT position in this frame is taken: MAV_FRAME_LOCAL_NED, or a global frame with
+/// or without the `_INT` suffix.
+fn position_frame_supported(frame: apm::MavFrame) -> bool {
+    use apm::MavFrame::*;
+    matches!(
+        frame,
+        MAV_FRAME_LOCAL_NED
+            | MAV_FRAME_GLOBAL_INT
+            | MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+            | MAV_FRAME_GLOBAL
+            | MAV_FRAME_GLOBAL_RELATIVE_ALT
+    )
 }
 
 /// The address of whoever an answer goes to.
