@@ -42,6 +42,8 @@ const SET_POINT_DEADBAND: f64 = 1e-3;
 /// rebooted, ms (older datagrams arrive late by far less). The first telemetry after a link loss
 /// needs no margin: a running autopilot's clock went on during the silence.
 const REBOOT_BACKSTEP_MS: u32 = 1000;
+/// Index of EKF_STATUS_REPORT in [`Session::streams`].
+const EKF_STREAM: usize = 2;
 /// A vehicle that does not answer the parameter requests within this is refused, ns.
 const VEHICLE_CHECK_GIVE_UP_NS: u64 = 15_000_000_000;
 
@@ -281,7 +283,9 @@ impl Vehicle {
         if self.last_heartbeat_ns.is_none() || self.last_telemetry_ns.is_none() {
             return Health::NotReady;
         }
-        if !s.ekf_ready || s.position.is_none() || s.attitude.is_none() || self.frame().is_none() {
+        // An EKF report older than two stream retries no longer says the EKF is ready.
+        let ekf_seen = s.streams[EKF_STREAM].seen_ns.is_some_and(|t| elapsed(now, t) <= 2 * self.timing.stream_retry);
+        if !(s.ekf_ready && ekf_seen) || s.position.is_none() || s.attitude.is_none() || self.frame().is_none() {
             return Health::NotReady;
         }
         if self.spec.link.vehicle_check && s.limits.is_none() {
@@ -771,7 +775,11 @@ impl Vehicle {
         let resend_due = self.session.last_sent_ns.is_none_or(|t| elapsed(now, t) >= self.timing.resend);
         match desired {
             Desired::Stop => {
-                if self.session.driving {
+                // A vehicle found in GUIDED that this session never commanded (a restarted HAL,
+                // a returned link) may still run an old set-point: it is stopped like one we
+                // drove, not left to ArduPilot's 3 s GUIDED timeout.
+                let unknown_set_point = usable && self.session.last_sent.is_none();
+                if self.session.driving || unknown_set_point {
                     self.session.driving = false;
                     self.session.zero_until_ns = now + self.timing.stop_repeat;
                     if usable {
@@ -1263,6 +1271,37 @@ mod tests {
         v.handle(8 * S, &MavMessage::ATTITUDE(apm::ATTITUDE_DATA { time_boot_ms: 500, ..Default::default() }), None);
         let sent = automation_sent(&mut v, 8, 9, rover_mode::MANUAL, false);
         assert_eq!(sent, [apm::MavCmd::MAV_CMD_DO_SET_MODE], "GUIDED asked again (then its ACK is awaited)");
+    }
+
+    #[test]
+    fn a_vehicle_found_in_guided_is_stopped_by_a_stop() {
+        // A restarted HAL finds the rover in GUIDED, maybe on an old set-point: a stop sends zero
+        // (and HOLD), repeated, rather than leaving it to the 3 s GUIDED timeout.
+        let mut v = vehicle(false, false);
+        let out = feed(&mut v, 0, rover_mode::GUIDED, true, Some((1, Desired::Stop)));
+        assert!(matches!(&out[0], MavMessage::SET_POSITION_TARGET_LOCAL_NED(p) if p.vx == 0.0 && p.yaw_rate == 0.0));
+        assert!(matches!(&out[1], MavMessage::SET_MODE(m) if m.custom_mode == rover_mode::HOLD), "{out:?}");
+        let out = feed(&mut v, 100 * MS, rover_mode::GUIDED, true, Some((1, Desired::Stop)));
+        assert!(!out.is_empty(), "repeated");
+        // Not in GUIDED: nothing to stop (and no set-point is taken anyway).
+        let mut v = vehicle(false, false);
+        assert!(feed(&mut v, 0, rover_mode::MANUAL, true, Some((1, Desired::Stop))).is_empty());
+    }
+
+    #[test]
+    fn ekf_reports_that_stop_coming_make_the_vehicle_not_ready() {
+        let mut v = automated();
+        for k in 4..=50u64 {
+            let t = k * 100 * MS;
+            v.handle(t, &hb(rover_mode::GUIDED, true), None);
+            let ms = (t / MS) as u32;
+            v.handle(t, &MavMessage::ATTITUDE(apm::ATTITUDE_DATA { time_boot_ms: ms, ..Default::default() }), None);
+            let MavMessage::LOCAL_POSITION_NED(p) = position(1.0, 2.0, 0.0, 0.0) else { unreachable!() };
+            v.handle(t, &MavMessage::LOCAL_POSITION_NED(apm::LOCAL_POSITION_NED_DATA { time_boot_ms: ms, ..p }), None);
+        }
+        // The last report came at 300 ms: ready within two stream retries (4 s), not after.
+        assert_eq!(v.health(4300 * MS), Health::Ok);
+        assert_eq!(v.health(4400 * MS), Health::NotReady);
     }
 
     #[test]
