@@ -1278,3 +1278,39 @@ fn a_parameter_set_is_echoed_to_every_ground_station() {
     let theirs = collect(&other, Duration::from_millis(100));
     assert_eq!(values_of(&theirs, "F3_L_D"), [2.1], "the other station's list: {theirs:?}");
 }
+
+#[test]
+fn a_robots_own_system_answers_the_parameter_and_mission_protocols() {
+    // A ground station that heard system 2's HEARTBEAT loads its parameters and its mission.
+    let (mut server, mut loop_side, sock) = in_process_server();
+    let list = MavMessage::PARAM_REQUEST_LIST(apm::PARAM_REQUEST_LIST_DATA { target_system: 2, target_component: 1 });
+    let got = exchange_with(&mut server, &sock, &list);
+    let params: Vec<(String, f32, u16)> = got
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::PARAM_VALUE(p) => {
+                Some((p.param_id.to_str().unwrap_or("").to_string(), p.param_value, p.param_count))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(params, [("SYSID_THISMAV".to_string(), 2.0, 1)], "{got:?}");
+    let missions =
+        MavMessage::MISSION_REQUEST_LIST(apm::MISSION_REQUEST_LIST_DATA { target_system: 2, ..Default::default() });
+    let got = exchange_with(&mut server, &sock, &missions);
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_COUNT(c) if c.count == 0)), "{got:?}");
+    // Setting one or uploading a mission there is refused, and nothing reaches the loop.
+    let set = apm::PARAM_SET_DATA {
+        param_value: 7.0,
+        target_system: 2,
+        param_id: "SYSID_THISMAV".into(),
+        ..Default::default()
+    };
+    let got = exchange_with(&mut server, &sock, &MavMessage::PARAM_SET(set));
+    assert!(got.iter().any(|m| matches!(m, MavMessage::PARAM_VALUE(p) if p.param_value == 2.0)), "{got:?}");
+    let count = MavMessage::MISSION_COUNT(apm::MISSION_COUNT_DATA { count: 1, target_system: 2, ..Default::default() });
+    let got = exchange_with(&mut server, &sock, &count);
+    let denied = apm::MavMissionResult::MAV_MISSION_DENIED;
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_ACK(a) if a.mavtype == denied)), "{got:?}");
+    assert!(loop_side.requests.pop().is_err());
+}

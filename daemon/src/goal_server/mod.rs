@@ -515,6 +515,44 @@ impl GoalServer {
             MavMessage::PARAM_SET(d) if self.for_us(d.target_system) => {
                 self.on_param_set(asker(d.target_component), &id_str(&d.param_id), d.param_value)
             }
+            // A robot's own system, as a ground station that found its HEARTBEAT asks it.
+            MavMessage::PARAM_REQUEST_LIST(d) if self.robot_system(d.target_system).is_some() => {
+                self.send_robot_param(from, d.target_system, asker(d.target_component).ours)
+            }
+            // Its one parameter, by index 0 or by name (others are not answered, as ArduPilot).
+            MavMessage::PARAM_REQUEST_READ(d)
+                if self.robot_system(d.target_system).is_some()
+                    && (d.param_index == 0 || (d.param_index < 0 && id_str(&d.param_id) == ROBOT_PARAM)) =>
+            {
+                self.send_robot_param(from, d.target_system, asker(d.target_component).ours);
+            }
+            MavMessage::PARAM_SET(d) if self.robot_system(d.target_system).is_some() => {
+                self.send_robot_param(from, d.target_system, asker(d.target_component).ours);
+                let t = format!(
+                    "system {} follows its leader: set parameters on the fleet, system {}",
+                    d.target_system, self.system_id
+                );
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &t);
+            }
+            MavMessage::MISSION_REQUEST_LIST(d) if self.robot_system(d.target_system).is_some() => {
+                let count = apm::MISSION_COUNT_DATA {
+                    count: 0,
+                    target_system: sys,
+                    target_component: comp,
+                    mission_type: d.mission_type,
+                    ..Default::default()
+                };
+                self.send_from(from, d.target_system, AUTOPILOT_COMPONENT, MavMessage::MISSION_COUNT(count));
+            }
+            MavMessage::MISSION_COUNT(d) if self.robot_system(d.target_system).is_some() => {
+                let ack = typed_mission_ack(apm::MavMissionResult::MAV_MISSION_DENIED, d.mission_type, sys, comp);
+                self.send_from(from, d.target_system, AUTOPILOT_COMPONENT, ack);
+                let t = format!(
+                    "system {} follows its leader: upload missions to the fleet, system {}",
+                    d.target_system, self.system_id
+                );
+                self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &t);
+            }
             _ => {}
         }
     }
@@ -1356,6 +1394,20 @@ impl GoalServer {
         }
     }
 
+    /// The one parameter of a robot's own system, [`ROBOT_PARAM`] (its system id, read-only),
+    /// to `to` from `system` and our component `ours`: a ground station that loads every
+    /// vehicle's parameters gets a complete list; the fleet's are on the fleet's system.
+    fn send_robot_param(&mut self, to: SocketAddr, system: u8, ours: u8) {
+        let msg = apm::PARAM_VALUE_DATA {
+            param_value: f32::from(system),
+            param_count: 1,
+            param_index: 0,
+            param_id: param_id(ROBOT_PARAM),
+            param_type: apm::MavParamType::MAV_PARAM_TYPE_REAL32,
+        };
+        self.send_from(to, system, ours, MavMessage::PARAM_VALUE(msg));
+    }
+
     /// PARAM_VALUE of parameter `index` to `to`, from our component `ours`.
     fn send_param(&mut self, to: SocketAddr, ours: u8, index: usize) {
         if let Some(msg) = self.param_value(index) {
@@ -1700,6 +1752,9 @@ impl GoalServer {
         }
     }
 }
+
+/// The parameter a robot's own system has: its system id (ArduPilot's name for it).
+const ROBOT_PARAM: &str = "SYSID_THISMAV";
 
 /// A COMMAND_INT position in this frame is taken: MAV_FRAME_LOCAL_NED, or a global frame with
 /// or without the `_INT` suffix.
