@@ -1314,3 +1314,21 @@ fn a_robots_own_system_answers_the_parameter_and_mission_protocols() {
     assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_ACK(a) if a.mavtype == denied)), "{got:?}");
     assert!(loop_side.requests.pop().is_err());
 }
+
+#[test]
+fn an_upload_during_a_running_auto_mission_replaces_it() {
+    use formationd::rt::goal_port::LoopRequest;
+    let (mut server, mut loop_side, sock) = in_process_server();
+    upload_local(&mut server, &sock, &[(8.0, 12.0), (4.0, 5.0)]);
+    let got = exchange_with(&mut server, &sock, &fleet_command(apm::MavCmd::MAV_CMD_MISSION_START, 0.0, 0.0));
+    assert!(acks_of(&got, apm::MavCmd::MAV_CMD_MISSION_START).is_empty(), "{got:?}");
+    apply_one(&mut loop_side);
+    let got = exchange_with(&mut server, &sock, &heartbeat());
+    assert_eq!(acks_of(&got, apm::MavCmd::MAV_CMD_MISSION_START), [apm::MavResult::MAV_RESULT_ACCEPTED]);
+    // A new mission while the first runs: the leader drives the new one, not the old.
+    upload_local(&mut server, &sock, &[(3.0, 9.0), (10.0, 4.0)]);
+    let t = loop_side.requests.pop().expect("the new mission sent to the loop");
+    let LoopRequest::SetGoals { goals, .. } = t.request else { panic!("{:?}", t.request) };
+    let last = *goals.as_slice().last().unwrap();
+    assert!((last.x - 4.0).abs() < 1e-6 && (last.y - 10.0).abs() < 1e-6, "{:?}", goals.as_slice());
+}

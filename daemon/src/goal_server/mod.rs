@@ -1325,14 +1325,30 @@ impl GoalServer {
                 }
             }
             let n = up.items.len();
-            // Stored for AUTO and downloads; whatever runs now keeps running.
+            // Stored for AUTO and downloads. A goal (GUIDED) or RTL keeps running; an AUTO
+            // mission under way is replaced, as ArduPilot's: it goes on with the item of the
+            // same number (the last, if the new mission is shorter), at once if it drives,
+            // else when AUTO resumes.
+            let subgoal = self.reports[self.leader].map_or(0, |r| r.subgoal);
+            let m = &self.mission;
+            let under_way = self.running == FleetMode::Auto && m.started && !m.complete;
+            let current = under_way.then(|| m.current_item(subgoal).min(n - 1).max(usize::from(up.home_item)));
+            let drives = self.mode == FleetMode::Auto && !m.paused && self.armed;
             self.stored = StoredMission { items: up.items, home_item: up.home_item, next: None };
             self.uploaded = Some((from, sys, comp, up.count, Instant::now()));
             self.send(from, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, sys, comp));
-            self.statustext(
-                apm::MavSeverity::MAV_SEVERITY_INFO,
-                &format!("mission of {n} items received; MISSION_START runs it"),
-            );
+            let text = match current {
+                Some(k) if drives => {
+                    self.start_mission(k, from, Answer::Nobody);
+                    format!("mission of {n} items received: AUTO goes on with item {k}")
+                }
+                Some(k) => {
+                    self.stored.next = Some(k);
+                    format!("mission of {n} items received: AUTO resumes with item {k}")
+                }
+                None => format!("mission of {n} items received; MISSION_START runs it"),
+            };
+            self.statustext(apm::MavSeverity::MAV_SEVERITY_INFO, &text);
         } else {
             self.send(from, request_item(up.next_seq(), sys, comp));
             self.upload = Some(up);
