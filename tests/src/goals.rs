@@ -1312,6 +1312,21 @@ fn a_robots_own_system_answers_the_parameter_and_mission_protocols() {
     let got = exchange_with(&mut server, &sock, &count);
     let denied = apm::MavMissionResult::MAV_MISSION_DENIED;
     assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_ACK(a) if a.mavtype == denied)), "{got:?}");
+    // A fleet command there is denied (with a pointer to the fleet); one no system takes is
+    // unsupported, as on the fleet's system.
+    let to_robot = |command| {
+        MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
+            command,
+            param1: 1.0,
+            target_system: 2,
+            target_component: 1,
+            ..Default::default()
+        })
+    };
+    let got = exchange_with(&mut server, &sock, &to_robot(apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM));
+    assert_eq!(acks_of(&got, apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM), [apm::MavResult::MAV_RESULT_DENIED]);
+    let got = exchange_with(&mut server, &sock, &to_robot(apm::MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION));
+    assert_eq!(acks_of(&got, apm::MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION), [apm::MavResult::MAV_RESULT_UNSUPPORTED]);
     assert!(loop_side.requests.pop().is_err());
 }
 

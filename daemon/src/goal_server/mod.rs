@@ -1124,11 +1124,24 @@ impl GoalServer {
         }
     }
 
-    /// A command to robot system `k` (not the fleet's): what a vehicle's identity answers;
-    /// anything else is the fleet's to take, and refused with a pointer to it.
+    /// A command to robot system `k` (not the fleet's): what a vehicle's identity answers; a
+    /// command the fleet's system takes is refused with a pointer to it; any other is
+    /// MAV_RESULT_UNSUPPORTED, as on the fleet's system.
     fn robot_command(&mut self, k: usize, asker: Asker, command: apm::MavCmd, p: [f32; 4]) -> Option<apm::MavResult> {
+        use apm::MavCmd::*;
+        let fleets = matches!(
+            command,
+            MAV_CMD_COMPONENT_ARM_DISARM
+                | MAV_CMD_DO_SET_MODE
+                | MAV_CMD_DO_REPOSITION
+                | MAV_CMD_NAV_WAYPOINT
+                | MAV_CMD_MISSION_START
+                | MAV_CMD_DO_PAUSE_CONTINUE
+                | MAV_CMD_NAV_RETURN_TO_LAUNCH
+                | MAV_CMD_DO_SET_MISSION_CURRENT
+        );
         match self.identity_command(k, asker, command, p) {
-            Some(apm::MavResult::MAV_RESULT_UNSUPPORTED) => {
+            Some(apm::MavResult::MAV_RESULT_UNSUPPORTED) if fleets => {
                 let id = self.cfg.robots[self.systems[k].robot].id.clone();
                 let t = format!("{id} follows its leader: command the fleet, system {}", self.system_id);
                 self.statustext(apm::MavSeverity::MAV_SEVERITY_WARNING, &t);
