@@ -1325,8 +1325,8 @@ fn a_robots_own_system_answers_the_parameter_and_mission_protocols() {
     };
     let got = exchange_with(&mut server, &sock, &to_robot(apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM));
     assert_eq!(acks_of(&got, apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM), [apm::MavResult::MAV_RESULT_DENIED]);
-    let got = exchange_with(&mut server, &sock, &to_robot(apm::MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION));
-    assert_eq!(acks_of(&got, apm::MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION), [apm::MavResult::MAV_RESULT_UNSUPPORTED]);
+    let got = exchange_with(&mut server, &sock, &to_robot(apm::MavCmd::MAV_CMD_DO_SET_SERVO));
+    assert_eq!(acks_of(&got, apm::MavCmd::MAV_CMD_DO_SET_SERVO), [apm::MavResult::MAV_RESULT_UNSUPPORTED]);
     assert!(loop_side.requests.pop().is_err());
 }
 
