@@ -33,13 +33,24 @@ pub struct HalProcess {
     /// When a HAL that exited is started again (monotonic ns).
     restart_at: Option<u64>,
     restarts: u32,
+    /// The CPUs this process could run on before the loop's real-time setup pinned it: every
+    /// child gets them back (a restarted child is forked from the pinned loop thread).
+    cpus: libc::cpu_set_t,
 }
 
 impl HalProcess {
     /// Starts `formationd hal --config config` as a child of this process.
     pub fn spawn(config: &Path, record: Option<&Path>) -> Result<Self> {
         let record = record.map(Path::to_path_buf);
-        let mut p = Self { config: config.to_path_buf(), record, child: None, restart_at: None, restarts: 0 };
+        // SAFETY: a zeroed cpu_set_t is an empty set; sched_getaffinity fills it (on failure,
+        // every CPU: the kernel keeps the child to those it may use).
+        let mut cpus: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        if unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut cpus) } != 0 {
+            for cpu in 0..libc::CPU_SETSIZE as usize {
+                unsafe { libc::CPU_SET(cpu, &mut cpus) };
+            }
+        }
+        let mut p = Self { config: config.to_path_buf(), record, child: None, restart_at: None, restarts: 0, cpus };
         p.start()?;
         Ok(p)
     }
@@ -71,16 +82,27 @@ impl HalProcess {
             .env_remove("NOTIFY_SOCKET")
             .env_remove("WATCHDOG_USEC")
             .env_remove("WATCHDOG_PID");
-        // SAFETY: between fork and exec only async-signal-safe calls (prctl, getppid, raise).
+        let cpus = self.cpus;
+        // SAFETY: between fork and exec only async-signal-safe calls (system calls: prctl,
+        // getppid, sched_setscheduler, sched_setaffinity).
         unsafe {
             cmd.pre_exec(move || {
                 if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong) != 0 {
                     return Err(std::io::Error::last_os_error());
                 }
-                // The loop died before the signal was armed: do not start.
+                // The loop died before the signal was armed: do not start. (Raising SIGTERM
+                // would only reach the loop's inherited handler until exec.)
                 if libc::getppid() as u32 != parent {
-                    libc::raise(libc::SIGTERM);
+                    return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
                 }
+                // A child forked from the loop thread inherits its SCHED_FIFO priority and its
+                // CPU: the HAL gets the default policy and the CPUs it had before that setup.
+                let normal = libc::sched_param { sched_priority: 0 };
+                if libc::sched_setscheduler(0, libc::SCHED_OTHER, &normal) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // Best effort: a cpuset may have changed since; the kernel then keeps the mask.
+                let _ = libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &cpus);
                 Ok(())
             });
         }
@@ -106,7 +128,11 @@ impl HalProcess {
                     );
                 }
                 Err(e) => {
-                    tracing::error!(error = %e, "cannot check the HAL process; starting it again in {RESTART_DELAY} s");
+                    // Not known to have exited: it is stopped before another one starts (two
+                    // HALs must never command the same vehicles).
+                    tracing::error!(error = %e, "cannot check the HAL process: stopping it; starting it again in {RESTART_DELAY} s");
+                    let _ = child.kill();
+                    let _ = child.wait();
                 }
             }
             self.child = None;

@@ -379,3 +379,66 @@ fn set_points_keep_to_the_link_rate_and_keep_alive() {
     assert!(max <= 6, "{max} set-points in one second at command_rate_hz = 5: {r}");
     assert!(gap <= 0.5 + 0.15, "{gap:.2} s without a set-point while moving (keep_alive 0.5 s): {r}");
 }
+
+/// The process ids of the HAL children started so far, from the loop's log.
+fn hal_pids(log: &Path) -> Vec<u32> {
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    text.lines()
+        .filter(|l| l.contains("HAL bridge started in its own process"))
+        .filter_map(|l| l.split("pid=").nth(1)?.split_whitespace().next()?.parse().ok())
+        .collect()
+}
+
+/// The scheduling policy of process `pid` (0 SCHED_OTHER, 1 SCHED_FIFO), from /proc.
+fn sched_policy(pid: u32) -> Option<u32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Field 41; the fields after the command's closing parenthesis start at field 3.
+    stat.rsplit_once(')')?.1.split_whitespace().nth(41 - 3)?.parse().ok()
+}
+
+/// The CPUs process `pid` may run on ("0-1"), from /proc.
+fn cpus_allowed(pid: u32) -> Option<String> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:")).map(|v| v.trim().to_string())
+}
+
+#[test]
+fn a_restarted_hal_process_runs_without_the_loops_priority_and_cpu() {
+    // The loop runs SCHED_FIFO on CPU 0; the HAL is killed and started again by the loop thread.
+    let realtime = "# [control.realtime]\n# fifo_priority = 50   # SCHED_FIFO priority\n# lock_memory = true   # mlockall\n# cpu = 1              # pin the loop to this CPU";
+    let (_, path) = fleet(
+        "p",
+        &[
+            local_map(),
+            mavlink_leader(free_port(), ""),
+            (realtime, "[control.realtime]\nfifo_priority = 10\ncpu = 0".into()),
+        ],
+    );
+    let log = path.with_extension("log");
+    let mut daemon = Proc::spawn_logged(&["run", "--config", path.to_str().unwrap()], Some(&log));
+    let wait_for_hal = |n: usize| {
+        let t0 = Instant::now();
+        while hal_pids(&log).len() < n {
+            assert!(
+                t0.elapsed() < Duration::from_secs(15),
+                "HAL process {n} not started:\n{}",
+                std::fs::read_to_string(&log).unwrap_or_default()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        hal_pids(&log)[n - 1]
+    };
+    let first = wait_for_hal(1);
+    std::thread::sleep(Duration::from_millis(500));
+    let loop_pid = daemon.0.id();
+    assert_eq!(sched_policy(loop_pid), Some(1), "the loop is not SCHED_FIFO (run the tests as root)");
+    assert_eq!(cpus_allowed(loop_pid).as_deref(), Some("0"));
+    // SAFETY: killing the daemon's child, found in its log.
+    unsafe { libc::kill(first as libc::pid_t, libc::SIGKILL) };
+    let second = wait_for_hal(2);
+    assert_ne!(second, first);
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(sched_policy(second), Some(0), "the restarted HAL runs at the loop's real-time priority");
+    assert_eq!(cpus_allowed(second), cpus_allowed(std::process::id()), "the restarted HAL is pinned to the loop's CPU");
+    assert_eq!(daemon.term(), Some(0));
+}
