@@ -666,6 +666,21 @@ fn state_sync_counts_only_states_of_this_tick() {
     assert!(control.observation(1).is_new);
     control.begin_tick(base + 3000);
     assert!(!control.observation(1).is_new, "not stepped, but a new tick began");
+    // Robot 1 at (5, 6); then a restarted HAL whose first fleet sample carries robot 0 only:
+    // robot 1's entry, never written by it (sequence 0), is not a state at the origin.
+    hal.put_state(1, formation_hal::wire::StateMsg { x: 5.0, y: 6.0, ..state(4, 3100) }).unwrap();
+    hal.flush_states().unwrap();
+    control.poll_states().unwrap();
+    assert_eq!((control.observation(1).pose.x, control.observation(1).pose.y), (5.0, 6.0));
+    drop(hal);
+    let mut hal = HalPorts::open(&channels, ChannelLayout::Fleet, &ids, &all).unwrap();
+    hal.put_state(0, state(1, 4000)).unwrap();
+    hal.flush_states().unwrap();
+    control.begin_tick(base + 4000);
+    control.poll_states().unwrap();
+    assert_eq!(control.fresh_count(), 1, "only robot 0's state is new");
+    let o = control.observation(1);
+    assert_eq!((o.pose.x, o.pose.y, o.is_new), (5.0, 6.0, false), "robot 1 taken to the origin");
 }
 
 #[test]

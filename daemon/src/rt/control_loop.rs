@@ -152,10 +152,11 @@ impl ControlLoop {
         self.dropped_events
     }
 
-    /// Replaces the sub-goals of robot `i` and restarts the mission (not in a tick: allocates).
+    /// Replaces the sub-goals of robot `i` and restarts its mission (not in a tick:
+    /// allocates); other leaders go on with theirs.
     pub fn set_goals(&mut self, i: usize, goals: Vec<Vec2>) {
         self.goals[i] = goals;
-        self.controller.start_mission();
+        self.controller.restart_leader(i);
     }
 
     /// The controller (parameters, slots).
@@ -220,7 +221,9 @@ impl ControlLoop {
             // Only samples that arrived since the last call come here, but a repeat of the one
             // already used (an unchanged entry of a fleet sample) is skipped. A restarted HAL
             // counts from 1 again, so sequence numbers are compared for equality, not order.
-            if s.seq == state_seq[i] && s.publish_ns == state_publish_ns[i] {
+            // Sequence 0 is an entry never written (a fleet sample of a HAL that has no state
+            // of this robot yet): not a state at the origin.
+            if s.seq == 0 || (s.seq == state_seq[i] && s.publish_ns == state_publish_ns[i]) {
                 return;
             }
             // Counted once per robot and tick: a robot's earlier state this tick was older.
@@ -437,7 +440,9 @@ impl ControlLoop {
                         tap.push_goals(secs_since(self.epoch_ns, formation_hal::clock::now_ns()), robot, &goals);
                     }
                     self.paused = false;
-                    self.controller.start_mission();
+                    // This leader's mission only: another leader goes on with its own (and one
+                    // BLOCKED stays so).
+                    self.controller.restart_leader(robot);
                     if self.status_msg.blocked_robot == robot as u32 {
                         self.status_msg.blocked_robot = NO_ROBOT;
                         self.status_msg.blocked_reason = [0; BLOCKED_REASON_BYTES];
