@@ -274,6 +274,18 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "robots[3].hal.keep_alive",
         ),
         (
+            "states older than stale_after",
+            format!("{}\n[sim]\nstate_delay = 0.3\n", EMBEDDED_DEFAULT),
+            "not below [control.failsafe] stale_after (0.25 s)",
+            "sim.state_delay",
+        ),
+        (
+            "simulation step too fine",
+            format!("{}\n[sim]\nstep = 1e-12\n", EMBEDDED_DEFAULT),
+            "finer than 0.00001 s",
+            "sim.step",
+        ),
+        (
             "throttle set-points without the vehicle check",
             local_frame(&patched(
                 "id = \"tail\"\nrole = \"follower\"",
@@ -469,4 +481,31 @@ fn map_file_errors() {
     let e = load_map_str("[bounds]\nmin = [0.0, 0.0]\nmax = [10.0, 10.0]\n[[obstacles]]\nsquare = 1\n", "m.toml")
         .unwrap_err();
     assert!(e.to_string().contains("unknown variant `square`"), "{e}");
+}
+
+#[test]
+fn a_ladder_of_two_leader_followers_loads_at_once() {
+    // Robot k follows robots k-2 and k-1: about 1.6^k leader paths, each link walked once.
+    let mut text = String::from(
+        "[fleet]\nname = \"ladder\"\n\n[control]\nrate_hz = 100.0\n\n[map.bounds]\nmin = [-10.0, -10.0]\nmax = [200.0, 10.0]\n",
+    );
+    let n = 60;
+    for k in 0..n {
+        let x = -2.0 * k as f64 + 150.0;
+        text += &format!("\n[[robots]]\nid = \"r{k}\"\nstart = [{x}, 0.0, 0.0]\n");
+        text += &match k {
+            0 => "role = \"leader\"\n".to_string(),
+            1 => {
+                "role = \"follower\"\nleaders = [\"r0\"]\nslot = { l_d = 2.0, psi_d = 3.141592653589793 }\n".to_string()
+            }
+            _ => format!(
+                "role = \"follower\"\nleaders = [\"r{}\", \"r{}\"]\nslot = {{ l13_d = 4.0, l23_d = 2.0 }}\n",
+                k - 2,
+                k - 1
+            ),
+        };
+    }
+    // Walking every leader path would take hours (1.6^60 paths); one walk per link is instant.
+    let cfg = load_str(&text, "ladder.toml", None).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(cfg.robots.len(), n);
 }

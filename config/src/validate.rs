@@ -876,7 +876,8 @@ pub(crate) fn config(
             ),
         ));
     }
-    let sim = sim(src, raw.sim.as_ref(), g.control.period())?;
+    let stale_after = robots.iter().map(|r| r.params.failsafe.stale_after).fold(f64::INFINITY, f64::min);
+    let sim = sim(src, raw.sim.as_ref(), g.control.period(), stale_after)?;
     let scenario = ScenarioConfig {
         name: raw.scenario.as_ref().and_then(|s| s.name.clone()).unwrap_or_else(|| "scenario".to_string()),
         time_limit: opt_pos(
@@ -939,26 +940,47 @@ impl From<RawRole> for Role {
 }
 
 fn check_cycles(src: &Source<'_>, robots: &[RobotConfig]) -> Result<(), ConfigError> {
-    for (start, r) in robots.iter().enumerate() {
-        // Follow first leaders (and second ones) depth-first; a walk longer than the fleet loops.
-        let mut stack = vec![(start, 0usize)];
-        while let Some((i, depth)) = stack.pop() {
-            if depth > robots.len() {
-                return Err(src.invalid(
-                    &[Seg::Key("robots"), Seg::Index(start), Seg::Key("leaders")],
-                    format!("leader cycle: robot `{}` follows a chain that comes back to itself", r.id),
-                ));
+    // Depth-first over the leader links, each robot visited once (a fleet whose robots follow
+    // two leaders each has exponentially many leader paths; this walks each link once).
+    #[derive(Clone, Copy, PartialEq)]
+    enum Mark {
+        New,
+        OnPath,
+        Done,
+    }
+    let leaders = |i: usize| robots[i].formation.map(|f| f.leaders).unwrap_or([None, None]);
+    let mut marks = vec![Mark::New; robots.len()];
+    for root in 0..robots.len() {
+        if marks[root] != Mark::New {
+            continue;
+        }
+        // (robot, next leader slot to look at)
+        let mut stack = vec![(root, 0usize)];
+        marks[root] = Mark::OnPath;
+        while let Some((i, k)) = stack.pop() {
+            if k >= 2 {
+                marks[i] = Mark::Done;
+                continue;
             }
-            if let Some(f) = robots[i].formation {
-                for l in f.leaders.iter().flatten() {
-                    if *l == start {
-                        return Err(src.invalid(
-                            &[Seg::Key("robots"), Seg::Index(start), Seg::Key("leaders")],
-                            format!("leader cycle: robot `{}` ends up following itself", r.id),
-                        ));
-                    }
-                    stack.push((*l, depth + 1));
+            stack.push((i, k + 1));
+            let Some(l) = leaders(i)[k] else { continue };
+            match marks.get(l).copied() {
+                Some(Mark::OnPath) => {
+                    // The cycle runs from `l` (on the current path) to `i`, which follows `l`.
+                    let how = if l == i { String::new() } else { format!(" (through `{}`)", robots[i].id) };
+                    return Err(src.invalid(
+                        &[Seg::Key("robots"), Seg::Index(l), Seg::Key("leaders")],
+                        format!(
+                            "leader cycle: robot `{}` follows a chain that comes back to itself{how}",
+                            robots[l].id
+                        ),
+                    ));
                 }
+                Some(Mark::New) => {
+                    marks[l] = Mark::OnPath;
+                    stack.push((l, 0));
+                }
+                _ => {}
             }
         }
     }
@@ -1034,7 +1056,11 @@ fn goal_server(src: &Source<'_>, raw: Option<&RawGoalServer>) -> Result<GoalServ
     Ok(out)
 }
 
-fn sim(src: &Source<'_>, raw: Option<&RawSim>, period: f64) -> Result<SimConfig, ConfigError> {
+/// Finest simulation step, s: a finer one would take millions of sub-steps per control tick.
+const MIN_SIM_STEP: f64 = 1e-5;
+
+/// `[sim]`; `stale_after` is the fleet's shortest `[control.failsafe] stale_after`.
+fn sim(src: &Source<'_>, raw: Option<&RawSim>, period: f64, stale_after: f64) -> Result<SimConfig, ConfigError> {
     let mut out = SimConfig {
         step: period,
         seed: 1,
@@ -1047,6 +1073,11 @@ fn sim(src: &Source<'_>, raw: Option<&RawSim>, period: f64) -> Result<SimConfig,
     let p = |k: &'static str| [Seg::Key("sim"), Seg::Key(k)];
     if let Some(s) = raw.step {
         out.step = positive(src, &p("step"), s)?;
+        if out.step < MIN_SIM_STEP {
+            return Err(
+                src.invalid(&p("step"), format!("simulation step {} s is finer than {MIN_SIM_STEP} s", out.step))
+            );
+        }
         if out.step > period * (1.0 + 1e-9) {
             return Err(src.invalid(
                 &p("step"),
@@ -1058,6 +1089,15 @@ fn sim(src: &Source<'_>, raw: Option<&RawSim>, period: f64) -> Result<SimConfig,
     out.pose_noise = raw.pose_noise.map_or(Ok(0.0), |v| non_negative(src, &p("pose_noise"), v))?;
     out.heading_noise = raw.heading_noise.map_or(Ok(0.0), |v| non_negative(src, &p("heading_noise"), v))?;
     out.state_delay = raw.state_delay.map_or(Ok(0.0), |v| non_negative(src, &p("state_delay"), v))?;
+    if out.state_delay >= stale_after {
+        return Err(src.invalid(
+            &p("state_delay"),
+            format!(
+                "a state delay of {} s is not below [control.failsafe] stale_after ({stale_after} s): every state would arrive stale and every robot stay in FAILSAFE",
+                out.state_delay
+            ),
+        ));
+    }
     if let Some(d) = raw.drop_probability {
         if !(0.0..1.0).contains(&d) {
             return Err(src.invalid(&p("drop_probability"), format!("must be in [0, 1), got {d}")));
