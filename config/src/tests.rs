@@ -265,6 +265,49 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "robots[3]",
         ),
         (
+            "sensing nearer than d_off",
+            patched("[control]\n", "[control]\nobstacle = { sensing_range = 0.3 }\n"),
+            "must be at least d_off (1 m)",
+            "control.obstacle.sensing_range",
+        ),
+        (
+            "a gain the loop's rate cannot follow",
+            patched("rate_hz = 100.0", "rate_hz = 5.0\nformation = { k_l = 20.0 }"),
+            "outside 0.050 to 4.950 1/s",
+            "control.formation.k_l",
+        ),
+        (
+            "d_safe inside the filter's reach",
+            patched("[control]\n", "[control]\nobstacle = { d_safe = 0.25 }\n"),
+            "outside 0.330 to",
+            "control.obstacle.d_safe",
+        ),
+        (
+            "component id 0",
+            local_frame(&patched(
+                "id = \"tail\"\nrole = \"follower\"",
+                "id = \"tail\"\nhal = { kind = \"mavlink\", url = \"udpout:127.0.0.1:14560\", system_id = 4, component_id = 0 }\nrole = \"follower\"",
+            )),
+            "component id 0 addresses every component",
+            "robots[3].hal.component_id",
+        ),
+        (
+            "two robots as one vehicle",
+            local_frame(
+                &patched(
+                    "id = \"tail\"\nrole = \"follower\"",
+                    "id = \"tail\"\nhal = { kind = \"mavlink\", url = \"udpout:127.0.0.1:14560\", system_id = 4 }\nrole = \"follower\"",
+                )
+                .replacen(
+                    "id = \"right\"\nrole = \"follower\"",
+                    "id = \"right\"\nhal = { kind = \"mavlink\", url = \"udpout:127.0.0.1:14560\", system_id = 4 }\nrole = \"follower\"",
+                    1,
+                ),
+            ),
+            "are both system 4 on udpout:127.0.0.1:14560",
+            "robots[3].hal.system_id",
+        ),
+        (
             "keep-alive beyond half the GUIDED timeout",
             local_frame(&patched(
                 "id = \"tail\"\nrole = \"follower\"",

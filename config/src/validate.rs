@@ -298,6 +298,15 @@ fn gains(src: &Source<'_>, raw: Option<&RawControl>) -> Result<Gains, ConfigErro
                 src.invalid(&c("obstacle", "d_off"), format!("d_off ({}) must exceed d_act ({})", g.d_off, g.d_act))
             );
         }
+        if control.sensing_range < g.d_off {
+            return Err(src.invalid(
+                &c("obstacle", "sensing_range"),
+                format!(
+                    "sensing_range ({} m) must be at least d_off ({} m): the obstacle law would not see what it avoids, and the safety filter holds a robot still that sees no farther than its reach",
+                    control.sensing_range, g.d_off
+                ),
+            ));
+        }
     }
     if let Some(s) = &raw.slide {
         let g = &mut params.slide;
@@ -591,6 +600,12 @@ fn hal(src: &Source<'_>, path: &[Seg], raw: Option<&RawHal>) -> Result<HalConfig
             out.start_heading_tolerance =
                 opt_pos(src, &p("start_heading_tolerance"), *start_heading_tolerance, out.start_heading_tolerance)?;
             out.component_id = component_id.unwrap_or(1);
+            if out.component_id == 0 {
+                return Err(src.invalid(
+                    &p("component_id"),
+                    "component id 0 addresses every component; the autopilot is 1 (MAV_COMP_ID_AUTOPILOT1)",
+                ));
+            }
             out.arm = arm.unwrap_or(true);
             out.set_guided = set_guided.unwrap_or(true);
             out.command = command;
@@ -713,7 +728,8 @@ pub(crate) fn config(
         let mut params = g.params;
         params.robot = body;
         if !g.d_safe_set {
-            params.obstacle.d_safe = 2.0 * body.radius;
+            // 2R (spec), and never inside the safety filter's body reach R + a + margin.
+            params.obstacle.d_safe = (2.0 * body.radius).max(body.radius + body.a + params.safety.margin);
         }
         if params.obstacle.d_act <= params.obstacle.d_safe {
             return Err(src.invalid(
@@ -724,7 +740,7 @@ pub(crate) fn config(
                 ),
             ));
         }
-        if let Err(e) = crate::ranges::check_params(&params) {
+        if let Err(e) = crate::ranges::check_params(&params, g.control.period()) {
             let path: Vec<Seg> = e.config.split('.').map(Seg::Key).collect();
             return Err(src.invalid(&path, format!("{} of robot `{}`: {}", e.config, r.id, e.message)));
         }
@@ -875,6 +891,22 @@ pub(crate) fn config(
                 robots[i].id, goal_server.hal_system_id
             ),
         ));
+    }
+    // Two robots on one link with one system id would be one vehicle.
+    for (i, r) in robots.iter().enumerate() {
+        let HalConfig::Mavlink(m) = &r.hal else { continue };
+        let twin = robots[..i]
+            .iter()
+            .find(|o| matches!(&o.hal, HalConfig::Mavlink(n) if n.url == m.url && n.system_id == m.system_id));
+        if let Some(o) = twin {
+            return Err(src.invalid(
+                &[Seg::Key("robots"), Seg::Index(i), Seg::Key("hal"), Seg::Key("system_id")],
+                format!(
+                    "robots `{}` and `{}` are both system {} on {}: give each vehicle its own system id (SYSID_THISMAV)",
+                    o.id, r.id, m.system_id, m.url
+                ),
+            ));
+        }
     }
     let stale_after = robots.iter().map(|r| r.params.failsafe.stale_after).fold(f64::INFINITY, f64::min);
     let sim = sim(src, raw.sim.as_ref(), g.control.period(), stale_after)?;

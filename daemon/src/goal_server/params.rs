@@ -44,6 +44,8 @@ pub struct ParamTable {
     roles: Vec<Role>,
     /// The longest slot distance that fits the map, m.
     longest_slot: f64,
+    /// The control loop's period, s (the gains' bound).
+    period: f64,
 }
 
 /// The effect of an accepted PARAM_SET.
@@ -102,6 +104,7 @@ impl ParamTable {
             robots: cfg.robots.clone(),
             roles: cfg.robots.iter().map(|r| r.role).collect(),
             longest_slot: formation_config::ranges::max_slot_distance(&cfg.map.bounds),
+            period: cfg.control.period(),
         }
     }
 
@@ -282,7 +285,7 @@ impl ParamTable {
     /// their fit in the map.
     fn check(&self) -> Result<(), String> {
         for p in &self.params {
-            formation_config::ranges::check_params(p).map_err(|e| format!("{} {}", e.param, e.message))?;
+            formation_config::ranges::check_params(p, self.period).map_err(|e| format!("{} {}", e.param, e.message))?;
         }
         for i in 0..self.params.len() {
             let Some(slot) = self.effective_slot(i) else { continue };
