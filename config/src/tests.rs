@@ -265,6 +265,39 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "robots[3]",
         ),
         (
+            "a follower's follower on the leader",
+            patched("slot = { l_d = 1.0, psi_d = 2.0943951023931953 }", "slot = { l_d = 1.0, psi_d = 3.141592653589793 }").replacen(
+                "id = \"tail\"\nrole = \"follower\"\nleaders = [\"leader\"]\nslot = { l_d = 1.6, psi_d = 3.141592653589793 }",
+                "id = \"tail\"\nrole = \"follower\"\nleaders = [\"left\"]\nslot = { l_d = 1.0, psi_d = 0.0 }",
+                1,
+            ),
+            "`tail` keeps its slot 0.200 m from `leader`",
+            "robots[3].slot",
+        ),
+        (
+            "an l-l triangle that cannot close",
+            patched(
+                "id = \"tail\"\nrole = \"follower\"\nleaders = [\"leader\"]\nslot = { l_d = 1.6, psi_d = 3.141592653589793 }",
+                "id = \"tail\"\nrole = \"follower\"\nleaders = [\"leader\", \"left\"]\nslot = { l13_d = 1.0, l23_d = 3.0 }",
+            ),
+            "its leaders `leader` and `left` are 1.054 m apart",
+            "robots[3].slot",
+        ),
+        (
+            "two l-l slots at one point",
+            patched(
+                "id = \"tail\"\nrole = \"follower\"\nleaders = [\"leader\"]\nslot = { l_d = 1.6, psi_d = 3.141592653589793 }",
+                "id = \"tail\"\nrole = \"follower\"\nleaders = [\"leader\", \"left\"]\nslot = { l13_d = 1.2, l23_d = 1.2 }",
+            )
+            .replacen(
+                "id = \"right\"\nrole = \"follower\"\nleaders = [\"leader\"]\nslot = { l_d = 1.0, psi_d = -2.0943951023931953 }",
+                "id = \"right\"\nrole = \"follower\"\nleaders = [\"left\", \"leader\"]\nslot = { l13_d = 1.2, l23_d = 1.2 }",
+                1,
+            ),
+            "l-l slots of `tail` and `right` are the same point",
+            "robots[3].slot",
+        ),
+        (
             "sensing nearer than d_off",
             patched("[control]\n", "[control]\nobstacle = { sensing_range = 0.3 }\n"),
             "must be at least d_off (1 m)",
