@@ -181,7 +181,8 @@ fn safety_filter(c: &mut Criterion) {
     run("safety_filter_8_8_qp", Twist::new(0.51, 0.0), SafetyOutcome::Modified);
 }
 
-/// The neighbour grid of `fleet_tick_1024`'s fleet: one rebuild, and one robot's query.
+/// The neighbour grid of `fleet_tick_1024`'s fleet: one rebuild, one refresh in place, and one
+/// robot's query.
 fn neighbour_grid(c: &mut Criterion) {
     let points: Vec<Option<Neighbour>> = (0..1024)
         .map(|k| {
@@ -190,8 +191,20 @@ fn neighbour_grid(c: &mut Criterion) {
             Some(Neighbour { point, reach: 0.37, velocity: Vec2::new(0.3, 0.0) })
         })
         .collect();
+    // The same fleet half a cell over: every robot changes its cell, so each call rebuilds.
+    let shifted: Vec<Option<Neighbour>> =
+        points.iter().map(|n| n.map(|n| Neighbour { point: n.point + Vec2::new(0.5, 0.0), ..n })).collect();
     let mut grid = NeighbourGrid::new(points.len(), 1.0);
-    c.bench_function("neighbour_grid_rebuild_1024", |b| b.iter(|| grid.rebuild(black_box(&points))));
+    let mut flip = false;
+    c.bench_function("neighbour_grid_rebuild_1024", |b| {
+        b.iter(|| {
+            flip = !flip;
+            grid.rebuild(black_box(if flip { &shifted } else { &points }))
+        })
+    });
+    // No robot changes its cell: the members are refreshed in place.
+    grid.rebuild(&points);
+    c.bench_function("neighbour_grid_refresh_1024", |b| b.iter(|| grid.rebuild(black_box(&points))));
     let mut k = 0;
     c.bench_function("neighbour_grid_query_1_04m", |b| {
         b.iter(|| {

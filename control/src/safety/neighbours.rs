@@ -1,5 +1,6 @@
 //! Finding each robot's other robots in one tick: a spatial hash grid over the fleet's offset
-//! points, rebuilt by counting sort every tick into buffers allocated once.
+//! points, rebuilt by counting sort into buffers allocated once, or refreshed in place in the
+//! ticks in which no robot changed its cell.
 //!
 //! A query visits the cells that the query disc's bounding box touches. The table has a
 //! power-of-two number of buckets, at least twice the fleet. When the cells over the fleet's
@@ -116,6 +117,10 @@ pub struct NeighbourGrid {
     bucket_of: Vec<u32>,
     /// Cell of each placed robot, this rebuild.
     cell_of_robot: Vec<(i64, i64)>,
+    /// Where each placed robot is in `members`.
+    member_of: Vec<u32>,
+    /// Robots of the last full rebuild (None before the first): a refresh needs the same.
+    built_for: Option<usize>,
 }
 
 /// Cells visited per axis at most; a query wider than this many cells visits a coarser block.
@@ -134,6 +139,8 @@ impl NeighbourGrid {
             members: vec![Member::default(); robots],
             bucket_of: vec![u32::MAX; robots],
             cell_of_robot: vec![(0, 0); robots],
+            member_of: vec![u32::MAX; robots],
+            built_for: None,
         }
     }
 
@@ -172,8 +179,42 @@ impl NeighbourGrid {
 
     /// Places every robot with a known offset point (`points[i]`, with its reach).
     ///
+    /// When the same robots are placed as in the last rebuild, each in the same cell (a fleet
+    /// moves a few millimetres per tick), the members are only updated in place: the buckets,
+    /// their order and every query's answer are those a full rebuild would give.
+    ///
     /// Panics if `points` is longer than the fleet the grid was built for.
     pub fn rebuild(&mut self, points: &[Option<Neighbour>]) {
+        if !self.refresh(points) {
+            self.rebuild_all(points);
+        }
+    }
+
+    /// Updates the placed robots' members in place if every robot is placed as in the last
+    /// full rebuild and in the same cell; false (some members possibly updated) otherwise.
+    fn refresh(&mut self, points: &[Option<Neighbour>]) -> bool {
+        if self.built_for != Some(points.len()) {
+            return false;
+        }
+        for (i, p) in points.iter().enumerate() {
+            let slot = self.member_of[i];
+            match p {
+                Some(n) if placeable(n) => {
+                    if slot == u32::MAX || self.cell_of(n.point) != self.cell_of_robot[i] {
+                        return false;
+                    }
+                    let m = &mut self.members[slot as usize];
+                    (m.point, m.reach, m.velocity) = (n.point, n.reach, n.velocity);
+                }
+                _ if slot != u32::MAX => return false,
+                _ => {}
+            }
+        }
+        true
+    }
+
+    /// [`NeighbourGrid::rebuild`] from scratch: cells, layout, counting sort.
+    fn rebuild_all(&mut self, points: &[Option<Neighbour>]) {
         // Each placed robot's cell, and their bounding box.
         let (mut lo, mut hi) = ((i64::MAX, i64::MAX), (i64::MIN, i64::MIN));
         for (i, p) in points.iter().enumerate() {
@@ -205,8 +246,10 @@ impl NeighbourGrid {
         // Fill each bucket from its end: afterwards `starts[b + 1]` is the start of bucket b.
         for i in (0..points.len()).rev() {
             let b = self.bucket_of[i] as usize;
+            self.member_of[i] = u32::MAX;
             if let (true, Some(n)) = (b != u32::MAX as usize, &points[i]) {
                 self.starts[b + 1] -= 1;
+                self.member_of[i] = self.starts[b + 1];
                 self.members[self.starts[b + 1] as usize] = Member {
                     point: n.point,
                     reach: n.reach,
@@ -218,6 +261,7 @@ impl NeighbourGrid {
         }
         self.starts.copy_within(1.., 0);
         self.starts[self.mask + 1] = placed;
+        self.built_for = Some(points.len());
     }
 
     /// The nearest robots other than `me` within `range` of `p`.
@@ -367,5 +411,79 @@ mod tests {
             }
         }
         assert!(layouts[0] > 5 && layouts[1] > 5, "layouts hashed / dense: {layouts:?}");
+    }
+
+    /// Every robot's neighbours from `grid`, and from a plain list.
+    fn answers(grid: &NeighbourGrid, points: &[Option<Neighbour>], range: f64) -> Vec<(NeighbourList, NeighbourList)> {
+        let mut out = Vec::new();
+        for (i, me) in points.iter().enumerate() {
+            let Some(me) = me else { continue };
+            let others: Vec<Neighbour> =
+                points.iter().enumerate().filter(|(j, _)| *j != i).filter_map(|(_, q)| *q).collect();
+            let mut want = NeighbourList::default();
+            others.for_each_within(i, me.point, range, |n, d2| want.offer(n, d2.sqrt()));
+            out.push((grid.nearest(i, me.point, range), want));
+        }
+        out
+    }
+
+    #[test]
+    fn a_grid_refreshed_in_place_answers_as_one_rebuilt() {
+        // Fleets that drift a few centimetres per tick, some robots losing and regaining their
+        // state, one with a NaN point: every tick is either refreshed in place (no robot changed
+        // its cell) or rebuilt, and answers exactly as a grid rebuilt from scratch.
+        let (mut refreshed, mut rebuilt) = (0, 0);
+        for seed in 0..24 {
+            let mut g = rng(100 + seed);
+            let n = 2 + (seed as usize * 5) % 40;
+            // Spread over 4 m (dense layout) or 400 m (hashed).
+            let spread = if seed % 2 == 0 { 4.0 } else { 400.0 };
+            let mut points: Vec<Option<Neighbour>> = (0..n)
+                .map(|k| {
+                    Some(Neighbour {
+                        point: Vec2::new(uniform(&mut g, -spread, spread), uniform(&mut g, -spread, spread)),
+                        reach: 0.3 + 0.01 * k as f64,
+                        velocity: Vec2::new(0.3, 0.0),
+                    })
+                })
+                .collect();
+            let mut grid = NeighbourGrid::new(n, 1.0);
+            for tick in 0..200 {
+                for (k, p) in points.iter_mut().enumerate() {
+                    match p {
+                        Some(q) => {
+                            q.point += Vec2::new(uniform(&mut g, -0.03, 0.03), uniform(&mut g, -0.03, 0.03));
+                            q.reach = uniform(&mut g, 0.3, 0.5);
+                            q.velocity = Vec2::new(uniform(&mut g, -1.0, 1.0), uniform(&mut g, -1.0, 1.0));
+                        }
+                        None => *p = Some(Neighbour { point: Vec2::zeros(), reach: 0.4, velocity: Vec2::zeros() }),
+                    }
+                    if (tick * 7 + k) % 97 == 0 {
+                        *p = None;
+                    }
+                    if (tick * 3 + k) % 89 == 0 {
+                        *p = p.map(|q| Neighbour { point: Vec2::new(f64::NAN, q.point.y), ..q });
+                    }
+                }
+                let mut fresh = NeighbourGrid::new(n, 1.0);
+                fresh.rebuild_all(&points);
+                let before = grid.clone();
+                if before.clone().refresh(&points) {
+                    refreshed += 1
+                } else {
+                    rebuilt += 1
+                }
+                grid.rebuild(&points);
+                for range in [0.4, 1.3, 9.0] {
+                    let got = answers(&grid, &points, range);
+                    for (k, (g, want)) in got.iter().enumerate() {
+                        assert_eq!(g, want, "seed {seed} tick {tick} answer {k} range {range}");
+                    }
+                    assert_eq!(got, answers(&fresh, &points, range), "seed {seed} tick {tick}");
+                }
+                assert_eq!(grid.starts, fresh.starts, "seed {seed} tick {tick}");
+            }
+        }
+        assert!(refreshed > 500 && rebuilt > 500, "refreshed {refreshed}, rebuilt {rebuilt}");
     }
 }
