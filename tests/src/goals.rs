@@ -1169,9 +1169,10 @@ fn mission_set_current_starts_nothing_and_auto_begins_there() {
     let set_current = |seq| {
         MavMessage::MISSION_SET_CURRENT(apm::MISSION_SET_CURRENT_DATA { seq, target_system: 1, ..Default::default() })
     };
-    // Disarmed: item 1 becomes current; nothing is sent to the loop.
+    // Disarmed: item 1 becomes current; nothing is sent to the loop. A local mission has no
+    // home item: its total is its two items.
     let got = exchange_with(&mut server, &sock, &set_current(1));
-    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_CURRENT(c) if c.seq == 1)), "{got:?}");
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_CURRENT(c) if c.seq == 1 && c.total == 2)), "{got:?}");
     assert!(loop_side.requests.pop().is_err(), "MISSION_SET_CURRENT reached the loop while disarmed");
     // Armed, then HOLD: still nothing moves.
     exchange_with(&mut server, &sock, &fleet_command(apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
@@ -1196,6 +1197,50 @@ fn mission_set_current_starts_nothing_and_auto_begins_there() {
     let last = goals.last().unwrap();
     assert!((last.x - 5.0).abs() < 1e-6 && (last.y - 4.0).abs() < 1e-6, "{goals:?}");
     assert!(goals.iter().all(|g| (g.x - 12.0).hypot(g.y - 8.0) > 0.5), "item 0 driven: {goals:?}");
+}
+
+#[test]
+fn mission_current_total_leaves_out_the_home_item() {
+    // A global mission as ArduPilot's ground stations upload it: item 0 the home, then two
+    // waypoints, map (12, 8) and (5, 4). MISSION_CURRENT's total is 2 (common.xml: home
+    // excluded, so that on the last item seq == total), not 3.
+    let origin = formation_config::GeoPoint { lat: 47.397742, lon: 8.545594, alt: 488.0 };
+    let (mut server, _loop_side, sock) = in_process_server_with(|cfg| {
+        cfg.frame = formation_config::MapFrame::Local(Some(origin));
+        cfg.goal_server.start_disarmed = true;
+    });
+    let projection = formation_hal::geo::MapProjection::new(origin);
+    let item = |seq: u16, east: f64, north: f64| {
+        let g = projection.to_geodetic(formation_control::vec2::Vec2::new(east, north), 488.0);
+        MavMessage::MISSION_ITEM_INT(apm::MISSION_ITEM_INT_DATA {
+            x: (g.lat * 1e7).round() as i32,
+            y: (g.lon * 1e7).round() as i32,
+            seq,
+            command: apm::MavCmd::MAV_CMD_NAV_WAYPOINT,
+            target_system: 1,
+            frame: apm::MavFrame::MAV_FRAME_GLOBAL,
+            autocontinue: 1,
+            ..Default::default()
+        })
+    };
+    let count = apm::MISSION_COUNT_DATA { count: 3, target_system: 1, ..Default::default() };
+    exchange_with(&mut server, &sock, &MavMessage::MISSION_COUNT(count));
+    exchange_with(&mut server, &sock, &item(0, 1.0, 1.0));
+    exchange_with(&mut server, &sock, &item(1, 12.0, 8.0));
+    let got = exchange_with(&mut server, &sock, &item(2, 5.0, 4.0));
+    let accepted = apm::MavMissionResult::MAV_MISSION_ACCEPTED;
+    assert!(got.iter().any(|m| matches!(m, MavMessage::MISSION_ACK(a) if a.mavtype == accepted)), "{got:?}");
+    let set_current = apm::MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT;
+    let got = exchange_with(&mut server, &sock, &fleet_command(set_current, 2.0, 0.0));
+    assert_eq!(acks_of(&got, set_current), [apm::MavResult::MAV_RESULT_ACCEPTED], "{got:?}");
+    let totals: Vec<(u16, u16)> = got
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::MISSION_CURRENT(c) => Some((c.seq, c.total)),
+            _ => None,
+        })
+        .collect();
+    assert!(!totals.is_empty() && totals.iter().all(|&t| t == (2, 2)), "{totals:?}");
 }
 
 #[test]

@@ -74,6 +74,15 @@ pub struct StoredMission {
     pub next: Option<usize>,
 }
 
+impl StoredMission {
+    /// MISSION_CURRENT's `total`: the items without the home item (common.xml: home is
+    /// excluded, so that the last item's sequence equals the total; ArduPilot does the same).
+    pub fn total(&self) -> u16 {
+        let total = self.items.len().saturating_sub(usize::from(self.home_item));
+        u16::try_from(total).unwrap_or(u16::MAX)
+    }
+}
+
 /// What the leader runs: the stored mission (AUTO), a goal (GUIDED) or its home (RTL).
 #[derive(Debug, Clone, Default)]
 pub struct ActiveMission {

@@ -665,8 +665,7 @@ impl GoalServer {
                 self.send(a.addr, mission_ack(apm::MavMissionResult::MAV_MISSION_ACCEPTED, a.system_id, a.component_id))
             }
             Answer::Current(a, seq) => {
-                let total = self.stored.items.len() as u16;
-                let current = apm::MISSION_CURRENT_DATA { seq, total, ..Default::default() };
+                let current = apm::MISSION_CURRENT_DATA { seq, total: self.stored.total(), ..Default::default() };
                 self.send(a.addr, MavMessage::MISSION_CURRENT(current));
             }
             Answer::Param(a, index) => self.broadcast_param(a.addr, a.ours, index),
@@ -1386,7 +1385,7 @@ impl GoalServer {
             return self.start_mission(seq, asker.addr, answer);
         }
         self.stored.next = Some(seq);
-        let current = apm::MISSION_CURRENT_DATA { seq: seq as u16, total: total as u16, ..Default::default() };
+        let current = apm::MISSION_CURRENT_DATA { seq: seq as u16, total: self.stored.total(), ..Default::default() };
         self.send(asker.addr, MavMessage::MISSION_CURRENT(current));
         self.statustext(
             apm::MavSeverity::MAV_SEVERITY_INFO,
@@ -1757,7 +1756,7 @@ impl GoalServer {
             };
             let cur = apm::MISSION_CURRENT_DATA {
                 seq: seq as u16,
-                total: self.stored.items.len() as u16,
+                total: self.stored.total(),
                 mission_state: state,
                 ..Default::default()
             };
