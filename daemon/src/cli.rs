@@ -36,6 +36,9 @@ pub enum Command {
     /// Run a scenario on the simulated backend in lock-step time (or at the wall clock's pace
     /// with --realtime, for the live view); write metrics.json, trace.csv, plot.svg and
     /// run.mcap.
+    ///
+    /// Exit code: 1 if a robot's body touched an obstacle, the bounds or another robot (the
+    /// files are written all the same), 2 for bad input, 0 otherwise.
     Simulate {
         /// Scenario (configuration) file; omit for the embedded demo.
         #[arg(long)]

@@ -1,7 +1,7 @@
 //! `formationd simulate`: run a scenario and write its files, with a progress bar on a terminal;
 //! with `--realtime`, at the wall clock's pace and served to the live view.
 
-use crate::cli::EXIT_BAD_INPUT;
+use crate::cli::{EXIT_BAD_INPUT, EXIT_FAILURE};
 use crate::simulate::{RunError, RunOptions, Watch, output, run_watched};
 use anyhow::Result;
 use formation_config::Config;
@@ -108,5 +108,17 @@ pub fn run(
         println!("{}", line.trim_start());
     }
     println!("wrote {}/metrics.json, trace.csv, plot.svg, run.mcap", out.display());
+    let contacts = crate::simulate::run_contact_counts(&result.collisions);
+    let total = contacts.obstacle + contacts.bounds + contacts.robot;
+    if total > 0 {
+        eprintln!(
+            "formationd: {total} contacts (robot-obstacle {}, robot-bounds {}, robot-robot {}): see {}/metrics.json",
+            contacts.obstacle,
+            contacts.bounds,
+            contacts.robot,
+            out.display()
+        );
+        return Ok(ExitCode::from(EXIT_FAILURE));
+    }
     Ok(ExitCode::SUCCESS)
 }

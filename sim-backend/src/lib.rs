@@ -20,6 +20,7 @@
 
 pub mod backend;
 mod collision;
+mod contact;
 pub mod mavlink_rover;
 mod measurement;
 pub mod nearest;

@@ -1,6 +1,7 @@
 //! The simulated world: rovers, map, sensors and collision detection.
 
 use crate::collision::{Collision, CollisionKind};
+use crate::contact::{StepMotion, least_over_step, least_pair_clearance_over_step};
 use crate::measurement::{Measurement, RangeReading};
 use crate::nearest::{NearestRobots, Neighbour};
 use formation_config::geometry::MapGeometry;
@@ -61,7 +62,12 @@ struct Rover {
     /// The set-point the vehicle has now (after the delay).
     delayed: Twist,
     history: VecDeque<Sample>,
-    contact: Option<CollisionKind>,
+    /// How it moved over the last step.
+    motion: StepMotion,
+    /// Its body touched an obstacle at the end of the last step.
+    touching_obstacle: bool,
+    /// Its body touched the bounds at the end of the last step.
+    touching_bounds: bool,
     collisions: usize,
     min_obstacle_clearance: f64,
     min_robot_clearance: f64,
@@ -102,6 +108,12 @@ pub struct SimWorld {
     pose_noise: Option<Normal<f64>>,
     heading_noise: Option<Normal<f64>>,
     collisions: Vec<Collision>,
+    /// Robot pairs (lower index first, sorted) whose bodies touched in the last step.
+    touching_pairs: Vec<(usize, usize)>,
+    /// The pairs touching in this step, with their depth (scratch of `check_contacts`).
+    pairs_now: Vec<(usize, usize, f64)>,
+    /// Each robot's least body clearance to another over this step (scratch).
+    robot_least: Vec<f64>,
     /// Centre and radius of every robot, refreshed each step for the neighbour search.
     discs: Vec<(Vec2, f64)>,
     neighbours: NearestRobots,
@@ -143,7 +155,9 @@ impl SimWorld {
                     in_transit: VecDeque::with_capacity((r.params.vehicle.delay / cfg.sim.step).ceil() as usize + 2),
                     delayed: Twist::default(),
                     history: VecDeque::with_capacity(history_len + 1),
-                    contact: None,
+                    motion: StepMotion::at_rest(pose),
+                    touching_obstacle: false,
+                    touching_bounds: false,
                     collisions: 0,
                     min_obstacle_clearance: f64::INFINITY,
                     min_robot_clearance: f64::INFINITY,
@@ -164,6 +178,9 @@ impl SimWorld {
             pose_noise: normal(cfg.sim.pose_noise, "pose noise")?,
             heading_noise: normal(cfg.sim.heading_noise, "heading noise")?,
             collisions: Vec::new(),
+            touching_pairs: Vec::new(),
+            pairs_now: Vec::new(),
+            robot_least: Vec::with_capacity(cfg.robots.len()),
             discs: Vec::with_capacity(cfg.robots.len()),
             neighbours: NearestRobots::new(NEIGHBOUR_CELL_RADII * max_radius),
             nearest: Vec::with_capacity(cfg.robots.len()),
@@ -184,7 +201,7 @@ impl SimWorld {
             }
             world.record_history(i);
         }
-        world.update_clearances();
+        world.check_contacts();
         Ok(world)
     }
 
@@ -247,14 +264,14 @@ impl SimWorld {
                 // The vehicle's controller sees what the wheels did (no wind-up past them).
                 r.response.v = u.v;
                 r.response.omega = u.omega;
+                r.motion = StepMotion { start: r.pose, twist: u, h };
                 let next = integrate(&r.pose, u, h);
                 r.path_length += (next.origin() - r.pose.origin()).norm();
                 r.pose = next;
             }
             self.time += h;
             self.find_neighbours();
-            self.detect_collisions();
-            self.update_clearances();
+            self.check_contacts();
             for i in 0..self.rovers.len() {
                 self.record_history(i);
             }
@@ -328,42 +345,76 @@ impl SimWorld {
         worst
     }
 
-    fn detect_collisions(&mut self) {
-        for i in 0..self.rovers.len() {
-            let contact = self.contact_of(i);
-            let r = &mut self.rovers[i];
-            match contact {
-                Some((kind, depth)) if r.contact != Some(kind) => {
-                    r.contact = Some(kind);
-                    r.collisions += 1;
-                    self.collisions.push(Collision { time: self.time, robot: i, kind, depth });
+    /// Contacts and clearances over the last step, along each robot's whole arc (not only at
+    /// its end; [`crate::contact`]). A contact is recorded when it starts: with an obstacle or
+    /// the bounds once per robot, with another robot once per pair (under the lower index).
+    fn check_contacts(&mut self) {
+        let n = self.rovers.len();
+        let longest = self.rovers.iter().map(|r| r.motion.length()).fold(0.0, f64::max);
+        self.pairs_now.clear();
+        self.robot_least.clear();
+        self.robot_least.extend(self.nearest.iter().map(|n| n.map_or(f64::INFINITY, |n| n.clearance)));
+        for i in 0..n {
+            let (r, geometry, bounds) = (&self.rovers[i], &self.geometry, &self.bounds);
+            let (body, motion, centre) = (r.params.radius, r.motion, r.pose.origin());
+            let obstacle_at = |c: Vec2| {
+                geometry.nearest(c, f64::INFINITY).map_or((f64::INFINITY, u32::MAX), |n| (n.distance - body, n.id))
+            };
+            let (obstacle, id) = least_over_step(&motion, obstacle_at(centre), obstacle_at);
+            let bounds_at = |c: Vec2| (bounds.inner_distance(c) - body, ());
+            let (bounds, ()) = least_over_step(&motion, bounds_at(centre), bounds_at);
+            // Every other robot is at least the nearest one's clearance away at the step's end,
+            // and a pair's clearance changes by at most their two arcs within it.
+            if self.robot_least[i] < motion.length() + longest {
+                for j in i + 1..n {
+                    let other = &self.rovers[j];
+                    let radii = body + other.params.radius;
+                    let end = (other.pose.origin() - centre).norm() - radii;
+                    let least = least_pair_clearance_over_step(&motion, &other.motion, radii, end);
+                    self.robot_least[i] = self.robot_least[i].min(least);
+                    self.robot_least[j] = self.robot_least[j].min(least);
+                    if least < 0.0 {
+                        self.pairs_now.push((i, j, -least));
+                    }
                 }
-                Some(_) => {}
-                None => r.contact = None,
             }
-        }
-    }
-
-    fn update_clearances(&mut self) {
-        for i in 0..self.rovers.len() {
-            let o = self.rovers[i].pose.origin();
-            let body = self.rovers[i].params.radius;
-            let obstacle = self.geometry.clearance(o) - body;
-            let robot = self.nearest[i].map_or(f64::INFINITY, |n| n.clearance);
-            let bounds = self.bounds.inner_distance(o) - body;
+            let time = self.time;
             let r = &mut self.rovers[i];
+            if obstacle < 0.0 && !r.touching_obstacle {
+                r.collisions += 1;
+                self.collisions.push(Collision { time, robot: i, kind: CollisionKind::Obstacle(id), depth: -obstacle });
+            }
+            r.touching_obstacle = obstacle < 0.0;
+            if bounds < 0.0 && !r.touching_bounds {
+                r.collisions += 1;
+                self.collisions.push(Collision { time, robot: i, kind: CollisionKind::Bounds, depth: -bounds });
+            }
+            r.touching_bounds = bounds < 0.0;
             r.min_obstacle_clearance = r.min_obstacle_clearance.min(obstacle);
-            r.min_robot_clearance = r.min_robot_clearance.min(robot);
             r.min_bounds_clearance = r.min_bounds_clearance.min(bounds);
         }
+        // Pairs lower the clearances of both their robots.
+        for (r, &least) in self.rovers.iter_mut().zip(&self.robot_least) {
+            r.min_robot_clearance = r.min_robot_clearance.min(least);
+        }
+        for &(i, j, depth) in &self.pairs_now {
+            if self.touching_pairs.binary_search(&(i, j)).is_err() {
+                self.rovers[i].collisions += 1;
+                self.rovers[j].collisions += 1;
+                self.collisions.push(Collision { time: self.time, robot: i, kind: CollisionKind::Robot(j), depth });
+            }
+        }
+        self.touching_pairs.clear();
+        self.touching_pairs.extend(self.pairs_now.iter().map(|&(i, j, _)| (i, j)));
     }
 
-    /// Every contact start so far.
+    /// Every contact start so far: per robot with an obstacle or the bounds, once per pair of
+    /// robots (listed under the lower index, `kind` naming the other).
     pub fn collisions(&self) -> &[Collision] {
         &self.collisions
     }
 
-    /// Number of contacts of robot `i` so far.
+    /// Number of contacts of robot `i` so far (a contact with another robot counts for both).
     pub fn collision_count(&self, i: usize) -> usize {
         self.rovers[i].collisions
     }
@@ -453,6 +504,78 @@ mod tests {
         assert!(matches!(hits[0].kind, CollisionKind::Obstacle(_)), "{hits:?}");
         assert!(w.min_obstacle_clearance(0) < 0.0);
         assert!(hits.len() <= 3, "one report per contact: {hits:?}");
+    }
+
+    /// The demo fleet with robot 0 alone on an empty site (the others parked far apart), one
+    /// integration step per `step` s.
+    fn lone_robot(step: f64) -> Config {
+        let mut cfg = demo();
+        cfg.map.obstacles.clear();
+        cfg.sim.step = step;
+        for (k, r) in cfg.robots.iter_mut().enumerate().skip(1) {
+            r.start = Some(Pose::new(2.0 + 3.0 * k as f64, 1.0, 0.0));
+        }
+        cfg.robots[0].start = Some(Pose::new(2.0, 8.0, 0.0));
+        cfg
+    }
+
+    /// Robot 0's end-of-step poses while it drives at 0.7 m/s for `steps` steps.
+    fn drive(w: &mut SimWorld, steps: usize) -> Vec<Pose> {
+        let p = w.rovers[0].params;
+        w.command(0, wheels_from_twist(Twist::new(0.7, 0.0), &p));
+        (0..steps)
+            .map(|_| {
+                w.advance(w.step());
+                w.true_pose(0)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_graze_between_two_steps_is_a_contact() {
+        // Steps of 0.1 s: at full speed the robot covers 7 cm per step. A post is placed so that
+        // the body overlaps it by 0.5 mm halfway between two step ends, where both ends clear it.
+        let cfg = lone_robot(0.1);
+        let ends = drive(&mut SimWorld::new(&cfg).unwrap(), 40);
+        let (a, b) = (ends[30].origin(), ends[31].origin());
+        assert!((b - a).norm() > 0.06 && (a.y - b.y).abs() < 1e-9, "{a:?} {b:?}");
+        let (post, body) = (0.05, cfg.robots[0].params.robot.radius);
+        let centre = Vec2::new(0.5 * (a.x + b.x), a.y + body + post - 0.0005);
+        let mut cfg = cfg;
+        cfg.map.obstacles.push(formation_config::map::Obstacle::Circle { center: centre, radius: post });
+        let mut w = SimWorld::new(&cfg).unwrap();
+        for end in [a, b] {
+            assert!((end - centre).norm() - post - body > 0.001, "an end touches: {end:?}");
+        }
+        drive(&mut w, 40);
+        let hits: Vec<_> = w.collisions().to_vec();
+        assert_eq!(hits.len(), 1, "{hits:?}");
+        assert!(
+            matches!(hits[0].kind, CollisionKind::Obstacle(_)) && (hits[0].depth - 0.0005).abs() < 1e-5,
+            "{hits:?}"
+        );
+        let least = w.min_obstacle_clearance(0);
+        assert!((least + 0.0005).abs() < 1e-5, "{least}");
+    }
+
+    #[test]
+    fn a_robot_touching_an_obstacle_and_a_robot_at_once_has_both_contacts() {
+        // Robot 1 parked just right of a post; robot 0 driven into both: the deeper obstacle
+        // contact does not hide the robot one, and the pair is listed once, counted for both.
+        let mut cfg = lone_robot(0.01);
+        let body = cfg.robots[0].params.robot.radius;
+        cfg.map.obstacles.push(formation_config::map::Obstacle::Circle { center: Vec2::new(3.0, 7.5), radius: 0.3 });
+        // Robot 0 passes 5 cm into the post and 1 cm into robot 1 at the same time.
+        let lane = 7.8 + body - 0.05;
+        cfg.robots[0].start = Some(Pose::new(2.0, lane, 0.0));
+        cfg.robots[1].start = Some(Pose::new(3.0, lane + 2.0 * body - 0.01, 0.0));
+        let mut w = SimWorld::new(&cfg).unwrap();
+        drive(&mut w, 300);
+        let kinds: Vec<CollisionKind> = w.collisions().iter().filter(|c| c.robot == 0).map(|c| c.kind).collect();
+        assert!(kinds.iter().any(|k| matches!(k, CollisionKind::Obstacle(_))), "{kinds:?}");
+        assert_eq!(kinds.iter().filter(|k| **k == CollisionKind::Robot(1)).count(), 1, "{kinds:?}");
+        assert!(w.collisions().iter().all(|c| c.robot != 1), "a pair listed twice: {:?}", w.collisions());
+        assert!(w.collision_count(1) >= 1 && w.min_robot_clearance(1) < 0.0);
     }
 
     #[test]

@@ -230,6 +230,29 @@ fn plan_prints_json_and_draws_the_roadmap() {
     assert!(code != 0 && err.contains("bad map file"), "{err}");
 }
 
+/// `simulate` of a run in which a body touched something exits 1 (its files written), so that
+/// a script around it sees the crash: the reactive repro through overlapping circles with the
+/// safety filter off drives into them.
+#[test]
+fn simulate_exits_1_after_a_contact() {
+    let dir = std::env::temp_dir().join(format!("formation-contact-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let repro = workspace().join("../shared/repro/safety/overlapping_circles_reactive.toml");
+    let text = std::fs::read_to_string(repro)
+        .unwrap()
+        .replace("[control]\nrate_hz = 50.0\n", "[control]\nrate_hz = 50.0\n\n[control.safety]\nenabled = false\n");
+    assert!(text.contains("enabled = false"));
+    let p = dir.join("unfiltered.toml");
+    std::fs::write(&p, text).unwrap();
+    let out = dir.join("o");
+    let (code, _, err) = run(&["simulate", "--scenario", p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("contacts (robot-obstacle"), "{err}");
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert!(metrics["robots"][0]["collisions"].as_u64().unwrap() >= 1, "{metrics}");
+}
+
 /// Logs written to a pipe carry no terminal colour codes.
 #[test]
 fn logs_to_a_pipe_are_plain_text() {

@@ -8,6 +8,6 @@ mod runner;
 
 pub use metrics::{ContactCounts, Metrics, RobotMetrics};
 pub use runner::{
-    RunError, RunOptions, RunResult, TraceRow, TransitionEvent, Watch, run_scenario, run_watched,
+    RunError, RunOptions, RunResult, TraceRow, TransitionEvent, Watch, run_contact_counts, run_scenario, run_watched,
     subgoals as runner_subgoals,
 };

@@ -186,7 +186,22 @@ impl Replanner {
 /// Robot `i`'s contacts by kind.
 fn contact_counts(collisions: &[Collision], i: usize) -> ContactCounts {
     let mut c = ContactCounts::default();
-    for k in collisions.iter().filter(|k| k.robot == i) {
+    for k in collisions {
+        match k.kind {
+            CollisionKind::Obstacle(_) if k.robot == i => c.obstacle += 1,
+            CollisionKind::Bounds if k.robot == i => c.bounds += 1,
+            // A pair is listed once, under its lower index: it counts for both robots.
+            CollisionKind::Robot(j) if k.robot == i || j == i => c.robot += 1,
+            _ => {}
+        }
+    }
+    c
+}
+
+/// Contacts of the whole run by kind, a robot-robot contact once per pair.
+pub fn run_contact_counts(collisions: &[Collision]) -> ContactCounts {
+    let mut c = ContactCounts::default();
+    for k in collisions {
         match k.kind {
             CollisionKind::Obstacle(_) => c.obstacle += 1,
             CollisionKind::Bounds => c.bounds += 1,

@@ -141,16 +141,11 @@ impl RunSummary {
     /// The summary of a finished run of `scenario`.
     pub fn from_result(scenario: &Scenario, result: &RunResult) -> Self {
         let m = &result.metrics;
-        let mut contacts = ContactCounts::default();
+        let contacts = crate::simulate::run_contact_counts(&result.collisions);
         let finite_min = |f: &dyn Fn(&crate::simulate::RobotMetrics) -> f64| {
             let v = m.robots.iter().map(f).fold(f64::INFINITY, f64::min);
             v.is_finite().then_some(v)
         };
-        for r in &m.robots {
-            contacts.obstacle += r.contacts.obstacle;
-            contacts.bounds += r.contacts.bounds;
-            contacts.robot += r.contacts.robot;
-        }
         let outcome = if m.goal_reached {
             Outcome::Arrived
         } else if m.blocked.is_some() {
