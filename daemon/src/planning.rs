@@ -63,6 +63,10 @@ pub enum MissionError {
         /// The planner's words.
         reason: String,
     },
+    /// The map's roadmaps could not be built (the planner's error: a map too large to sample,
+    /// an obstacle it cannot use).
+    #[error("the map's roadmap cannot be built: {0}")]
+    Roadmap(PlanError),
     /// The leader's position is not known: no state arrived yet and no start is configured.
     #[error("the position of leader `{robot}` is not known yet (no state, no configured start)")]
     NoStart {
@@ -82,6 +86,7 @@ impl MissionError {
             }
             MissionError::LeaderOutside { x, y } => format!("the leader at ({x:.2}, {y:.2}) is outside the map"),
             MissionError::Unreachable { x, y, .. } => format!("({x:.1}, {y:.1}) unreachable"),
+            MissionError::Roadmap(_) => "no roadmap of the map".to_string(),
             MissionError::NoStart { .. } => "leader position unknown".to_string(),
         }
     }
@@ -124,19 +129,52 @@ pub fn check_goals(
     Ok(())
 }
 
-/// Half the lateral extent of the formation around its leader (followers' slots plus their
-/// radius), m: the planner keeps this much more clearance so the formation can stay together.
-pub fn formation_half_width(cfg: &Config) -> f64 {
+/// Half the lateral extent of leader `leader`'s formation, m: its followers, followers of
+/// followers included, with their radii, in the steady shape (driving straight); the planner
+/// keeps this much more clearance so the formation can stay together. An l-psi slot puts its
+/// follower `l_d sin(psi_d)` beside its leader; an l-l follower lies within its distances of
+/// both leaders (the band both allow). Followers of other leaders do not count.
+pub fn formation_half_width(cfg: &Config, leader: usize) -> f64 {
+    let n = cfg.robots.len();
+    // The band (lowest, highest) of each robot's axle beside the leader's, once known.
+    let mut band: Vec<Option<(f64, f64)>> = vec![None; n];
+    if leader < n {
+        band[leader] = Some((0.0, 0.0));
+    }
+    // A follower is placed once a leader of it is: at most one pass per robot of the chain.
+    for _ in 0..n {
+        let mut changed = false;
+        for (i, r) in cfg.robots.iter().enumerate() {
+            let (None, Some(f)) = (band[i], r.formation) else { continue };
+            let of = |j: Option<usize>| j.and_then(|j| band.get(j).copied().flatten());
+            let placed = match f.spec {
+                FormationSpec::LPsi(s) => {
+                    let y = s.l_d * s.psi_d.sin();
+                    of(f.leaders[0]).map(|(lo, hi)| (lo + y, hi + y))
+                }
+                FormationSpec::Ll(s) => {
+                    let around = |b: Option<(f64, f64)>, d: f64| b.map(|(lo, hi)| (lo - d, hi + d));
+                    match (around(of(f.leaders[0]), s.l13_d), around(of(f.leaders[1]), s.l23_d)) {
+                        (Some(a), Some(b)) if a.0.max(b.0) <= a.1.min(b.1) => Some((a.0.max(b.0), a.1.min(b.1))),
+                        (a, b) => a.or(b),
+                    }
+                }
+            };
+            if placed.is_some() {
+                band[i] = placed;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
     cfg.robots
         .iter()
-        .filter_map(|r| {
-            let f = r.formation?;
-            let lateral = match f.spec {
-                FormationSpec::LPsi(s) => (s.l_d * s.psi_d.sin()).abs(),
-                FormationSpec::Ll(s) => s.l13_d.max(s.l23_d),
-            };
-            Some(lateral + r.params.robot.radius)
-        })
+        .zip(&band)
+        .enumerate()
+        .filter(|(i, _)| *i != leader)
+        .filter_map(|(_, (r, b))| b.map(|(lo, hi)| lo.abs().max(hi.abs()) + r.params.robot.radius))
         .fold(0.0, f64::max)
 }
 
@@ -176,7 +214,8 @@ impl MissionPlanner {
     pub fn new(cfg: &Config, robot: &RobotConfig) -> Result<Self, PlanError> {
         let radius = robot.params.robot.radius;
         let filtered = RoadmapConfig::for_robot(filter_body(robot), PLAN_MARGIN, 0.0);
-        let formation = RoadmapConfig::for_robot(radius, PLAN_MARGIN, 2.0 * formation_half_width(cfg));
+        let index = cfg.robots.iter().position(|r| r.id == robot.id).unwrap_or(usize::MAX);
+        let formation = RoadmapConfig::for_robot(radius, PLAN_MARGIN, 2.0 * formation_half_width(cfg, index));
         let formation = if formation.clearance > filtered.clearance { formation } else { filtered };
         let body = RoadmapConfig::for_robot(radius, PLAN_MARGIN, 0.0);
         let mut tiers = Vec::with_capacity(3);
@@ -310,12 +349,7 @@ pub fn plan_legs(
 pub fn mission_subgoals(cfg: &Config, robot: &RobotConfig) -> Result<Vec<Vec2>, MissionError> {
     let geometry = MapGeometry::new(&cfg.map);
     let planner = if cfg.mission.plan && !cfg.mission.goals.is_empty() {
-        Some(MissionPlanner::new(cfg, robot).map_err(|e| MissionError::Unreachable {
-            leg: 0,
-            x: f64::NAN,
-            y: f64::NAN,
-            reason: format!("roadmap: {e}"),
-        })?)
+        Some(MissionPlanner::new(cfg, robot).map_err(MissionError::Roadmap)?)
     } else {
         None
     };
@@ -327,7 +361,9 @@ pub fn mission_subgoals(cfg: &Config, robot: &RobotConfig) -> Result<Vec<Vec2>, 
             Err(MissionError::NoStart { robot: robot.id.clone() })
         };
     };
-    plan_legs(cfg, &geometry, robot, planner.as_ref(), start.origin(), &cfg.mission.goals).map(|(s, _)| s)
+    // From its offset point: the point the navigation law drives through the sub-goals.
+    let from = start.offset_point(robot.params.robot.a);
+    plan_legs(cfg, &geometry, robot, planner.as_ref(), from, &cfg.mission.goals).map(|(s, _)| s)
 }
 
 /// Most replans of one mission after stalls before the leader is BLOCKED.
@@ -489,6 +525,31 @@ plan = true
         assert!(path_clearance(&cfg, step, &subgoals[1..]) >= filter_body(leader) + PLAN_MARGIN - 1e-6);
         // Inside the wall there is no step to take.
         assert_eq!(escape(planner.roadmap(), Vec2::new(10.0, 2.0), Vec2::new(18.0, 5.0)), None);
+    }
+
+    #[test]
+    fn the_formation_width_adds_up_a_chain_and_leaves_out_other_leaders() {
+        use formation_config::FormationConfig;
+        use formation_control::laws::{ll::LlSlot, lpsi::LPsiSlot};
+        let mut cfg = formation_config::embedded_default().unwrap();
+        let radius = cfg.robots[1].params.robot.radius;
+        let right = |l_d: f64| FormationSpec::LPsi(LPsiSlot { l_d, psi_d: -std::f64::consts::FRAC_PI_2 });
+        // Robot 1 1 m right of the leader, robot 2 1 m right of robot 1: 2 m beside it.
+        cfg.robots[1].formation = Some(FormationConfig { leaders: [Some(0), None], spec: right(1.0) });
+        cfg.robots[2].formation = Some(FormationConfig { leaders: [Some(1), None], spec: right(1.0) });
+        // Robot 3 an l-l follower 0.5 m from robot 2 and 2.2 m from the leader: within 2.2 m.
+        let ll = FormationSpec::Ll(LlSlot { l13_d: 2.2, l23_d: 0.5 });
+        cfg.robots[3].formation = Some(FormationConfig { leaders: [Some(0), Some(2)], spec: ll });
+        let width = formation_half_width(&cfg, 0);
+        assert!((width - (2.2 + radius)).abs() < 1e-9, "{width}");
+        // Robot 3 behind robot 2 only, 0.5 m off: 2.5 m.
+        cfg.robots[3].formation = Some(FormationConfig { leaders: [Some(2), None], spec: right(0.5) });
+        assert!((formation_half_width(&cfg, 0) - (2.5 + radius)).abs() < 1e-9);
+        // A leader of its own (robot 2 made one): its follower 3 counts for it, not for robot 0.
+        cfg.robots[2].formation = None;
+        assert!((formation_half_width(&cfg, 0) - (1.0 + radius)).abs() < 1e-9);
+        assert!((formation_half_width(&cfg, 2) - (0.5 + radius)).abs() < 1e-9);
+        assert_eq!(formation_half_width(&cfg, 1), 0.0);
     }
 
     #[test]

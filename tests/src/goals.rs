@@ -1010,7 +1010,8 @@ fn denials_say_the_real_reason_to_the_client_that_asked() {
     let _ = serve(&mut server, &sock, Duration::from_millis(50));
     send(&reposition_local(8.0, 12.0));
     let got = texts(&serve(&mut server, &sock, Duration::from_millis(300)));
-    assert!(got.iter().any(|t| t.contains("the leader at (0.02, -0.02) is outside the map")), "{got:?}");
+    // Its offset point P (a = 0.1 m ahead of the axle), where plans start.
+    assert!(got.iter().any(|t| t.contains("the leader at (0.12, -0.02) is outside the map")), "{got:?}");
     // Beyond the rate limit (10 a second to everyone) the asker still hears every reason.
     for _ in 0..25 {
         send(&reposition_local(8.4, 20.0));

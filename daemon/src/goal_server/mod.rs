@@ -771,12 +771,17 @@ impl GoalServer {
         self.request(&[clear], Followup::Cleared, Answer::Mission(asker));
     }
 
-    /// The leader's measured position, or its configured start before its first state.
+    /// Where the leader's offset point P is (what the navigation law drives and plans start from),
+    /// measured, or at its configured start before its first state.
     fn leader_position(&self) -> Result<Vec2, MissionError> {
         let leader = &self.cfg.robots[self.leader];
+        let a = leader.params.robot.a;
         match self.reports[self.leader].filter(|r| r.valid) {
-            Some(r) => Ok(r.pose.origin()),
-            None => leader.start.map(|s| s.origin()).ok_or_else(|| MissionError::NoStart { robot: leader.id.clone() }),
+            Some(r) => Ok(r.pose.offset_point(a)),
+            None => leader
+                .start
+                .map(|s| s.offset_point(a))
+                .ok_or_else(|| MissionError::NoStart { robot: leader.id.clone() }),
         }
     }
 

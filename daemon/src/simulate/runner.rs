@@ -147,7 +147,9 @@ impl Replanner {
         let geometry = MapGeometry::new(&cfg.map);
         let used = cfg.mission.plan.then_some(&planner);
         let start = r.start.ok_or_else(|| RunError::Plan(format!("robot `{}` has no start", r.id)))?;
-        let (subgoals, ends) = planning::plan_legs(cfg, &geometry, r, used, start.origin(), &cfg.mission.goals)
+        // From P, as every replan (the point the navigation law drives).
+        let from = start.offset_point(r.params.robot.a);
+        let (subgoals, ends) = planning::plan_legs(cfg, &geometry, r, used, from, &cfg.mission.goals)
             .map_err(|e| RunError::Plan(e.to_string()))?;
         Ok(Self { planner, geometry, robot, subgoals, ends, first_goal: 0, replans: StallReplans::default() })
     }
