@@ -140,7 +140,7 @@ impl Channels {
             r#"{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"robot":{id},"x":{},"y":{},"theta":{},"v":{},"omega":{},"cmd_v":{},"cmd_omega":{},"wheel_left":{},"wheel_right":{},"#,
             Num(r.x),
             Num(r.y),
-            Num(r.theta),
+            Num(toward_zero(r.theta)),
             Num(r.v),
             Num(r.omega),
             Num(r.cmd_v),
@@ -197,6 +197,12 @@ fn micro(x: f64) -> f64 {
     if x.is_finite() { (x * 1e6).round() / 1e6 } else { x }
 }
 
+/// `x` to a millionth toward zero: a heading in (-pi, pi] stays in it (rounded to the nearest,
+/// pi would become 3.141593).
+fn toward_zero(x: f64) -> f64 {
+    if x.is_finite() { (x * 1e6).trunc() / 1e6 } else { x }
+}
+
 /// A number as JSON: to a millionth (see [`micro`]); not finite: `null`.
 struct Num(f64);
 
@@ -227,6 +233,11 @@ mod tests {
         assert_eq!(Num(f64::INFINITY).to_string(), "null");
         assert_eq!(Unit(std::f64::consts::FRAC_1_SQRT_2).to_string(), "0.707106781");
         assert_eq!(Unit(f64::NAN).to_string(), "null");
+        // A heading stays in (-pi, pi]: toward zero, not to the nearest (3.141593 > pi).
+        let pi = std::f64::consts::PI;
+        assert_eq!(Num(toward_zero(pi)).to_string(), "3.141592");
+        assert_eq!(Num(toward_zero(-pi + 1e-9)).to_string(), "-3.141592");
+        assert!(toward_zero(f64::NAN).is_nan());
     }
 
     #[test]

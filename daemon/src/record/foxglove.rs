@@ -8,6 +8,11 @@
 //!
 //! Implemented: Server Info, Advertise, Subscribe, Unsubscribe, Message Data. Not offered:
 //! client publishing, parameters, services, time.
+//!
+//! Bounded against clients that misbehave: a request is at most [`MAX_REQUEST`] bytes, a
+//! client holds one subscription per channel, at most [`MAX_CLIENTS`] are served, and each
+//! connection's handshake runs in a thread of its own (at most [`MAX_HANDSHAKES`] at once), so
+//! a connection that never completes it stalls nobody.
 
 use super::encode::{Channel, Channels};
 use serde_json::{Value, json};
@@ -31,6 +36,12 @@ const POLL: Duration = Duration::from_millis(2);
 const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(2);
 /// Bytes a client's socket may lag behind before its messages are dropped.
 const MAX_CLIENT_BACKLOG: usize = 8 << 20;
+/// Largest message or frame a client may send, bytes (a subscribe of every channel is ~3 kB).
+pub const MAX_REQUEST: usize = 64 << 10;
+/// Clients served at once; more are refused.
+pub const MAX_CLIENTS: usize = 16;
+/// Handshakes under way at once; more connections are refused.
+pub const MAX_HANDSHAKES: usize = 4;
 
 /// Why the live view could not start.
 #[derive(Debug, thiserror::Error)]
@@ -98,11 +109,17 @@ struct Client {
     subscriptions: Vec<(u32, usize)>,
 }
 
+/// A connection whose handshake completed (in its own thread), or that failed.
+type Handshaken = (SocketAddr, Result<WebSocket<TcpStream>, String>);
+
 /// The server thread's state.
 pub struct LiveServer {
     listener: TcpListener,
-    advertise: String,
-    server_info: String,
+    advertise: Arc<str>,
+    server_info: Arc<str>,
+    /// Completed handshakes from their threads, and how many are under way.
+    handshaken: (SyncSender<Handshaken>, Receiver<Handshaken>),
+    handshakes: usize,
     channels: usize,
     clients: Vec<Client>,
     latched: Vec<Outgoing>,
@@ -132,8 +149,10 @@ impl LiveServer {
         .to_string();
         Ok(Self {
             listener,
-            advertise,
-            server_info,
+            advertise: advertise.into(),
+            server_info: server_info.into(),
+            handshaken: std::sync::mpsc::sync_channel(MAX_HANDSHAKES),
+            handshakes: 0,
             channels: table.specs.len(),
             clients: Vec::new(),
             latched: Vec::new(),
@@ -183,29 +202,45 @@ impl LiveServer {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Accepts the waiting connections (handshake, Server Info, Advertise).
+    /// Accepts the waiting connections: each one's handshake, Server Info and Advertise run in
+    /// a thread of its own; the clients whose handshake completed join.
     fn accept(&mut self) {
         loop {
             let (stream, peer) = match self.listener.accept() {
                 Ok(c) => c,
-                Err(e) if e.kind() == ErrorKind::WouldBlock => return,
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
                 Err(e) => {
                     tracing::warn!("live view: accept failed: {e}");
-                    return;
+                    break;
                 }
             };
-            match handshake(stream) {
-                Ok(mut ws) => {
-                    let hello = ws
-                        .send(Message::text(self.server_info.clone()))
-                        .and_then(|()| ws.send(Message::text(self.advertise.clone())));
-                    match hello.and_then(|()| ws.get_mut().set_nonblocking(true).map_err(Into::into)) {
-                        Ok(()) => {
-                            tracing::info!(%peer, "live view: client connected");
-                            self.clients.push(Client { ws, peer, subscriptions: Vec::new() });
-                        }
-                        Err(e) => tracing::warn!(%peer, "live view: client lost during set-up: {e}"),
+            if self.clients.len() + self.handshakes >= MAX_CLIENTS || self.handshakes >= MAX_HANDSHAKES {
+                tracing::warn!(%peer, "live view: refused a connection: {} clients served already", self.clients.len());
+                continue;
+            }
+            let (done, hello) =
+                (self.handshaken.0.clone(), [Arc::clone(&self.server_info), Arc::clone(&self.advertise)]);
+            let spawned = std::thread::Builder::new().name("formationd-foxglove-handshake".into()).spawn(move || {
+                let ws = handshake(stream).and_then(|mut ws| {
+                    for text in hello {
+                        ws.send(Message::text(text.to_string())).map_err(|e| e.to_string())?;
                     }
+                    ws.get_mut().set_nonblocking(true).map_err(|e| e.to_string())?;
+                    Ok(ws)
+                });
+                let _ = done.send((peer, ws));
+            });
+            match spawned {
+                Ok(_) => self.handshakes += 1,
+                Err(e) => tracing::warn!(%peer, "live view: refused a connection: no thread for it: {e}"),
+            }
+        }
+        while let Ok((peer, ws)) = self.handshaken.1.try_recv() {
+            self.handshakes -= 1;
+            match ws {
+                Ok(ws) => {
+                    tracing::info!(%peer, "live view: client connected");
+                    self.clients.push(Client { ws, peer, subscriptions: Vec::new() });
                 }
                 Err(why) => tracing::warn!(%peer, "live view: refused a connection: {why}"),
             }
@@ -262,6 +297,10 @@ impl LiveServer {
                     }
                     if self.clients[i].subscriptions.iter().any(|&(s, _)| s == id) {
                         self.status(i, 1, &format!("subscription id {id} is in use"));
+                        continue;
+                    }
+                    if self.clients[i].subscriptions.iter().any(|&(_, c)| c == index) {
+                        self.status(i, 1, &format!("channel {channel} is subscribed already"));
                         continue;
                     }
                     self.clients[i].subscriptions.push((id, index));
@@ -360,9 +399,118 @@ fn handshake(stream: TcpStream) -> Result<WebSocket<TcpStream>, String> {
         response.headers_mut().insert("Sec-WebSocket-Protocol", SUBPROTOCOL.parse().expect("a valid header value"));
         Ok(response)
     };
-    let config = WebSocketConfig::default().write_buffer_size(64 << 10).max_write_buffer_size(MAX_CLIENT_BACKLOG);
+    let config = WebSocketConfig::default()
+        .write_buffer_size(64 << 10)
+        .max_write_buffer_size(MAX_CLIENT_BACKLOG)
+        .max_message_size(Some(MAX_REQUEST))
+        .max_frame_size(Some(MAX_REQUEST));
     let ws = tungstenite::accept_hdr_with_config(stream, choose, Some(config)).map_err(|e| e.to_string())?;
-    ws.get_ref().set_read_timeout(None).map_err(|e| e.to_string())?;
-    ws.get_ref().set_write_timeout(None).map_err(|e| e.to_string())?;
+    // The timeouts stay for Server Info and Advertise; the socket then turns non-blocking.
     Ok(ws)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Instant;
+    use tungstenite::client::IntoClientRequest;
+
+    /// A live view of a one-robot fleet on a free local port.
+    fn serve() -> (SocketAddr, LiveFeed, Arc<AtomicBool>, JoinHandle<u64>) {
+        let server = LiveServer::bind("127.0.0.1:0".parse().unwrap(), &Channels::new(&["r".to_string()])).unwrap();
+        let addr = server.local_addr().unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let (feed, handle) = server.spawn(Arc::clone(&stop)).unwrap();
+        (addr, feed, stop, handle)
+    }
+
+    /// A client that offers the subprotocol; its reads time out after 10 s.
+    fn connect(addr: SocketAddr) -> Result<WebSocket<TcpStream>, String> {
+        let mut request = format!("ws://{addr}").into_client_request().unwrap();
+        request.headers_mut().insert("Sec-WebSocket-Protocol", SUBPROTOCOL.parse().unwrap());
+        let stream = TcpStream::connect(addr).map_err(|e| e.to_string())?;
+        stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        tungstenite::client(request, stream).map(|(ws, _)| ws).map_err(|e| e.to_string())
+    }
+
+    /// The next text message's op (and the message).
+    fn next_text(ws: &mut WebSocket<TcpStream>) -> Result<Value, String> {
+        loop {
+            match ws.read().map_err(|e| e.to_string())? {
+                Message::Text(t) => return serde_json::from_str(t.as_str()).map_err(|e| e.to_string()),
+                Message::Close(_) => return Err("closed".into()),
+                _ => {}
+            }
+        }
+    }
+
+    fn stop(feed: LiveFeed, stop: Arc<AtomicBool>, handle: JoinHandle<u64>) {
+        stop.store(true, Ordering::Relaxed);
+        drop(feed);
+        handle.join().unwrap();
+    }
+
+    #[test]
+    fn a_connection_that_never_shakes_hands_holds_up_no_one() {
+        let (addr, feed, flag, handle) = serve();
+        // Connected, silent: its handshake waits up to HANDSHAKE_TIMEOUT for a request.
+        let _silent = TcpStream::connect(addr).unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        let t = Instant::now();
+        let mut ws = connect(addr).unwrap();
+        assert_eq!(next_text(&mut ws).unwrap()["op"], "serverInfo");
+        assert!(t.elapsed() < HANDSHAKE_TIMEOUT / 2, "waited {:?} behind the silent connection", t.elapsed());
+        stop(feed, flag, handle);
+    }
+
+    #[test]
+    fn requests_are_bounded_in_size_and_in_subscriptions() {
+        let (addr, feed, flag, handle) = serve();
+        let mut ws = connect(addr).unwrap();
+        assert_eq!(next_text(&mut ws).unwrap()["op"], "serverInfo");
+        assert_eq!(next_text(&mut ws).unwrap()["op"], "advertise");
+        // A second subscription of one channel is refused, not silently starved.
+        let subscribe = |id: u32| json!({"op": "subscribe", "subscriptions": [{"id": id, "channelId": 2}]}).to_string();
+        ws.send(Message::text(subscribe(1))).unwrap();
+        ws.send(Message::text(subscribe(2))).unwrap();
+        let status = next_text(&mut ws).unwrap();
+        assert_eq!(status["op"], "status", "{status}");
+        assert!(status["message"].as_str().unwrap().contains("subscribed already"), "{status}");
+        // A request beyond MAX_REQUEST closes that client; the server serves the next one.
+        let huge = format!(r#"{{"op":"x","a":[{}0]}}"#, "0,".repeat(MAX_REQUEST));
+        let _ = ws.send(Message::text(huge));
+        let t = Instant::now();
+        while next_text(&mut ws).is_ok() {
+            assert!(t.elapsed() < Duration::from_secs(10), "the oversized client was kept");
+        }
+        let mut next = connect(addr).unwrap();
+        assert_eq!(next_text(&mut next).unwrap()["op"], "serverInfo");
+        stop(feed, flag, handle);
+    }
+
+    #[test]
+    fn clients_beyond_the_limit_are_refused() {
+        let (addr, feed, flag, handle) = serve();
+        let mut clients: Vec<WebSocket<TcpStream>> = (0..MAX_CLIENTS).map(|_| connect(addr).unwrap()).collect();
+        for ws in &mut clients {
+            assert_eq!(next_text(ws).unwrap()["op"], "serverInfo");
+        }
+        let refused = connect(addr).and_then(|mut ws| next_text(&mut ws).map(|_| ()));
+        assert!(refused.is_err(), "client {} was served", MAX_CLIENTS + 1);
+        // One leaves: a new one is served.
+        let mut gone = clients.pop().unwrap();
+        let _ = gone.close(None);
+        let _ = gone.flush();
+        drop(gone);
+        let t = Instant::now();
+        loop {
+            let served = connect(addr).and_then(|mut ws| next_text(&mut ws));
+            if served.is_ok() {
+                break;
+            }
+            assert!(t.elapsed() < Duration::from_secs(10), "no place freed: {served:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        stop(feed, flag, handle);
+    }
 }

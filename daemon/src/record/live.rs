@@ -151,6 +151,7 @@ impl RecordTap {
                 robot: i as u32,
                 mode: c.mode() as u8,
                 safety: c.safety as u8,
+                valid: o.valid,
             }
         });
         chunk.fill_from_iter(records);
@@ -195,12 +196,15 @@ pub struct Outputs {
     /// its time is logged at that time (its message keeps its own timestamp), so every
     /// channel's log times stay in order.
     last_ns: Vec<u64>,
+    /// Why the file stopped (a full disk): the live view goes on without it, and the writer
+    /// reports this at the end.
+    file_error: Option<RecordError>,
 }
 
 impl Outputs {
     /// Both outputs, whose `/scene` already holds `scene`.
     pub fn new(file: Option<McapRecorder>, live: Option<LiveFeed>, scene: Scene) -> Self {
-        Self { file, live, scene, last_ns: Vec::new() }
+        Self { file, live, scene, last_ns: Vec::new(), file_error: None }
     }
 
     /// `time_ns`, or the channel's last log time if that is later.
@@ -219,9 +223,21 @@ impl Outputs {
         if let Some(live) = &self.live {
             live.send(channel, time_ns, message);
         }
-        match &mut self.file {
-            Some(file) => file.write_raw(channel, time_ns, message),
-            None => Ok(()),
+        self.write_file(channel, time_ns, message)
+    }
+
+    /// Writes to the file, if one is still written. A file that fails is given up: with a
+    /// live view, that goes on (the error kept for the end), else the error ends the writer.
+    fn write_file(&mut self, channel: Channel, time_ns: u64, message: &[u8]) -> Result<(), RecordError> {
+        let Some(file) = &mut self.file else { return Ok(()) };
+        match file.write_raw(channel, time_ns, message) {
+            Err(e) if self.live.is_some() => {
+                tracing::error!("recording stopped: {e}; the live view goes on");
+                self.file = None;
+                self.file_error = Some(e);
+                Ok(())
+            }
+            other => other,
         }
     }
 
@@ -231,10 +247,7 @@ impl Outputs {
         if let Some(live) = &self.live {
             live.latch(channel, key, time_ns, message);
         }
-        match &mut self.file {
-            Some(file) => file.write_raw(channel, time_ns, message),
-            None => Ok(()),
-        }
+        self.write_file(channel, time_ns, message)
     }
 
     /// True when someone takes the robot records' messages (encoding them is skipped
@@ -259,6 +272,9 @@ pub fn spawn_writer(
         }
         let table = Channels::new(&ids);
         let result = drain(&mut sink, &mut outputs, &table, &ids).and_then(|records| {
+            if let Some(e) = outputs.file_error.take() {
+                return Err(e);
+            }
             let live_dropped = outputs.live.as_ref().map_or(0, LiveFeed::dropped);
             let messages = outputs.file.take().map(McapRecorder::finish).transpose()?.unwrap_or(0);
             Ok(RecordSummary { records, lost: sink.lost.load(Ordering::Relaxed), messages, live_dropped })
@@ -308,12 +324,17 @@ fn drain(sink: &mut RecordSink, out: &mut Outputs, table: &Channels, ids: &[Stri
             let mode = r.mode();
             let ns = nanos(r.time);
             if let Some(from) = last.filter(|&m| m != mode) {
-                let text = format!("{id}: {} -> {} at ({:.2}, {:.2})", from.name(), mode.name(), r.x, r.y);
+                let text = if r.valid {
+                    format!("{id}: {} -> {} at ({:.2}, {:.2})", from.name(), mode.name(), r.x, r.y)
+                } else {
+                    format!("{id}: {} -> {} (no state yet)", from.name(), mode.name())
+                };
                 let log = log_message(r.time, LogLevel::of_change_to(mode), id, &text);
                 emit_json(out, Channel::Log, ns, &log, &mut buf)?;
             }
             fleet.take(r);
-            if out.wanted() {
+            // A robot without a state yet has no pose to show (it is not at the origin).
+            if out.wanted() && r.valid {
                 table.transform(r, &mut buf);
                 out.write(Channel::Tf, ns, &buf)?;
                 table.state(r, &mut buf);
@@ -399,7 +420,7 @@ impl FleetView {
     fn take(&mut self, r: &RobotRecord) {
         let i = r.robot as usize;
         self.modes[i] = Some(r.mode());
-        self.positions[i] = Some(formation_control::vec2::Vec2::new(r.x, r.y));
+        self.positions[i] = r.valid.then(|| formation_control::vec2::Vec2::new(r.x, r.y));
         self.intervened[i] = r.safety == SafetyOutcome::Modified as u8 || r.safety == SafetyOutcome::Braked as u8;
     }
 
@@ -458,4 +479,80 @@ fn emit_json(
     buf.clear();
     serde_json::to_writer(&mut *buf, message).expect("a JSON value serializes");
     out.write(channel, ns, buf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::foxglove::LiveServer;
+    use std::sync::atomic::AtomicBool;
+
+    /// A recording whose file fails once it is under way, as on a disk that fills: created in
+    /// a temporary file, then /dev/full (every write ENOSPC) put under its descriptor.
+    fn recorder_that_fails_later(name: &str) -> McapRecorder {
+        use std::os::fd::AsRawFd;
+        let path = std::env::temp_dir().join(format!("formation-full-{}-{name}.mcap", std::process::id()));
+        let recorder = McapRecorder::create(&path, &["r".to_string()]).unwrap();
+        let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+        let mut swapped = 0;
+        for entry in std::fs::read_dir("/proc/self/fd").unwrap().flatten() {
+            let fd: Option<i32> = entry.file_name().to_str().and_then(|n| n.parse().ok());
+            if let (Some(fd), Ok(target)) = (fd, std::fs::read_link(entry.path()))
+                && target == path
+            {
+                // SAFETY: both descriptors are open; `fd` is the recorder's file, now /dev/full.
+                assert!(unsafe { libc::dup2(full.as_raw_fd(), fd) } >= 0);
+                swapped += 1;
+            }
+        }
+        assert_eq!(swapped, 1, "the recorder's descriptor of {}", path.display());
+        let _ = std::fs::remove_file(&path);
+        recorder
+    }
+
+    /// Writes two seconds of one robot's states at 1 kHz (the file is flushed after the first),
+    /// stopping at the first error.
+    fn write_two_seconds(out: &mut Outputs) -> Result<(), RecordError> {
+        (0..2000u64).try_for_each(|k| out.write(Channel::Robot(0), k * 1_000_000, &[b'0'; 64]))
+    }
+
+    #[test]
+    fn a_robot_without_a_state_yet_is_not_recorded_at_the_origin() {
+        // One tick of the demo fleet: robot 0 has no state yet (its observation's default pose
+        // is the origin), the others have one. Only the three get a transform and a state.
+        let cfg = formation_config::embedded_default().unwrap();
+        let ids: Vec<String> = cfg.robots.iter().map(|r| r.id.clone()).collect();
+        let path = std::env::temp_dir().join(format!("formation-invalid-{}.mcap", std::process::id()));
+        let (mut tap, sink) = channel(&cfg);
+        for i in 0..ids.len() {
+            let record =
+                RobotRecord { time: 0.5, x: 3.0, y: 2.0, robot: i as u32, valid: i != 0, ..Default::default() };
+            tap.ring.push(record).unwrap();
+        }
+        drop(tap);
+        let outputs = Outputs::new(Some(McapRecorder::create(&path, &ids).unwrap()), None, Scene::default());
+        let summary = spawn_writer(sink, outputs, ids.clone()).unwrap().join().unwrap().unwrap();
+        let _ = std::fs::remove_file(&path);
+        // Three transforms, three states and the fleet's status.
+        assert_eq!((summary.records, summary.messages), (ids.len() as u64, 2 * (ids.len() as u64 - 1) + 1));
+    }
+
+    #[test]
+    fn a_full_disk_stops_the_file_not_the_live_view() {
+        let server = LiveServer::bind("127.0.0.1:0".parse().unwrap(), &Channels::new(&["r".to_string()])).unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let (feed, handle) = server.spawn(Arc::clone(&stop)).unwrap();
+        let mut out = Outputs::new(Some(recorder_that_fails_later("live")), Some(feed), Scene::default());
+        out.last_ns = vec![0; Channels::new(&["r".to_string()]).specs.len()];
+        write_two_seconds(&mut out).expect("the live view goes on");
+        assert!(out.file.is_none(), "the failed file is still written to");
+        assert!(matches!(out.file_error, Some(RecordError::Io(..) | RecordError::Mcap(_))), "{:?}", out.file_error);
+        // Without a live view the error ends the writer, as before.
+        let mut alone = Outputs::new(Some(recorder_that_fails_later("alone")), None, Scene::default());
+        alone.last_ns = out.last_ns.clone();
+        assert!(write_two_seconds(&mut alone).is_err());
+        stop.store(true, Ordering::Relaxed);
+        drop(out);
+        handle.join().unwrap();
+    }
 }

@@ -74,6 +74,9 @@ pub struct RobotRecord {
     pub mode: u8,
     /// [`SafetyOutcome`] as its `u8`.
     pub safety: u8,
+    /// A state of the robot has arrived: false before its first one (the pose and velocity
+    /// are then not measured, and no transform or state of it is written).
+    pub valid: bool,
 }
 
 impl RobotRecord {

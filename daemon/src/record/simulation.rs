@@ -26,6 +26,7 @@ pub fn record_of(row: &TraceRow) -> RobotRecord {
         robot: row.robot as u32,
         mode: row.mode as u8,
         safety: row.safety as u8,
+        valid: true,
     }
 }
 

@@ -18,7 +18,14 @@ pub struct McapRecorder {
     ids: Vec<u16>,
     sequence: u32,
     buf: Vec<u8>,
+    /// Log time of the last flush, ns: a crash loses at most [`FLUSH_EVERY_NS`] of recording.
+    flushed_ns: u64,
 }
+
+/// How much recording (log time, ns) is written out at least: the chunk under way is closed
+/// and the file flushed once this much has passed (a chunk is otherwise held in memory until
+/// it holds 1 MiB, seconds of a small fleet).
+pub const FLUSH_EVERY_NS: u64 = 1_000_000_000;
 
 impl McapRecorder {
     /// Creates `path` with the channels of a fleet whose robots are `ids` (in index order).
@@ -35,7 +42,7 @@ impl McapRecorder {
             let schema_id = writer.add_schema(spec.schema_name, "jsonschema", spec.schema.as_bytes())?;
             channel_ids.push(writer.add_channel(schema_id, &spec.topic, "json", &BTreeMap::new())?);
         }
-        Ok(Self { writer, table, ids: channel_ids, sequence: 0, buf: Vec::with_capacity(1024) })
+        Ok(Self { writer, table, ids: channel_ids, sequence: 0, buf: Vec::with_capacity(1024), flushed_ns: 0 })
     }
 
     /// The channel table.
@@ -55,7 +62,12 @@ impl McapRecorder {
             publish_time: time_ns,
         };
         self.sequence = self.sequence.wrapping_add(1);
-        Ok(self.writer.write_to_known_channel(&header, message)?)
+        self.writer.write_to_known_channel(&header, message)?;
+        if time_ns >= self.flushed_ns.saturating_add(FLUSH_EVERY_NS) {
+            self.writer.flush()?;
+            self.flushed_ns = time_ns;
+        }
+        Ok(())
     }
 
     fn write(&mut self, channel: Channel, t: f64, message: &Value) -> Result<(), RecordError> {
