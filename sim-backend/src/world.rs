@@ -296,7 +296,18 @@ impl SimWorld {
         if self.settings.drop_probability > 0.0 && self.rng.random::<f64>() < self.settings.drop_probability {
             return None;
         }
-        let sample = *self.rovers[i].history.front()?;
+        let history = &self.rovers[i].history;
+        let first = *history.front()?;
+        // The state exactly `state_delay` ago: from the newest sample at least that old, along
+        // the arc of the step after it (whose velocity the next sample holds). A delay shorter
+        // than the step is not rounded up to it.
+        let at = self.time - self.settings.state_delay;
+        let sample = match history.get(1) {
+            Some(next) if at > first.time => {
+                Sample { time: at, pose: integrate(&first.pose, next.twist, at - first.time), twist: next.twist }
+            }
+            _ => first,
+        };
         let mut pose = sample.pose;
         if let Some(n) = self.pose_noise {
             pose.x += n.sample(&mut self.rng);
@@ -607,6 +618,21 @@ mod tests {
         cfg.sim.seed = 7;
         let (c, _) = run(&cfg);
         assert_ne!(a, c);
+    }
+
+    #[test]
+    fn a_delay_shorter_than_the_step_is_kept_exactly() {
+        // Steps of 0.05 s, a delay of 0.012 s: the state is 0.012 s old, on the robot's arc,
+        // not the sample of the step before (0.05 s old).
+        let mut cfg = lone_robot(0.05);
+        cfg.sim.state_delay = 0.012;
+        let mut w = SimWorld::new(&cfg).unwrap();
+        drive(&mut w, 40);
+        let m = w.measure(0).unwrap();
+        assert!((m.stamp - (w.time() - 0.012)).abs() < 1e-12, "stamp {} at {}", m.stamp, w.time());
+        // At full speed, straight east: 0.7 m/s times 0.012 s behind the true pose.
+        assert!((w.true_pose(0).x - m.pose.x - 0.7 * 0.012).abs() < 1e-9, "{:?} {:?}", m.pose, w.true_pose(0));
+        assert!((m.twist.v - 0.7).abs() < 1e-9);
     }
 
     fn w_time(m: &[Option<Measurement>]) -> f64 {
