@@ -681,6 +681,28 @@ fn state_sync_counts_only_states_of_this_tick() {
     assert_eq!(control.fresh_count(), 1, "only robot 0's state is new");
     let o = control.observation(1);
     assert_eq!((o.pose.x, o.pose.y, o.is_new), (5.0, 6.0, false), "robot 1 taken to the origin");
+    // A state with a NaN position or an infinite speed is no state: robot 1's last one stands,
+    // its source taken as unhealthy (FAILSAFE at once); the next good one clears that.
+    let healthy = formation_hal::wire::state_flags::HEALTHY;
+    hal.put_state(1, formation_hal::wire::StateMsg { x: 5.0, y: 6.0, flags: healthy, ..state(5, 4050) }).unwrap();
+    hal.flush_states().unwrap();
+    control.poll_states().unwrap();
+    assert!(!control.observation(1).unhealthy);
+    for bad in [
+        formation_hal::wire::StateMsg { x: f64::NAN, y: 6.0, flags: healthy, ..state(6, 4100) },
+        formation_hal::wire::StateMsg { x: 5.5, y: 6.0, v: f64::INFINITY, flags: healthy, ..state(7, 4200) },
+    ] {
+        hal.put_state(1, bad).unwrap();
+        hal.flush_states().unwrap();
+        control.poll_states().unwrap();
+        let o = control.observation(1);
+        assert_eq!((o.pose.x, o.pose.y, o.twist.v, o.unhealthy), (5.0, 6.0, 0.0, true), "{o:?}");
+    }
+    hal.put_state(1, formation_hal::wire::StateMsg { x: 5.5, y: 6.0, flags: healthy, ..state(8, 4300) }).unwrap();
+    hal.flush_states().unwrap();
+    control.poll_states().unwrap();
+    let o = control.observation(1);
+    assert_eq!((o.pose.x, o.unhealthy), (5.5, false), "{o:?}");
 }
 
 #[test]

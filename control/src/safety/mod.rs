@@ -91,9 +91,16 @@ impl BoundarySet {
     }
 
     /// Offers a piece; the set keeps the [`MAX_BOUNDARIES`] nearest, sorted. Pieces beyond the
-    /// range or with a non-finite distance are ignored.
+    /// range are ignored. A piece whose distance is NaN or minus infinity, or whose normal is
+    /// not finite, says the scan is broken: the set then knows nothing (range 0, which holds
+    /// the robot still), not merely one piece less.
     pub fn offer(&mut self, b: Boundary) {
-        if b.distance.is_nan() || b.distance > self.range || !b.normal.x.is_finite() || !b.normal.y.is_finite() {
+        if b.distance.is_nan() || b.distance == f64::NEG_INFINITY || !b.normal.x.is_finite() || !b.normal.y.is_finite()
+        {
+            *self = Self::empty(0.0);
+            return;
+        }
+        if b.distance > self.range {
             return;
         }
         let mut k = self.len;
@@ -261,7 +268,10 @@ impl ReachModel {
     fn reach_with(&self, speed: f64, braking: f64, wheels: WheelSpeeds, age: f64, dt: f64) -> Reach {
         let (turn_drift, ramp_drift) = self.drift_at(wheels, speed, dt);
         let drift = turn_drift + ramp_drift;
-        let age = speed * age.clamp(0.0, self.max_age);
+        // Since the data was taken P may have gone faster than now: its speed changes by at
+        // most max_accel per second, so it covered at most `speed age + max_accel age^2 / 2`.
+        let age = age.clamp(0.0, self.max_age);
+        let age = age * (speed + 0.5 * self.max_accel * age);
         Reach { speed, braking, body: self.rest + drift, age, drift, turn_drift }
     }
 
@@ -404,9 +414,10 @@ fn filter_as<const LAGS: bool, S: NeighbourSource + ?Sized>(
         _ => (0.0, 0.0),
     };
     let v_me = input.velocity;
-    if LAGS && !(v_me.x.is_finite() && v_me.y.is_finite()) {
-        // How far it coasts is unknown: stop.
-        return (limiter.limit(Twist::ZERO, robot, dt), SafetyOutcome::Braked);
+    let brake = || (limiter.limit(Twist::ZERO, robot, dt), SafetyOutcome::Braked);
+    if !(v_me.x.is_finite() && v_me.y.is_finite()) {
+        // Its own velocity is unknown (its pairs' split and, lagging, its coast): stop.
+        return brake();
     }
     // `x` less `k` coasts along `n` (the ideal vehicle's `x` as it is).
     let coasted = |x: f64, n: Vec2, k: f64| if LAGS { x - k * lag * n.dot(&v_me).max(0.0) } else { x };
@@ -498,17 +509,19 @@ fn filter_as<const LAGS: bool, S: NeighbourSource + ?Sized>(
     if LAGS {
         relevance += 2.0 * coast_any;
     }
+    // A constraint that is not a number (a neighbour's velocity unknown, a reach not finite)
+    // cannot be kept or left out: stop.
     let mut planes = PlaneSet::<MAX_PLANES>::new();
-    for h in input.boundaries.as_slice().iter().filter_map(obstacle_plane) {
+    for b in input.boundaries.as_slice() {
+        let Some(h) = obstacle_plane(b) else { return brake() };
         planes.push(h);
     }
     let mut nearest = NeighbourList::default();
     others.for_each_within(input.me, p, relevance, |nb, d2| nearest.offer(nb, d2.sqrt()));
     let horizon = nearest.horizon(relevance);
     for nb in nearest.as_slice() {
-        if let Some(h) = robot_plane(nb, (nb.point - p).norm()) {
-            planes.push(h);
-        }
+        let Some(h) = robot_plane(nb, (nb.point - p).norm()) else { return brake() };
+        planes.push(h);
     }
     // Robots beyond the horizon (left out of a full list) bound the speed.
     let mut cap_robots = 0.5 * (rate * (horizon - pair_reach - input.fleet_reach) - speeds);

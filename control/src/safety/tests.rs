@@ -336,12 +336,84 @@ fn nothing_near_leaves_the_command_alone() {
 #[test]
 fn boundary_set_keeps_the_nearest_sorted() {
     let mut s = BoundarySet::empty(5.0);
-    for d in [4.0, 1.0, 3.0, 6.0, 0.5, 2.0, 2.5, 3.5, 1.5, 0.7, f64::NAN] {
+    for d in [4.0, 1.0, 3.0, 6.0, 0.5, 2.0, 2.5, 3.5, 1.5, 0.7, f64::INFINITY] {
         s.offer(Boundary { distance: d, normal: Vec2::new(1.0, 0.0) });
     }
     let got: Vec<f64> = s.as_slice().iter().map(|b| b.distance).collect();
     assert_eq!(got, vec![0.5, 0.7, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5]);
     assert!(s.is_full() && s.horizon() == 3.5);
+}
+
+/// A piece that is not a number (its distance NaN or minus infinity, its normal not finite)
+/// makes the scan know nothing (horizon 0): dropping just that piece left the wall it stood
+/// for unseen, with the whole range still trusted.
+#[test]
+fn a_broken_piece_makes_the_scan_know_nothing() {
+    let (robot, dt) = (robot(), 0.05);
+    let frame = Frame::new(Pose::new(0.0, 0.0, 0.0));
+    let wheels = WheelSpeeds { left: 8.0, right: 8.0 };
+    let limiter = DriveLimiter::with_wheels(wheels);
+    let nominal = limiter.limit(Twist::new(0.4, 0.0), &robot, dt);
+    let reach = reach_of(&robot, wheels, dt);
+    for broken in [
+        Boundary { distance: f64::NAN, normal: Vec2::new(1.0, 0.0) },
+        Boundary { distance: f64::NEG_INFINITY, normal: Vec2::new(1.0, 0.0) },
+        Boundary { distance: 0.5, normal: Vec2::new(f64::NAN, 0.0) },
+    ] {
+        let mut scan = BoundarySet::empty(3.0);
+        scan.offer(Boundary { distance: 2.5, normal: Vec2::new(0.0, 1.0) });
+        scan.offer(broken);
+        assert_eq!((scan.as_slice().len(), scan.horizon()), (0, 0.0), "{broken:?}");
+        let out =
+            filter(nominal, &limiter, &input(&frame, &reach, &scan), &NOBODY[..], &robot, &SafetyParams::default(), dt);
+        assert_ne!(out.1, SafetyOutcome::Nominal, "{broken:?}: {out:?}");
+        assert!(out.0.twist.v < nominal.twist.v, "{broken:?}: not slowed: {out:?}");
+    }
+}
+
+/// A robot whose own measured velocity, or a near neighbour's, is not a number brakes: the
+/// pair's split is unknown (the ideal vehicle's filter took NaN for safe and passed the
+/// nominal command; a neighbour's plane was dropped).
+#[test]
+fn an_unknown_velocity_brakes() {
+    let (robot, safety, dt) = (robot(), SafetyParams::default(), 0.05);
+    let frame = Frame::new(Pose::new(0.0, 0.0, 0.0));
+    let wheels = WheelSpeeds { left: 8.0, right: 8.0 };
+    let limiter = DriveLimiter::with_wheels(wheels);
+    let nominal = limiter.limit(Twist::new(0.4, 0.0), &robot, dt);
+    let reach = reach_of(&robot, wheels, dt);
+    let empty = BoundarySet::empty(3.0);
+    let braked = (limiter.limit(Twist::ZERO, &robot, dt), SafetyOutcome::Braked);
+    let own = SafetyInput { velocity: Vec2::new(f64::NAN, 0.0), ..input(&frame, &reach, &empty) };
+    assert_eq!(filter(nominal, &limiter, &own, &NOBODY[..], &robot, &safety, dt), braked);
+    // A neighbour ahead, 0.9 m off, at rest: held back, never driven on.
+    let p = frame.offset_point(robot.a);
+    let ahead = |velocity| [Neighbour { point: p + Vec2::new(0.9, 0.0), reach: reach.total(), velocity }];
+    let mine =
+        SafetyInput { velocity: point_velocity(&frame, robot.a, nominal.twist), ..input(&frame, &reach, &empty) };
+    let known = filter(nominal, &limiter, &mine, &ahead(Vec2::zeros())[..], &robot, &safety, dt);
+    assert!(known.0.twist.v <= nominal.twist.v, "{known:?}");
+    let unknown = filter(nominal, &limiter, &mine, &ahead(Vec2::new(f64::NAN, 0.0))[..], &robot, &safety, dt);
+    assert_eq!(unknown, braked);
+}
+
+/// The reach's age term covers the faster speeds of the past: P's speed changes by at most its
+/// acceleration bound per second, so data `age` old leaves it at most `speed age + accel age^2
+/// / 2` from where it was seen (a robot braking since then was taken at its slower speed).
+#[test]
+fn the_age_term_covers_the_speed_before_the_robot_slowed() {
+    let (robot, safety, dt) = (robot(), SafetyParams::default(), 0.05);
+    let model = ReachModel::new(&robot, &safety, &VehicleModel::IDEAL);
+    let rest = WheelSpeeds::default();
+    let (speed, accel) = (model.reachable(rest, dt).1, model.max_accel);
+    for age in [0.0, 0.05, 0.25, 0.6] {
+        let r = model.reach(rest, age, dt);
+        assert!((r.age - (speed * age + 0.5 * accel * age * age)).abs() < 1e-12, "age {age}: {r:?}");
+    }
+    // Capped at max_age.
+    let capped = model.reach(rest, 10.0, dt).age;
+    let m = safety.max_age;
+    assert!((capped - (speed * m + 0.5 * accel * m * m)).abs() < 1e-12);
 }
 
 /// The case a random run found: a robot exactly on its barrier (1.7 um inside it) with its

@@ -234,6 +234,14 @@ impl ControlLoop {
             fresh_state[i] = true;
             unstepped[i] = true;
             let pose = Pose::new(s.x, s.y, s.theta);
+            let twist = Twist::new(s.v, s.omega);
+            if !(pose.is_finite() && twist.is_finite()) {
+                // No state: the last good one stands, its source taken as unhealthy (the robot
+                // goes to FAILSAFE at once; the others' filters see it where it last was).
+                observations[i].unhealthy = true;
+                observations[i].is_new = false;
+                return;
+            }
             let obstacle = (s.flags & state_flags::OBSTACLE != 0).then(|| {
                 ObstacleObs::from_range(
                     s.obstacle_id,
@@ -248,7 +256,7 @@ impl ControlLoop {
                 valid: true,
                 stamp: secs_since(*epoch_ns, s.stamp_ns),
                 pose,
-                twist: Twist::new(s.v, s.omega),
+                twist,
                 obstacle,
                 boundaries: s.boundaries(),
                 is_new: true,
