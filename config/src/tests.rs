@@ -356,6 +356,12 @@ fn bad_cases() -> Vec<(&'static str, String, &'static str, &'static str)> {
             "sim.state_delay",
         ),
         (
+            "followers slower than their least slide speed",
+            format!("{}\n[control.slide]\nmin_follower_speed = 0.7\n", EMBEDDED_DEFAULT),
+            "must not exceed the point-speed limit of follower `left` (0.6 m/s)",
+            "control.slide.min_follower_speed",
+        ),
+        (
             "simulation step too fine",
             format!("{}\n[sim]\nstep = 1e-12\n", EMBEDDED_DEFAULT),
             "finer than 0.00001 s",

@@ -744,6 +744,15 @@ pub(crate) fn config(
             let path: Vec<Seg> = e.config.split('.').map(Seg::Key).collect();
             return Err(src.invalid(&path, format!("{} of robot `{}`: {}", e.config, r.id, e.message)));
         }
+        if r.role == RawRole::Follower && params.slide.min_follower_speed > params.robot.max_point_speed {
+            return Err(src.invalid(
+                &[Seg::Key("control"), Seg::Key("slide"), Seg::Key("min_follower_speed")],
+                format!(
+                    "min_follower_speed ({} m/s) must not exceed the point-speed limit of follower `{}` ({} m/s)",
+                    params.slide.min_follower_speed, r.id, params.robot.max_point_speed
+                ),
+            ));
+        }
         let spath = with(&path, &[Seg::Key("start")]);
         let hal = hal(src, &with(&path, &[Seg::Key("hal")]), r.hal.as_ref())?;
         let start = match (r.start, &hal) {

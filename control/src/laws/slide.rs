@@ -44,9 +44,11 @@ pub fn slide(
 }
 
 /// The follower's distance-keeping slide speed: `clip(v_L + k_l (l - l_d), min, max)` (spec §6).
+/// `max` wins over `min` (the configuration keeps `min <= max`; `f64::clamp` would panic), and
+/// a NaN speed becomes `min`.
 #[inline]
 pub fn follower_slide_speed(v_leader: f64, l: f64, l_d: f64, k_l: f64, min: f64, max: f64) -> f64 {
-    (v_leader + k_l * (l - l_d)).clamp(min, max)
+    (v_leader + k_l * (l - l_d)).max(min).min(max)
 }
 
 #[cfg(test)]
@@ -57,6 +59,15 @@ mod tests {
     use crate::vec2::Vec2;
     use crate::vec2::bearing;
     use proptest::prelude::*;
+
+    #[test]
+    fn the_follower_slide_speed_never_panics_and_keeps_the_speed_limit() {
+        assert!((follower_slide_speed(0.3, 1.2, 1.0, 1.0, 0.1, 0.6) - 0.5).abs() < 1e-12);
+        assert_eq!(follower_slide_speed(0.0, 0.5, 1.0, 1.0, 0.1, 0.6), 0.1);
+        // A least speed above the limit (f64::clamp panicked): the limit.
+        assert_eq!(follower_slide_speed(0.3, 1.0, 1.0, 1.0, 0.1, 0.08), 0.08);
+        assert_eq!(follower_slide_speed(f64::NAN, 1.0, 1.0, 1.0, 0.1, 0.6), 0.1);
+    }
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(2000))]

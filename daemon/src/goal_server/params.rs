@@ -289,6 +289,10 @@ impl ParamTable {
         }
         for i in 0..self.params.len() {
             let Some(slot) = self.effective_slot(i) else { continue };
+            let (least, top) = (self.params[i].slide.min_follower_speed, self.params[i].robot.max_point_speed);
+            if top < least {
+                return Err(format!("F{i} FOLL_SPEED_MAX {top:.2} < slide min {least:.2} m/s"));
+            }
             let d = formation_config::slots::longest_distance(&slot);
             if d.is_nan() || d > self.longest_slot {
                 return Err(format!("F{i} slot {d:.1} m > map {:.1} m", self.longest_slot));
@@ -346,6 +350,9 @@ mod tests {
             ("SLIDE_SPEED", 1.4e-45, Some("SLIDE_SPEED")),
             ("OBS_D_SAFE", 1e-30, Some("OBS_D_SAFE")),
             ("NAV_SPEED_MAX", 5.0, Some("outside 0.010 to 0.841 m/s")),
+            // Below the slide's least follower speed (0.10 m/s): the slide law had no speed.
+            ("FOLL_SPEED_MAX", 0.08, Some("FOLL_SPEED_MAX 0.08 < slide min 0.10 m/s")),
+            ("FOLL_SPEED_MAX", 0.10, None),
         ];
         for (name, v, why) in refused {
             let before = t.value(t.index_of(name).unwrap());
