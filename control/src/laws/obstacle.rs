@@ -142,12 +142,13 @@ pub fn avoid(
         // additive tie-break (§5.2) deadlocks at flat boundaries: there the damped solution
         // trades the distance row against the clamped l row (settling at d = 2R - r1_max) and
         // pulls P back onto the reference-obstacle line, cancelling the tie-break; so the part
-        // of the damped solution that opposes `side` is dropped as well.
+        // of the damped solution that opposes `side` is dropped as well, by the same weight
+        // (dropped whole at the threshold, it made the command jump there).
         let w = 1.0 - s.det.abs() / formation.eps_sing;
         // e(alpha_P + side pi/2), with n = e(alpha_P).
         let around = side * Vec2::new(-n.y, n.x);
         let against = q.dot(&around).min(0.0);
-        q = (1.0 - w) * (q - against * around) + w * (-row2 * n + tie_speed * around);
+        q = (1.0 - w) * (q - w * against * around) + w * (-row2 * n + tie_speed * around);
     }
     Ok(LawOutput::from_point_velocity(pose, robot.a, q, s.damped))
 }
@@ -274,6 +275,32 @@ mod tests {
         assert!(out.guarded && out.twist.is_finite());
         // side = +1 keeps the obstacle on the right: P is pushed to +y, left of its path.
         assert!(out.q.y > 0.1, "{:?}", out.q);
+    }
+
+    /// The damped blend is continuous where the rows turn near-parallel (|det| = eps_sing): P
+    /// swept across that threshold, in millimetre steps, never makes the command jump. The
+    /// part against the latched side was dropped whole there, a jump of up to 0.9 m/s.
+    #[test]
+    fn the_command_is_continuous_across_the_damping_threshold() {
+        let robot = RobotParams::default();
+        let (obs, formation) = (ObstacleParams::default(), FormationParams::default());
+        let goal = Vec2::new(10.0, 0.0);
+        for (centre, radius, x) in [(Vec2::new(5.0, 0.0), 0.8, 3.415), (Vec2::new(5.0, 0.0), 0.5, 3.9)] {
+            let ob = circle(centre, radius);
+            let (mut last, mut crossings, mut worst): (Option<(bool, Vec2)>, u32, f64) = (None, 0, 0.0);
+            for k in 0..=600 {
+                let y = -0.3 + 1e-3 * k as f64;
+                let pose = Pose::new(x - robot.a, y, 0.0);
+                let out = avoid(&pose, &ob, &AvoidReference::Goal(goal), 1.0, &robot, &obs, &formation, 0.25).unwrap();
+                if let Some((damped, q)) = last {
+                    crossings += u32::from(damped != out.guarded);
+                    worst = worst.max((out.q - q).norm());
+                }
+                last = Some((out.guarded, out.q));
+            }
+            assert!(crossings >= 1, "the sweep never crossed the threshold");
+            assert!(worst < 0.05, "radius {radius}: the command jumped {worst} m/s in a 1 mm step");
+        }
     }
 
     #[test]
