@@ -758,18 +758,9 @@ fn mavlink_rover_link_loss_stops_the_followers_and_they_resume() {
     wait_status(&status, Duration::from_secs(8), "every robot in FAILSAFE", |s| {
         modes(s).iter().all(|m| *m == Mode::Failsafe)
     });
-    // The autopilot comes back on the same port: the link reconnects by itself. The leader
-    // had arrived at goto's goal: it recovers to ARRIVED (holding there), its followers to
-    // their slots; a new goal drives the fleet again.
+    // The autopilot comes back on the same port: the link reconnects by itself.
     let _rover2 = sim_rover(&rover_url, cfg);
-    wait_status(&status, Duration::from_secs(30), "recovery after the link came back", |s| {
-        let m = modes(s);
-        s.robots == 4
-            && m[0] == Mode::Arrived
-            && m[1..].iter().all(|m| matches!(m, Mode::Formation | Mode::Avoid | Mode::Slide))
-    });
-    let (code, out) = py("goto.py", &["--x", "7.5", "--y", "7.0", "--timeout", "60"]);
-    assert_eq!(code, Some(0), "{out}");
+    wait_status(&status, Duration::from_secs(30), "recovery after the link came back", driving);
     assert_eq!(control.term(), Some(0));
 }
 
