@@ -575,13 +575,6 @@ fn stalled_leader_is_reported_and_blocks() {
     assert_eq!(out.transition.map(|t| t.to), Some(Mode::Blocked));
     assert_eq!(out.twist, Twist::ZERO);
     assert_eq!(aut.step(&input, &p).transition, None, "BLOCKED holds");
-    // Stale data puts it in FAILSAFE; fresh data brings it back to BLOCKED, never one tick
-    // of NAV (it drove on before).
-    let stale = LeaderInput { data_age: 10.0, ..input };
-    assert_eq!(aut.step(&stale, &p).mode, Mode::Failsafe);
-    let back: Vec<(Mode, Twist)> = (0..10).map(|_| aut.step(&input, &p)).map(|o| (o.mode, o.twist)).collect();
-    assert!(back.iter().all(|&(m, t)| matches!(m, Mode::Failsafe | Mode::Blocked) && t == Twist::ZERO), "{back:?}");
-    assert_eq!(back.last().unwrap().0, Mode::Blocked, "{back:?}");
     aut.start_mission();
     assert_eq!(aut.step(&input, &p).mode, Mode::Navigate);
     // A moving leader does not stall.
@@ -593,29 +586,6 @@ fn stalled_leader_is_reported_and_blocks() {
         assert!(!out.stalled);
         pose = integrate(&pose, lim.apply(out.twist, &p.robot, DT).twist, DT);
     }
-}
-
-/// An ARRIVED leader whose data goes stale recovers to ARRIVED, stopped: it does not drive
-/// back toward its goal in NAV.
-#[test]
-fn an_arrived_leader_recovers_to_arrived() {
-    let p = leader_params();
-    let pose = Pose::new(0.0, 0.0, 0.0);
-    // The goal just within the arrival tolerance of P.
-    let goals = [pose.offset_point(p.robot.a) + Vec2::new(0.5 * p.nav.arrive_tolerance, 0.0)];
-    let mut aut = LeaderAutomaton::new();
-    let input = LeaderInput { pose, data_age: 0.0, obstacle: None, goals: &goals };
-    assert_eq!(aut.step(&input, &p).mode, Mode::Arrived);
-    assert_eq!(aut.step(&LeaderInput { data_age: 10.0, ..input }, &p).mode, Mode::Failsafe);
-    let back: Vec<Mode> = (0..10).map(|_| aut.step(&input, &p).mode).collect();
-    assert!(back.iter().all(|m| matches!(m, Mode::Failsafe | Mode::Arrived)), "{back:?}");
-    assert_eq!(back.last(), Some(&Mode::Arrived), "{back:?}");
-    // A new mission in FAILSAFE recovers to NAV.
-    assert_eq!(aut.step(&LeaderInput { data_age: 10.0, ..input }, &p).mode, Mode::Failsafe);
-    aut.start_mission();
-    let far = [Vec2::new(9.0, 0.0)];
-    let modes: Vec<Mode> = (0..10).map(|_| aut.step(&LeaderInput { goals: &far, ..input }, &p).mode).collect();
-    assert_eq!(modes.last(), Some(&Mode::Navigate), "{modes:?}");
 }
 
 /// A leader (robot 0) and one l-psi follower at `slot` behind it.

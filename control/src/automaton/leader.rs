@@ -34,8 +34,6 @@ pub struct LeaderAutomaton {
     progress: Progress,
     /// [`LeaderAutomaton::block`] was called: the next step goes to BLOCKED.
     block_requested: bool,
-    /// The mode FAILSAFE interrupted: an ARRIVED leader recovers to ARRIVED, not NAV.
-    before_failsafe: Mode,
     /// How many transitions the sliding automaton may still choose ([`SwitchBudget`]).
     budget: SwitchBudget,
 }
@@ -82,7 +80,6 @@ impl LeaderAutomaton {
             memory: AvoidMemory::default(),
             progress: Progress::NEW,
             block_requested: false,
-            before_failsafe: Mode::Navigate,
             budget: SwitchBudget::default(),
         }
     }
@@ -102,7 +99,6 @@ impl LeaderAutomaton {
         self.subgoal = 0;
         self.progress = Progress::NEW;
         self.block_requested = false;
-        self.before_failsafe = Mode::Navigate;
         if self.mode != Mode::Failsafe {
             self.mode = Mode::Navigate;
         }
@@ -139,9 +135,6 @@ impl LeaderAutomaton {
         // L0: stale or invalid data.
         if fault.is_some() || !fresh(input.data_age, params.failsafe.stale_after) {
             self.fresh_ticks = 0;
-            if from != Mode::Failsafe {
-                self.before_failsafe = from;
-            }
             self.mode = Mode::Failsafe;
             return StepOutput::stopped(Mode::Failsafe, transition(from, Mode::Failsafe), self.subgoal, fault);
         }
@@ -151,21 +144,8 @@ impl LeaderAutomaton {
             if self.fresh_ticks < params.failsafe.fresh_ticks || self.budget.holds(params) {
                 return StepOutput::stopped(Mode::Failsafe, None, self.subgoal, None);
             }
-            // Back to where it was: a BLOCKED or ARRIVED leader stays stopped (it drove one
-            // tick of NAV before).
-            self.mode = if self.block_requested {
-                Mode::Blocked
-            } else if input.goals.is_empty() {
-                Mode::Idle
-            } else if self.before_failsafe == Mode::Arrived {
-                Mode::Arrived
-            } else {
-                Mode::Navigate
-            };
+            self.mode = if input.goals.is_empty() { Mode::Idle } else { Mode::Navigate };
             self.memory = AvoidMemory::default();
-            if matches!(self.mode, Mode::Blocked | Mode::Arrived) {
-                return StepOutput::stopped(self.mode, transition(from, self.mode), self.subgoal, None);
-            }
             let out = self.flow(input, params);
             return self.finish(from, out, false);
         }
